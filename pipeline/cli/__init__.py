@@ -1,0 +1,48 @@
+"""The one entry point, ``navpipe``: each subcommand lives in its own module of this package.
+
+A command module exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``. This package is
+the only place that wires stages together (envs -> store -> learner -> probes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+# One line per subcommand, in the order `navpipe --help` lists them.
+COMMANDS = (
+    "render",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="navpipe",
+        description="Data-centric pipeline for visual navigation: collect -> train -> probe -> report.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        module = importlib.import_module(f"pipeline.cli.{name}")
+        p = sub.add_parser(module.NAME, help=module.HELP, description=module.__doc__)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    from pipeline.errors import NavpipeError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except NavpipeError as exc:
+        print(f"navpipe {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
