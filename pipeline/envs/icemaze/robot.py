@@ -1,0 +1,205 @@
+"""Our own 12-joint quadruped (Go1-sized, collision primitives only) and the trot gait that drives it.
+
+The seed's Notspot "came with a preprogrammed trot gait" and the agent only sends velocity commands
+[vx, vy, yaw_rate]; :class:`TrotGait` plays that role here. It is an open-loop Raibert-style trot: diagonal leg
+pairs alternate, stance feet sweep backwards at the commanded body velocity, swing feet land half a stride
+ahead, and analytic inverse kinematics turns foot positions into joint targets for position servos.
+
+Dimensions and masses follow the Unitree Go1 (trunk 0.376 x 0.094 m, thigh and calf 0.213 m, ~12.7 kg). Only the
+trunk box and the four foot spheres collide, and only with the world, which keeps physics cheap (DESIGN.md 8).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+LEGS = ("FR", "FL", "RR", "RL")
+# Hip joint positions in the trunk frame and the lateral offset of the thigh from the hip (Go1).
+HIP_X, HIP_Y, THIGH_OFFSET = 0.1881, 0.04675, 0.08
+THIGH_LENGTH = CALF_LENGTH = 0.213
+FOOT_RADIUS = 0.022
+TRUNK_HALF = (0.1881, 0.04675, 0.057)
+STAND_HEIGHT = 0.27  # hip-to-foot height while standing: thigh 0.9 rad, knee -1.8 rad
+_SIDE = {"FR": (1, -1), "FL": (1, 1), "RR": (-1, -1), "RL": (-1, 1)}  # (front/rear, left/right) signs
+
+# Joint ranges (rad) and torque limits (N m) of the Go1.
+ABDUCTION_RANGE = (-0.863, 0.863)
+THIGH_RANGE = (-0.686, 4.501)
+KNEE_RANGE = (-2.818, -0.888)
+HIP_TORQUE, KNEE_TORQUE = 23.7, 35.55
+KP = 150.0  # position-servo stiffness (N m / rad); damping comes from the joints
+
+# Command limits of the action space: vx, vy in m/s, yaw_rate in rad/s. Forward speed is the one the gait has
+# to track within 20% for 0.2-0.6 m/s (issue 3); sideways and turning are slower on a trot of this size.
+COMMAND_LOW = np.array([-0.6, -0.3, -1.0])
+COMMAND_HIGH = np.array([0.6, 0.3, 1.0])
+
+# Body-frame positions of each hip joint and of each foot in the standing pose, shape (4, 3).
+HIP_POS = np.array([[sx * HIP_X, sy * HIP_Y, 0.0] for sx, sy in (_SIDE[leg] for leg in LEGS)])
+LATERAL = np.array([_SIDE[leg][1] * THIGH_OFFSET for leg in LEGS])
+FOOT_NOMINAL = HIP_POS + np.stack([np.zeros(4), LATERAL, np.full(4, -STAND_HEIGHT)], axis=1)
+STAND_QPOS = np.tile([0.0, 0.9, -1.8], 4)
+_MAX_CORRECTION = np.array([0.3, 0.2, 0.5])  # bound on the gait's integral velocity correction
+
+
+def robot_mjcf(name: str = "robot", pos: tuple[float, float, float] = (0.0, 0.0, 0.32)) -> str:
+    """MJCF of the robot body tree (a free-floating trunk with four 3-joint legs), for a <worldbody>.
+
+    Robot geoms sit in geom group 1 so the simulated LiDAR (group 0 only) never sees the robot itself, and use
+    contype 2 / conaffinity 1 so they touch the world (contype 1 / conaffinity 2) but never each other.
+    """
+    legs = "\n".join(_leg_mjcf(leg) for leg in LEGS)
+    hx, hy, hz = TRUNK_HALF
+    cam_x = hx + 0.05  # on a bracket ahead of the hips, so the legs stay out of view
+    return f"""
+    <body name="{name}" pos="{pos[0]} {pos[1]} {pos[2]}">
+      <freejoint name="root"/>
+      <geom name="trunk" type="box" size="{hx} {hy} {hz}" mass="5.204" material="robot"
+            group="1" contype="2" conaffinity="1"/>
+      <site name="imu" pos="0 0 0" size="0.01"/>
+      <site name="lidar" pos="0 0 {hz + 0.05}" size="0.01"/>
+      <geom name="lidar_can" type="cylinder" pos="0 0 {hz + 0.025}" size="0.04 0.025" mass="0.3"
+            material="robot_dark" group="1" contype="0" conaffinity="0"/>
+      <!-- Front RGB-D camera: D435 fields of view, 42 deg (RGB) and 58 deg (depth) vertical, tilted 10 deg
+           down; the seed mounts it at the front of the body. -->
+      <camera name="rgb" pos="{cam_x} 0 0.04" xyaxes="0 -1 0 0.1736 0 0.9848" fovy="42"/>
+      <camera name="depth" pos="{cam_x} 0 0.04" xyaxes="0 -1 0 0.1736 0 0.9848" fovy="58"/>
+      {legs}
+    </body>"""
+
+
+def _leg_mjcf(leg: str) -> str:
+    """One leg: abduction about x at the hip, thigh and knee about y, a foot sphere at the end."""
+    sx, sy = _SIDE[leg]
+    hip = f"{sx * HIP_X} {sy * HIP_Y} 0"
+    lat = sy * THIGH_OFFSET
+    vis = 'group="1" contype="0" conaffinity="0"'
+    return f"""
+      <body name="{leg}_hip" pos="{hip}">
+        <joint class="robot_joint" name="{leg}_hip" axis="1 0 0" range="{ABDUCTION_RANGE[0]} {ABDUCTION_RANGE[1]}"/>
+        <geom type="cylinder" size="0.045 0.02" euler="1.5708 0 0" mass="0.68" material="robot_dark" {vis}/>
+        <body name="{leg}_thigh" pos="0 {lat} 0">
+          <joint class="robot_joint" name="{leg}_thigh" axis="0 1 0" range="{THIGH_RANGE[0]} {THIGH_RANGE[1]}"/>
+          <geom type="capsule" fromto="0 0 0 0 0 {-THIGH_LENGTH}" size="0.022" mass="1.009"
+                material="robot" {vis}/>
+          <body name="{leg}_calf" pos="0 0 {-THIGH_LENGTH}">
+            <joint class="robot_joint" name="{leg}_calf" axis="0 1 0" range="{KNEE_RANGE[0]} {KNEE_RANGE[1]}"/>
+            <geom type="capsule" fromto="0 0 0 0 0 {-CALF_LENGTH + FOOT_RADIUS}" size="0.013" mass="0.166"
+                  material="robot_dark" {vis}/>
+            <geom name="{leg}_foot" type="sphere" pos="0 0 {-CALF_LENGTH}" size="{FOOT_RADIUS}" mass="0.06"
+                  material="robot_dark" group="1" contype="2" conaffinity="1" condim="3" friction="0.8"/>
+          </body>
+        </body>
+      </body>"""
+
+
+def joint_defaults_mjcf() -> str:
+    """<default> class for the robot's joints: damping and armature of a small quadruped's actuators."""
+    return '<default class="robot_joint"><joint damping="1.5" armature="0.01" frictionloss="0.1"/></default>'
+
+
+def actuators_mjcf() -> str:
+    """Position servos on the 12 joints, in LEGS order (hip, thigh, calf), with the Go1's torque limits."""
+    lines = []
+    for leg in LEGS:
+        for joint, torque in (("hip", HIP_TORQUE), ("thigh", HIP_TORQUE), ("calf", KNEE_TORQUE)):
+            lines.append(
+                f'<position name="{leg}_{joint}" joint="{leg}_{joint}" kp="{KP}" kv="1.0" '
+                f'forcerange="{-torque} {torque}" ctrlrange="-3 5"/>'
+            )
+    return "<actuator>\n" + "\n".join(lines) + "\n</actuator>"
+
+
+def sensors_mjcf() -> str:
+    """The IMU of the seed's state: linear acceleration and angular velocity in the trunk frame."""
+    return '<sensor><accelerometer name="accel" site="imu"/><gyro name="gyro" site="imu"/></sensor>'
+
+
+def leg_inverse_kinematics(feet: np.ndarray) -> np.ndarray:
+    """Joint angles (12,) putting each foot at ``feet`` (4, 3), given in the trunk frame.
+
+    Closed form for the Unitree leg: abduction rotates the leg plane, then a 2-link planar chain (knee bent
+    backwards, i.e. negative) reaches the foot. Unreachable targets are clamped to the leg's reach.
+    """
+    rel = feet - HIP_POS
+    x, y, z = rel[:, 0], rel[:, 1], rel[:, 2]
+    r = np.sqrt(np.maximum(y**2 + z**2 - LATERAL**2, 1e-6))  # foot distance below the hip in the leg plane
+    abduction = np.arctan2(z, y) - np.arctan2(-r, LATERAL)
+    abduction = (abduction + np.pi) % (2 * np.pi) - np.pi
+    reach = np.clip(np.hypot(x, r), 0.08, THIGH_LENGTH + CALF_LENGTH - 1e-3)
+    cos_knee = (reach**2 - THIGH_LENGTH**2 - CALF_LENGTH**2) / (2 * THIGH_LENGTH * CALF_LENGTH)
+    knee = -np.arccos(np.clip(cos_knee, -1.0, 1.0))
+    thigh = np.arctan2(-x, r) - np.arctan2(CALF_LENGTH * np.sin(knee), THIGH_LENGTH + CALF_LENGTH * np.cos(knee))
+    return np.stack([abduction, thigh, knee], axis=1).reshape(-1)
+
+
+class TrotGait:
+    """Trot gait: turns a held velocity command into joint targets, one physics step at a time.
+
+    State per leg is the foot's horizontal offset from its standing position, so a command that changes
+    mid-stride never makes a foot jump: stance feet keep sweeping, swing feet re-aim their landing point.
+    """
+
+    def __init__(
+        self,
+        period: float = 0.36,
+        duty: float = 0.5,
+        step_height: float = 0.07,
+        integral_gain: float = 2.0,
+    ) -> None:
+        self.period = period
+        self.duty = duty
+        self.step_height = step_height
+        self.integral_gain = integral_gain
+        # Diagonal pairs move together: FR with RL, FL with RR.
+        self.phase_offset = np.array([0.0, 0.5, 0.5, 0.0])
+        self.reset()
+
+    def reset(self) -> None:
+        """Standing pose, all feet under the hips, gait clock at zero."""
+        self.time = 0.0
+        self.offset = np.zeros((4, 2))
+        self.swing_start = np.zeros((4, 2))
+        self.was_swing = np.zeros(4, dtype=bool)
+        self.correction = np.zeros(3)
+
+    def foot_velocity(self, command: np.ndarray) -> np.ndarray:
+        """Body-frame ground velocity under each foot for command [vx, vy, yaw_rate], shape (4, 2)."""
+        vx, vy, wz = command
+        px, py = FOOT_NOMINAL[:, 0], FOOT_NOMINAL[:, 1]
+        return np.stack([vx - wz * py, vy + wz * px], axis=1)
+
+    def step(self, command: np.ndarray, measured: np.ndarray, dt: float) -> np.ndarray:
+        """Advance the gait clock by ``dt`` and return the 12 joint targets.
+
+        ``measured`` is the body-frame [vx, vy, yaw_rate] the robot's own state estimate gives. An open-loop
+        trot drifts (this one walks backwards ~0.1 m/s when stepping in place), so the stride gets an integral
+        correction, bounded so that slipping on ice cannot wind it up without limit.
+        """
+        error = np.asarray(command) - measured
+        self.correction = np.clip(self.correction + self.integral_gain * error * dt, -_MAX_CORRECTION, _MAX_CORRECTION)
+        sweep = self.foot_velocity(np.asarray(command) + self.correction)
+
+        self.time += dt
+        phase = (self.time / self.period + self.phase_offset) % 1.0
+        swing = phase >= self.duty
+        stance_time = self.duty * self.period
+
+        lifted = swing & ~self.was_swing
+        self.swing_start[lifted] = self.offset[lifted]
+        self.was_swing = swing
+
+        # Stance: the foot stays on the ground, so in the body frame it moves back at the body's velocity.
+        self.offset[~swing] -= sweep[~swing] * dt
+        # Swing: a smooth move from lift-off to half a stride ahead of the hip (Raibert's neutral point).
+        s = (phase[swing] - self.duty) / (1.0 - self.duty)
+        blend = (0.5 - 0.5 * np.cos(np.pi * s))[:, None]
+        landing = sweep[swing] * stance_time / 2
+        self.offset[swing] = (1 - blend) * self.swing_start[swing] + blend * landing
+
+        lift = np.zeros(4)
+        lift[swing] = self.step_height * np.sin(np.pi * s)
+        feet = FOOT_NOMINAL.copy()
+        feet[:, :2] += self.offset
+        feet[:, 2] += lift
+        return leg_inverse_kinematics(feet)

@@ -1,0 +1,371 @@
+"""``navpipe/ImageNav-v0``: find where a goal panorama was taken, from 4-view RGB panoramas only.
+
+Task as in the paper (section 3): actions MOVE_FORWARD 0.25 m, TURN_LEFT / TURN_RIGHT 10 degrees, STOP; success is
+STOP within 1 m geodesic distance of the goal; at most 500 steps. The agent is a disk moving on the 2-D grid of
+the apartment; MuJoCo only renders. Rewards (section 4.2): dense ``2.5 * success - delta_geodesic - 0.01`` (eq. 2)
+or sparse ``2.5 * success - 0.01`` (eq. 3).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from pipeline.config import ConfigError, from_dict
+from pipeline.envs.imagenav import rooms
+from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig, apartment_mjcf, generate_apartment
+from pipeline.envs.imagenav.episodes import DIFFICULTIES, Episode, NoEpisodeError, read_episode_set, sample_episode
+from pipeline.envs.imagenav.geodesic import GeodesicField
+from pipeline.envs.rendering import FAST_VISUAL_XML, MultiCameraRenderer
+
+STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
+ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
+ROOM_TYPES = rooms.ROOM_TYPES
+BUILTIN_EPISODE_SETS = {"test-v1": "imagenav_test_v1.json.gz"}
+
+
+@dataclass(frozen=True)
+class ImageNavConfig:
+    """Everything that defines the task. Defaults follow the paper except the 64 px views (paper: 128)."""
+
+    resolution: int = 64  # pixels per side of each of the 4 square views
+    reward: Literal["dense", "sparse"] = "dense"
+    split: Literal["train", "test"] = "train"
+    difficulty: Literal["easy", "medium", "hard", "any"] = "any"
+    max_steps: int = 500
+    success_distance: float = 1.0
+    forward_step: float = 0.25
+    turn_degrees: float = 10.0
+    agent_radius: float = 0.18
+    eye_height: float = 1.25
+    slide: bool = False  # slide along walls instead of stopping dead on a blocked step
+    scene_seed: int = 0
+    num_train_scenes: int = 72  # paper: 72 Gibson training scenes, 14 test scenes
+    num_test_scenes: int = 14
+    episode_set: str | None = None  # "test-v1" or a path: play a fixed episode set in order
+    success_reward: float = 2.5
+    slack_reward: float = -0.01
+    layout: LayoutConfig = field(default_factory=LayoutConfig)
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.resolution >= 8, f"resolution={self.resolution} must be at least 8 pixels (default 64)"),
+            (self.resolution <= 1024, f"resolution={self.resolution} must be at most 1024 pixels"),
+            (self.max_steps >= 1, f"max_steps={self.max_steps} must be at least 1 (paper: 500)"),
+            (self.success_distance > 0, f"success_distance={self.success_distance} must be positive (paper: 1.0)"),
+            (self.forward_step > 0, f"forward_step={self.forward_step} must be positive (paper: 0.25)"),
+            (0 < self.turn_degrees < 180, f"turn_degrees={self.turn_degrees} must be in (0, 180) (paper: 10)"),
+            (0 < self.agent_radius < 0.5, f"agent_radius={self.agent_radius} must be in (0, 0.5) m (default 0.18)"),
+            (0.2 <= self.eye_height < self.layout.wall_height, f"eye_height={self.eye_height} must be below the walls"),
+            (self.num_train_scenes >= 1, f"num_train_scenes={self.num_train_scenes} must be at least 1"),
+            (self.num_test_scenes >= 1, f"num_test_scenes={self.num_test_scenes} must be at least 1"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
+        if self.reward not in ("dense", "sparse"):
+            raise ConfigError(f"reward={self.reward!r} is not one of ['dense', 'sparse']")
+        if self.split not in ("train", "test"):
+            raise ConfigError(f"split={self.split!r} is not one of ['train', 'test']")
+        if self.difficulty not in (*DIFFICULTIES, "any"):
+            raise ConfigError(f"difficulty={self.difficulty!r} is not one of {[*DIFFICULTIES, 'any']}")
+
+    def scene_ids(self, split: str | None = None) -> range:
+        """Train and test scenes are disjoint ranges of ids, both derived from ``scene_seed``."""
+        split = split or self.split
+        if split == "train":
+            return range(self.num_train_scenes)
+        return range(self.num_train_scenes, self.num_train_scenes + self.num_test_scenes)
+
+
+def make_config(config: ImageNavConfig | dict | None = None, **overrides: Any) -> ImageNavConfig:
+    """Accept a config, a (nested) dict, or keyword overrides, as ``gymnasium.make`` passes them."""
+    if config is None:
+        config = ImageNavConfig()
+    elif isinstance(config, dict):
+        config = from_dict(ImageNavConfig, config)
+    elif not isinstance(config, ImageNavConfig):
+        raise ConfigError(f"config must be an ImageNavConfig or a dict, got {type(config).__name__}")
+    if overrides:
+        data = dataclasses.asdict(config)
+        data.update(overrides)
+        config = from_dict(ImageNavConfig, data)
+    return config
+
+
+def scene_seed(base_seed: int, scene_id: int) -> int:
+    """The generator seed of a scene, from the base seed and the scene id (never from ``hash()``)."""
+    return int(np.random.SeedSequence([base_seed, scene_id]).generate_state(1)[0])
+
+
+@lru_cache(maxsize=128)
+def load_apartment(base_seed: int, scene_id: int, layout: LayoutConfig) -> Apartment:
+    return generate_apartment(scene_seed(base_seed, scene_id), layout)
+
+
+def resolve_episode_set(name: str) -> Path:
+    if name in BUILTIN_EPISODE_SETS:
+        return Path(str(resources.files("pipeline") / "data" / BUILTIN_EPISODE_SETS[name]))
+    return Path(name)
+
+
+def view_directions(yaw: float) -> np.ndarray:
+    """Unit vectors of the 4 views (counter-clockwise from the heading), shape (4, 2)."""
+    angles = yaw + np.arange(4) * (math.pi / 2)
+    return np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+
+def wrap_angle(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+class _Scene:
+    """One apartment made ready to play: its grids, MuJoCo model and renderer."""
+
+    def __init__(self, scene_id: int, apt: Apartment, cfg: ImageNavConfig):
+        self.id = scene_id
+        self.apartment = apt
+        self.navigable = apt.navigable_grid(cfg.agent_radius)
+        self.model = mujoco.MjModel.from_xml_string(apartment_mjcf(apt, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML))
+        self.data = mujoco.MjData(self.model)
+        cams = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, f"view{k}") for k in range(4)]
+        self.renderer = MultiCameraRenderer(self.model, cams, cfg.resolution, cfg.resolution)
+        res = apt.resolution
+        self._ray_steps = np.arange(0.0, math.hypot(apt.width, apt.height), res / 2)
+
+    def render(self, x: float, y: float, yaw: float, eye_height: float) -> np.ndarray:
+        self.data.mocap_pos[0] = (x, y, eye_height)
+        self.data.mocap_quat[0] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+        return self.renderer.render(self.data)
+
+    def view_room_types(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Room type seen at the centre of each view: march the view's centre ray to the first wall, step back."""
+        apt = self.apartment
+        dirs = view_directions(yaw)
+        px = x + dirs[:, :1] * self._ray_steps[None, :]
+        py = y + dirs[:, 1:] * self._ray_steps[None, :]
+        rows = np.clip((py / apt.resolution).astype(int), 0, apt.shape[0] - 1)
+        cols = np.clip((px / apt.resolution).astype(int), 0, apt.shape[1] - 1)
+        hit = apt.wall_grid[rows, cols]
+        first = np.where(hit.any(axis=1), hit.argmax(axis=1), hit.shape[1] - 1)
+        out = np.empty(4, np.int64)
+        for k in range(4):
+            ids = apt.room_grid[rows[k, : first[k]], cols[k, : first[k]]]
+            inside = ids[ids >= 0]  # the last room cell before the wall is the room the view looks into
+            room_id = int(inside[-1]) if inside.size else apt.room_at(x, y)
+            out[k] = apt.rooms[room_id].type_id
+        return out
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+class ImageNavEnv(gym.Env):
+    """Image-goal navigation in procedurally generated apartments (see the module docstring)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: ImageNavConfig | dict | None = None, render_mode: str | None = None, **overrides: Any):
+        self.config = make_config(config, **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode={render_mode!r} is not supported; use 'rgb_array' or None")
+        self.render_mode = render_mode
+        res = self.config.resolution
+        panorama = gym.spaces.Box(0, 255, shape=(4, res, res, 3), dtype=np.uint8)
+        self.observation_space = gym.spaces.Dict({"rgb": panorama, "goal": panorama})
+        self.action_space = gym.spaces.Discrete(4)
+        self.room_types = list(ROOM_TYPES)
+        self._scenes: OrderedDict[int, _Scene] = OrderedDict()
+        self._scene: _Scene | None = None
+        self._episode_set: list[Episode] | None = None
+        self._episode_cursor = 0
+        if self.config.episode_set:
+            try:
+                self._episode_set, _ = read_episode_set(resolve_episode_set(self.config.episode_set))
+            except (FileNotFoundError, ValueError) as exc:
+                raise ConfigError(f"episode_set={self.config.episode_set!r}: {exc}") from None
+        self.episode: Episode | None = None
+        self.geodesic: GeodesicField | None = None
+        self._rgb: np.ndarray | None = None
+
+    # ---- scenes -------------------------------------------------------------------------------------------
+    def _load_scene(self, scene_id: int) -> _Scene:
+        if scene_id in self._scenes:
+            self._scenes.move_to_end(scene_id)
+            return self._scenes[scene_id]
+        apt = load_apartment(self.config.scene_seed, scene_id, self.config.layout)
+        scene = _Scene(scene_id, apt, self.config)
+        self._scenes[scene_id] = scene
+        while len(self._scenes) > 4:  # a few scenes stay compiled; each holds a GL context
+            _, old = self._scenes.popitem(last=False)
+            old.close()
+        return scene
+
+    @property
+    def apartment(self) -> Apartment:
+        assert self._scene is not None, "call reset() first"
+        return self._scene.apartment
+
+    @property
+    def navigable(self) -> np.ndarray:
+        assert self._scene is not None, "call reset() first"
+        return self._scene.navigable
+
+    # ---- episodes -----------------------------------------------------------------------------------------
+    def _next_episode(self, options: dict) -> tuple[Episode, GeodesicField | None]:
+        if "episode" in options:
+            ep = options["episode"]
+            return (ep if isinstance(ep, Episode) else Episode.from_dict(ep)), None
+        if self._episode_set is not None:
+            index = int(options.get("episode_index", self._episode_cursor))
+            self._episode_cursor = index + 1
+            return self._episode_set[index % len(self._episode_set)], None
+        scene_ids = self.config.scene_ids()
+        for _ in range(20):
+            if "scene_id" in options:
+                scene_id = int(options["scene_id"])
+            else:
+                scene_id = int(scene_ids[int(self.np_random.integers(len(scene_ids)))])
+            difficulty = options.get("difficulty", self.config.difficulty)
+            if difficulty == "any":
+                difficulty = list(DIFFICULTIES)[int(self.np_random.integers(3))]
+            if difficulty not in DIFFICULTIES:
+                raise ConfigError(f"difficulty={difficulty!r} is not one of {list(DIFFICULTIES)}")
+            seed = int(self.np_random.integers(2**31 - 1))
+            scene = self._load_scene(scene_id)
+            try:
+                return sample_episode(
+                    scene.navigable,
+                    scene.apartment.resolution,
+                    np.random.default_rng(seed),
+                    difficulty,
+                    episode_id=f"{self.config.split}-{scene_id:03d}-{seed:010d}",
+                    scene_id=scene_id,
+                    split=self.config.split,
+                    seed=seed,
+                )
+            except NoEpisodeError:
+                if "scene_id" in options:
+                    raise
+        raise NoEpisodeError("no scene of this split has episodes of the requested difficulty")
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        episode, field_ = self._next_episode(options or {})
+        self._scene = self._load_scene(episode.scene_id)
+        self.episode = episode
+        self.geodesic = field_ or GeodesicField(self._scene.navigable, episode.goal[:2], self._scene.apartment.resolution)
+        self._pose = np.array(episode.start, dtype=np.float64)
+        self._steps = 0
+        self._path_length = 0.0
+        self._distance = self.geodesic(*self._pose[:2])
+        self._goal = self._scene.render(*episode.goal, self.config.eye_height)
+        obs = self._observe()
+        return obs, self._info(success=False, collided=False, done=False)
+
+    # ---- dynamics -----------------------------------------------------------------------------------------
+    def is_free(self, x: float, y: float) -> bool:
+        """Whether the agent's centre may stand at (x, y)."""
+        apt = self._scene.apartment
+        if not (0 <= x < apt.width and 0 <= y < apt.height):
+            return False
+        return bool(self._scene.navigable[apt.to_cell(x, y)])
+
+    def segment_free(self, x0: float, y0: float, x1: float, y1: float) -> bool:
+        """Checks points every half grid cell along the move, so a step cannot tunnel through a thin wall."""
+        n = max(2, int(math.hypot(x1 - x0, y1 - y0) / (self._scene.apartment.resolution / 2)) + 1)
+        return all(self.is_free(x0 + (x1 - x0) * t, y0 + (y1 - y0) * t) for t in np.linspace(0.0, 1.0, n)[1:])
+
+    def _move_forward(self) -> bool:
+        """Move along the heading; returns whether the agent collided."""
+        x, y, yaw = self._pose
+        dx, dy = self.config.forward_step * math.cos(yaw), self.config.forward_step * math.sin(yaw)
+        candidates = [(dx, dy)]
+        if self.config.slide:  # habitat-style sliding: keep the larger free component of the blocked move
+            candidates += sorted([(dx, 0.0), (0.0, dy)], key=lambda d: -abs(d[0] + d[1]))
+        for i, (mx, my) in enumerate(candidates):
+            if (mx or my) and self.segment_free(x, y, x + mx, y + my):
+                self._pose[:2] = (x + mx, y + my)
+                self._path_length += math.hypot(mx, my)
+                return i > 0
+        return True
+
+    def step(self, action):
+        if self.episode is None:
+            raise RuntimeError("call reset() before step()")
+        action = int(action)
+        if not 0 <= action < 4:
+            raise ValueError(f"action {action} is not one of 0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT")
+        self._steps += 1
+        collided = False
+        if action == MOVE_FORWARD:
+            collided = self._move_forward()
+        elif action in (TURN_LEFT, TURN_RIGHT):
+            sign = 1.0 if action == TURN_LEFT else -1.0
+            self._pose[2] = wrap_angle(self._pose[2] + sign * math.radians(self.config.turn_degrees))
+        previous, self._distance = self._distance, self.geodesic(*self._pose[:2])
+        terminated = action == STOP
+        success = terminated and self._distance <= self.config.success_distance
+        truncated = not terminated and self._steps >= self.config.max_steps
+        reward = self.config.success_reward * success + self.config.slack_reward
+        if self.config.reward == "dense":
+            reward -= self._distance - previous  # paper eq. 2: minus the change in geodesic distance
+        obs = self._observe()
+        return obs, float(reward), terminated, truncated, self._info(success, collided, terminated or truncated)
+
+    # ---- observations -------------------------------------------------------------------------------------
+    def _observe(self) -> dict[str, np.ndarray]:
+        x, y, yaw = self._pose
+        self._rgb = self._scene.render(x, y, yaw, self.config.eye_height)
+        return {"rgb": self._rgb, "goal": self._goal.copy()}
+
+    def spl(self, success: bool) -> float:
+        """Success weighted by path length (Anderson et al. 2018, habitat's definition)."""
+        d0 = self.episode.geodesic_distance
+        return float(success) * d0 / max(d0, self._path_length)
+
+    def _info(self, success: bool, collided: bool, done: bool) -> dict[str, Any]:
+        ep = self.episode
+        x, y, yaw = self._pose
+        return {
+            "geodesic_distance": float(self._distance),
+            "success": bool(success),
+            "spl": self.spl(success) if done else 0.0,
+            "path_length": float(self._path_length),
+            "collided": bool(collided),
+            "room_type": self._scene.view_room_types(x, y, yaw),
+            "pose": np.array([x, y, yaw], dtype=np.float64),
+            "scene_id": ep.scene_id,
+            "split": ep.split,
+            "difficulty": ep.difficulty,
+            "episode_id": ep.episode_id,
+            "episode_seed": ep.seed,
+            "start_pose": np.array(ep.start, dtype=np.float64),
+            "goal_pose": np.array(ep.goal, dtype=np.float64),
+            "geodesic_start_distance": float(ep.geodesic_distance),
+            "steps": self._steps,
+        }
+
+    def render(self) -> np.ndarray | None:
+        """The current panorama as one strip (views left to right), for videos."""
+        if self.render_mode != "rgb_array" or self._rgb is None:
+            return None
+        return np.concatenate(list(self._rgb), axis=1)
+
+    def close(self) -> None:
+        for scene in self._scenes.values():
+            scene.close()
+        self._scenes.clear()
+        self._scene = None

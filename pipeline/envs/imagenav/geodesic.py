@@ -1,0 +1,50 @@
+"""Geodesic distance to a goal over the navigable grid, by fast marching (scikit-fmm).
+
+One field per goal, computed once per episode (30-55 ms on a 5 cm grid of a 20 m apartment, DESIGN.md section 8);
+every later query is an O(1) lookup. Cells the goal cannot be reached from hold ``inf``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import skfmm
+from scipy import ndimage
+
+
+class GeodesicField:
+    """Distances (metres) from every navigable cell to one goal point."""
+
+    def __init__(self, navigable: np.ndarray, goal_xy: tuple[float, float], resolution: float):
+        self.resolution = resolution
+        self.goal = (float(goal_xy[0]), float(goal_xy[1]))
+        self.distance = geodesic_distance_grid(navigable, self.goal, resolution)
+
+    def __call__(self, x: float, y: float) -> float:
+        rows, cols = self.distance.shape
+        row = min(max(int(y / self.resolution), 0), rows - 1)
+        col = min(max(int(x / self.resolution), 0), cols - 1)
+        return float(self.distance[row, col])
+
+
+def geodesic_distance_grid(navigable: np.ndarray, goal_xy: tuple[float, float], resolution: float) -> np.ndarray:
+    """Fast-marching distance from ``goal_xy`` through ``navigable`` cells; ``inf`` elsewhere."""
+    rows, cols = navigable.shape
+    goal_row, goal_col = int(goal_xy[1] / resolution), int(goal_xy[0] / resolution)
+    if not (0 <= goal_row < rows and 0 <= goal_col < cols) or not navigable[goal_row, goal_col]:
+        raise ValueError(f"goal {goal_xy} is not on a navigable cell")
+    # Only the connected component of the goal can reach it; everything else is masked out.
+    labels, _ = ndimage.label(navigable)
+    reachable = labels == labels[goal_row, goal_col]
+    ys = (np.arange(rows) + 0.5) * resolution
+    xs = (np.arange(cols) + 0.5) * resolution
+    euclid = np.hypot(xs[None, :] - goal_xy[0], ys[:, None] - goal_xy[1])
+    # The zero level set is a small circle around the goal, so the march starts at the exact goal point.
+    r0 = 1.5 * resolution
+    phi = np.ma.MaskedArray(euclid - r0, mask=~reachable)
+    marched = skfmm.distance(phi, dx=resolution)
+    out = np.full((rows, cols), np.inf)
+    values = np.asarray(marched.filled(np.inf)) + r0
+    inside = euclid <= r0
+    values[inside] = euclid[inside]
+    out[reachable] = values[reachable]
+    return out

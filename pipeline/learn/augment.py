@@ -1,0 +1,419 @@
+"""Image augmentation with parameters drawn from an episode's augmentation seed, batched with kornia ops.
+
+Weak augmentation for RL (section 4.3, appendix B): RandomResizedCrop scale (0.8, 1.0) + ColorJitter 0.2 (all
+four). Strong augmentation for SSL (section 4.4, appendix C): RandomResizedCrop scale (0.2, 1.0), ColorJitter
+0.4 (all four) with p=0.8, grayscale p=0.2, Gaussian blur kernel 11 sigma (0.1, 2.0) p=0.5, horizontal flip
+p=0.5, in MoCo v2's order (Chen et al. 2020b). Both follow torchvision's formulas (kornia's
+torchvision-compatible ``enhance`` ops).
+
+Modes (section 4.3, Table 1 "Data Aug."):
+- "episodic": one draw per episode (per view), the same at every step of the episode;
+- "inconsistent": a new draw per frame (the paper's baseline, after Mezghani et al. 2021);
+- "none": no augmentation, only the uint8 -> float conversion.
+
+Reproducibility (DESIGN.md section 5): every draw comes from a ``torch.Generator`` seeded by mixing the
+episode's stored integer augmentation seed with a stream number (0 for the episodic draw, t + 1 for frame t, a
+fixed constant for the goal), with SplitMix64, never Python's ``hash()`` and never kornia's or torch's global
+RNG. So an actor that asks for ``params_for_step(seed, t)`` and a learner that asks for
+``params_for_episode(seed, T)`` get the same numbers, and :meth:`ImageAugment.apply` treats each image on its
+own, so the same parameters give the same pixels whether an image is augmented alone or inside a (B, T, V)
+batch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
+from typing import Literal
+
+import torch
+from kornia.color import rgb_to_grayscale
+from kornia.enhance import (
+    adjust_brightness_accumulative,
+    adjust_contrast_with_mean_subtraction,
+    adjust_hue,
+    adjust_saturation_with_gray_subtraction,
+)
+from kornia.filters import gaussian_blur2d
+from torch.nn import functional as F
+
+from pipeline.config import ConfigError
+from pipeline.models.encoders import to_float_image
+
+AugMode = Literal["episodic", "inconsistent", "none"]
+AUG_MODES = ("episodic", "inconsistent", "none")
+RRC_TRIES = 10  # torchvision's RandomResizedCrop tries 10 times before falling back to a centre crop
+GOAL_STREAM = 1 << 62  # stream of the goal panorama's draw; frame streams are t + 1, far below this
+_MASK64 = (1 << 64) - 1
+
+
+def _splitmix64(x: int) -> int:
+    """One SplitMix64 step (Steele et al. 2014): a fixed integer mix, the same on every machine and run."""
+    x = (x + 0x9E3779B97F4A7C15) & _MASK64
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & _MASK64
+    return x ^ (x >> 31)
+
+
+def stream_seed(aug_seed: int, stream: int) -> int:
+    """Seed for draw ``stream`` of the episode with augmentation seed ``aug_seed`` (64-bit unsigned)."""
+    return _splitmix64(_splitmix64(int(aug_seed) & _MASK64) ^ (int(stream) & _MASK64))
+
+
+def make_generator(seed: int) -> torch.Generator:
+    """A CPU generator with this seed; parameters are always drawn on the CPU so they match across devices."""
+    generator = torch.Generator(device="cpu")
+    generator.manual_seed(seed)
+    return generator
+
+
+@dataclass(frozen=True)
+class AugParams:
+    """Parameters of a set of draws; every field has the same leading ``shape`` (one entry per draw).
+
+    ``crop`` is (top, left, height, width) in input pixels; ``factors`` is (brightness, contrast, saturation,
+    hue) with hue in turns as torchvision's; ``order`` is the permutation in which the four colour ops run.
+    """
+
+    crop: torch.Tensor  # (*shape, 4) long
+    jitter: torch.Tensor  # (*shape,) bool: colour jitter applied
+    factors: torch.Tensor  # (*shape, 4) float32
+    order: torch.Tensor  # (*shape, 4) long
+    gray: torch.Tensor  # (*shape,) bool
+    blur: torch.Tensor  # (*shape,) bool
+    sigma: torch.Tensor  # (*shape,) float32
+    flip: torch.Tensor  # (*shape,) bool
+
+    @property
+    def shape(self) -> torch.Size:
+        return self.jitter.shape
+
+    def __getitem__(self, index: int | slice | tuple) -> AugParams:
+        """Index the leading (draw) dims, e.g. ``params[t]`` is frame t's draws."""
+        return AugParams(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+    def reshape(self, *shape: int) -> AugParams:
+        out = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            trailing = value.shape[len(self.shape) :]
+            out[f.name] = value.reshape(*shape, *trailing)
+        return AugParams(**out)
+
+    def unsqueeze(self, dim: int) -> AugParams:
+        """Add a leading size-1 dim (``dim`` counts leading dims only, >= 0)."""
+        return self.reshape(*self.shape[:dim], 1, *self.shape[dim:])
+
+    @staticmethod
+    def stack(params: Sequence[AugParams], dim: int = 0) -> AugParams:
+        return AugParams(
+            **{f.name: torch.stack([getattr(p, f.name) for p in params], dim) for f in fields(AugParams)}
+        )
+
+    def equal(self, other: AugParams) -> bool:
+        return all(torch.equal(getattr(self, f.name), getattr(other, f.name)) for f in fields(self))
+
+
+class ImageAugment:
+    """Random resized crop, colour jitter, grayscale, blur and flip with reproducible per-sample parameters.
+
+    Use :class:`WeakAugment` or :class:`StrongAugment` for the paper's two sets; this base holds the
+    mechanics. Images are (*lead, 3, H, W) uint8 or float in [0, 1], with H = W = ``image_size``; output is
+    float in [0, 1].
+    """
+
+    def __init__(
+        self,
+        mode: AugMode = "episodic",
+        image_size: int = 64,
+        num_views: int = 4,
+        crop_scale: tuple[float, float] = (0.8, 1.0),
+        crop_ratio: tuple[float, float] = (3.0 / 4.0, 4.0 / 3.0),
+        brightness: float = 0.2,
+        contrast: float = 0.2,
+        saturation: float = 0.2,
+        hue: float = 0.2,
+        jitter_p: float = 1.0,
+        gray_p: float = 0.0,
+        blur_p: float = 0.0,
+        blur_kernel: int = 11,
+        blur_sigma: tuple[float, float] = (0.1, 2.0),
+        flip_p: float = 0.0,
+    ) -> None:
+        if mode not in AUG_MODES:
+            raise ConfigError(f"augment mode={mode!r} is not known; use one of {list(AUG_MODES)}")
+        if not 0.0 < crop_scale[0] <= crop_scale[1] <= 1.0:
+            raise ConfigError(f"augment crop_scale={crop_scale} must satisfy 0 < low <= high <= 1")
+        if not 0.0 <= hue <= 0.5:
+            raise ConfigError(f"augment hue={hue} must be in [0, 0.5] (turns, as torchvision's ColorJitter)")
+        if blur_kernel % 2 != 1 or blur_kernel // 2 >= image_size:
+            raise ConfigError(f"augment blur_kernel={blur_kernel} must be odd and smaller than the image")
+        for name, p in (("jitter_p", jitter_p), ("gray_p", gray_p), ("blur_p", blur_p), ("flip_p", flip_p)):
+            if not 0.0 <= p <= 1.0:
+                raise ConfigError(f"augment {name}={p} must be a probability in [0, 1]")
+        self.mode: AugMode = mode
+        self.image_size = image_size
+        self.num_views = num_views
+        self.crop_scale = crop_scale
+        self.crop_ratio = crop_ratio
+        self.strengths = (brightness, contrast, saturation, hue)
+        self.jitter_p = jitter_p
+        self.gray_p = gray_p
+        self.blur_p = blur_p
+        self.blur_kernel = blur_kernel
+        self.blur_sigma = blur_sigma
+        self.flip_p = flip_p
+
+    # ------------------------------------------------------------------------------------------ drawing
+    def sample(self, shape: Sequence[int], generator: torch.Generator) -> AugParams:
+        """Draw parameters for ``shape`` independent images. Every field is drawn every time, in a fixed
+        order, so the generator's stream (and so every later draw) does not depend on the probabilities."""
+        shape = tuple(shape)
+        n = math.prod(shape)
+        top, left, height, width = self._sample_crops(n, generator)
+        jitter = torch.rand(n, generator=generator, dtype=torch.float64) < self.jitter_p
+        b, c, s, h = self.strengths
+        low = torch.tensor([max(0.0, 1.0 - b), max(0.0, 1.0 - c), max(0.0, 1.0 - s), -h], dtype=torch.float64)
+        high = torch.tensor([1.0 + b, 1.0 + c, 1.0 + s, h], dtype=torch.float64)
+        factors = low + (high - low) * torch.rand(n, 4, generator=generator, dtype=torch.float64)
+        order = torch.argsort(
+            torch.rand(n, 4, generator=generator, dtype=torch.float64), dim=1
+        )  # randperm(4)
+        gray = torch.rand(n, generator=generator, dtype=torch.float64) < self.gray_p
+        blur = torch.rand(n, generator=generator, dtype=torch.float64) < self.blur_p
+        s0, s1 = self.blur_sigma
+        sigma = s0 + (s1 - s0) * torch.rand(n, generator=generator, dtype=torch.float64)
+        flip = torch.rand(n, generator=generator, dtype=torch.float64) < self.flip_p
+        params = AugParams(
+            crop=torch.stack([top, left, height, width], dim=1),
+            jitter=jitter,
+            factors=factors.float(),
+            order=order,
+            gray=gray,
+            blur=blur,
+            sigma=sigma.float(),
+            flip=flip,
+        )
+        return params.reshape(*shape)
+
+    def _sample_crops(self, n: int, generator: torch.Generator) -> tuple[torch.Tensor, ...]:
+        """torchvision's RandomResizedCrop.get_params, vectorised: RRC_TRIES tries per image, the first valid
+        one wins, else the centre crop clamped to the ratio range."""
+        size = self.image_size
+        area = float(size * size)
+        s0, s1 = self.crop_scale
+        log_r0, log_r1 = math.log(self.crop_ratio[0]), math.log(self.crop_ratio[1])
+        target_area = area * (
+            s0 + (s1 - s0) * torch.rand(n, RRC_TRIES, generator=generator, dtype=torch.float64)
+        )
+        aspect = torch.exp(
+            log_r0 + (log_r1 - log_r0) * torch.rand(n, RRC_TRIES, generator=generator, dtype=torch.float64)
+        )
+        w = torch.round(torch.sqrt(target_area * aspect)).long()
+        h = torch.round(torch.sqrt(target_area / aspect)).long()
+        ok = (w > 0) & (w <= size) & (h > 0) & (h <= size)
+        first = ok.long().argmax(dim=1, keepdim=True)  # index of the first valid try (0 if none is valid)
+        any_ok = ok.any(dim=1)
+        w = torch.where(any_ok, w.gather(1, first).squeeze(1), torch.full((n,), size))
+        h = torch.where(
+            any_ok, h.gather(1, first).squeeze(1), torch.full((n,), size)
+        )  # square input: full image
+        u_top = torch.rand(n, generator=generator, dtype=torch.float64)
+        u_left = torch.rand(n, generator=generator, dtype=torch.float64)
+        top = torch.floor(u_top * (size - h + 1).double()).long().clamp(max=size - h)
+        left = torch.floor(u_left * (size - w + 1).double()).long().clamp(max=size - w)
+        return top, left, h, w
+
+    def params_for_step(self, aug_seed: int, step: int) -> AugParams | None:
+        """Draws (V,) for frame ``step`` of an episode: what an actor applies. None when mode is "none"."""
+        if self.mode == "none":
+            return None
+        stream = 0 if self.mode == "episodic" else step + 1
+        return self.sample((self.num_views,), make_generator(stream_seed(aug_seed, stream)))
+
+    def params_for_episode(self, aug_seed: int, num_frames: int | None = None) -> AugParams | None:
+        """Draws for a whole episode, what a learner applies to its (T, V, 3, H, W) frames.
+
+        episodic: shape (1, V), which broadcasts over any T (``num_frames`` may be None), so all T frames of a
+        view share one crop and run as one batch; inconsistent: shape (T, V), row t equal to
+        ``params_for_step(seed, t)`` (``num_frames`` is required); None for mode "none".
+        """
+        if self.mode == "none":
+            return None
+        if self.mode == "episodic":
+            return self.params_for_step(aug_seed, 0).unsqueeze(0)
+        if num_frames is None:
+            raise ValueError(
+                "params_for_episode: inconsistent augmentation needs num_frames (one draw per frame)"
+            )
+        return AugParams.stack([self.params_for_step(aug_seed, t) for t in range(num_frames)])
+
+    def params_for_goal(self, aug_seed: int) -> AugParams | None:
+        """Draws (V,) for the episode's goal panorama, which is encoded once per episode in every mode."""
+        if self.mode == "none":
+            return None
+        return self.sample((self.num_views,), make_generator(stream_seed(aug_seed, GOAL_STREAM)))
+
+    def params_for_steps(self, aug_seeds: Sequence[int], steps: Sequence[int]) -> AugParams | None:
+        """Draws (N, V) for N actors, each at its own episode's seed and step."""
+        if self.mode == "none":
+            return None
+        return AugParams.stack([self.params_for_step(s, t) for s, t in zip(aug_seeds, steps, strict=True)])
+
+    def params_for_episodes(
+        self, aug_seeds: Sequence[int], num_frames: int | None = None
+    ) -> AugParams | None:
+        """Draws for a padded batch of B episodes: (B, 1, V) episodic or (B, T, V) inconsistent."""
+        if self.mode == "none":
+            return None
+        return AugParams.stack([self.params_for_episode(s, num_frames) for s in aug_seeds])
+
+    # ----------------------------------------------------------------------------------------- applying
+    def apply(self, images: torch.Tensor, params: AugParams | None) -> torch.Tensor:
+        """Augment images (*lead, 3, H, W) with params whose shape broadcasts to ``lead`` (e.g. (B, 1, V)
+        against (B, T, V)). Each image is processed on its own, so results do not depend on the batch around
+        it."""
+        x = to_float_image(images)
+        if params is None:
+            return x
+        lead = tuple(x.shape[:-3])
+        if x.shape[-3:] != (3, self.image_size, self.image_size):
+            raise ValueError(
+                f"augment expects (*, 3, {self.image_size}, {self.image_size}) images, got {tuple(x.shape)}; "
+                "set image_size to the stored frame size"
+            )
+        if torch.broadcast_shapes(tuple(params.shape), lead) != lead:
+            raise ValueError(
+                f"augment params of shape {tuple(params.shape)} do not broadcast to images {lead}"
+            )
+        num_draws = math.prod(params.shape)
+        # draw[i] = which draw image i uses; a draw shared by many frames (episodic) is one group.
+        draw = torch.arange(num_draws).reshape(params.shape).expand(lead).reshape(-1)
+        flat = params.reshape(num_draws)
+        x = x.reshape(-1, *x.shape[-3:])
+        draw_d = draw.to(x.device)
+
+        def per_image(field: torch.Tensor) -> torch.Tensor:
+            return field.to(x.device)[draw_d]
+
+        # MoCo v2 order (Chen et al. 2020b): crop, colour jitter, grayscale, blur, flip.
+        x = self._crop_resize(x, draw, flat.crop)
+        if any(s > 0 for s in self.strengths):
+            x = self._color_jitter(x, per_image(flat.jitter), per_image(flat.factors), per_image(flat.order))
+        if self.gray_p > 0:
+            x = _apply_to(x, per_image(flat.gray), lambda y, _: rgb_to_grayscale(y).expand(-1, 3, -1, -1))
+        if self.blur_p > 0:
+            sigma = per_image(flat.sigma).unsqueeze(1).expand(-1, 2)  # (sigma_y, sigma_x), isotropic
+            kernel = (self.blur_kernel, self.blur_kernel)
+            x = _apply_to(
+                x, per_image(flat.blur), lambda y, idx: gaussian_blur2d(y, kernel, sigma[idx], "reflect")
+            )
+        if self.flip_p > 0:
+            x = _apply_to(x, per_image(flat.flip), lambda y, _: y.flip(-1))
+        return x.reshape(*lead, *x.shape[-3:])
+
+    def _crop_resize(self, x: torch.Tensor, draw: torch.Tensor, crops: torch.Tensor) -> torch.Tensor:
+        """Crop each draw's box and resize it back to image_size (bilinear, antialias, as torchvision's
+        resized_crop). All images of one draw go through one interpolate call: the episodic speed-up."""
+        size = self.image_size
+        out = torch.empty_like(x)
+        order = torch.argsort(draw, stable=True)
+        counts = torch.bincount(draw, minlength=crops.shape[0]).tolist()
+        for d, idx in enumerate(torch.split(order, counts)):
+            if idx.numel() == 0:
+                continue
+            top, left, h, w = crops[d].tolist()
+            idx = idx.to(x.device)
+            if h == size and w == size:
+                out[idx] = x[idx]
+                continue
+            patch = x[idx, :, top : top + h, left : left + w]
+            out[idx] = F.interpolate(
+                patch, size=(size, size), mode="bilinear", align_corners=False, antialias=True
+            )
+        return out
+
+    def _color_jitter(
+        self, x: torch.Tensor, jitter: torch.Tensor, factors: torch.Tensor, order: torch.Tensor
+    ) -> torch.Tensor:
+        """torchvision's ColorJitter with a per-image random order: at position k, each image runs op
+        order[k]."""
+        ops = (
+            adjust_brightness_accumulative,
+            adjust_contrast_with_mean_subtraction,
+            adjust_saturation_with_gray_subtraction,
+            lambda y, f: adjust_hue(y, f * (2.0 * math.pi)),  # hue factor in turns -> radians
+        )
+        x = x.clone()
+        for k in range(4):
+            for j, op in enumerate(ops):
+                if self.strengths[j] == 0:
+                    continue  # torchvision skips an op whose strength is 0
+                idx = (jitter & (order[:, k] == j)).nonzero().squeeze(1)
+                if idx.numel() > 0:
+                    x[idx] = op(x[idx], factors[idx, j])
+        return x
+
+
+def _apply_to(
+    x: torch.Tensor, selected: torch.Tensor, op: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+) -> torch.Tensor:
+    """x with ``op(x[idx], idx)`` written at the selected images; the others stay bit-for-bit as they were."""
+    idx = selected.nonzero().squeeze(1)
+    if idx.numel() == 0:
+        return x
+    return x.index_copy(0, idx, op(x[idx], idx))
+
+
+class WeakAugment(ImageAugment):
+    """Appendix B: RandomResizedCrop(scale=(0.8, 1.0)) + ColorJitter(0.2, 0.2, 0.2, 0.2), for RL."""
+
+    def __init__(self, mode: AugMode = "episodic", image_size: int = 64, num_views: int = 4) -> None:
+        super().__init__(
+            mode=mode,
+            image_size=image_size,
+            num_views=num_views,
+            crop_scale=(0.8, 1.0),
+            brightness=0.2,
+            contrast=0.2,
+            saturation=0.2,
+            hue=0.2,
+            jitter_p=1.0,
+        )
+
+
+class StrongAugment(ImageAugment):
+    """Appendix C: RRC(scale=(0.2, 1.0)), ColorJitter(0.4, 0.4, 0.4, 0.4) p=0.8, grayscale p=0.2, Gaussian
+    blur kernel 11 sigma (0.1, 2.0) p=0.5, horizontal flip p=0.5 (p=0.5 is torchvision's default; the paper
+    gives none). For SSL (section 4.4), or in RL for Figure 5's strong-augmentation variant."""
+
+    def __init__(self, mode: AugMode = "episodic", image_size: int = 64, num_views: int = 4) -> None:
+        super().__init__(
+            mode=mode,
+            image_size=image_size,
+            num_views=num_views,
+            crop_scale=(0.2, 1.0),
+            brightness=0.4,
+            contrast=0.4,
+            saturation=0.4,
+            hue=0.4,
+            jitter_p=0.8,
+            gray_p=0.2,
+            blur_p=0.5,
+            blur_kernel=11,
+            blur_sigma=(0.1, 2.0),
+            flip_p=0.5,
+        )
+
+
+def build_augment(
+    kind: str, mode: AugMode = "episodic", image_size: int = 64, num_views: int = 4
+) -> ImageAugment:
+    """``kind`` "weak" (RL default) or "strong" (Figure 5 variant); ``mode`` "episodic", "inconsistent" or
+    "none"."""
+    if kind == "weak":
+        return WeakAugment(mode, image_size, num_views)
+    if kind == "strong":
+        return StrongAugment(mode, image_size, num_views)
+    raise ConfigError(f"augment kind={kind!r} is not known; use 'weak' or 'strong'")

@@ -1,0 +1,214 @@
+"""PPO pieces as plain functions over (B, T) tensors of padded episodes, CleanRL style.
+
+Every tensor is laid out (B, T): one row per episode (or the start of one), padded at the end, with ``mask``
+true on real steps. Losses are means over real steps only. Defaults are the paper's Table 3 (appendix A).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, fields
+
+import torch
+
+from pipeline.config import ConfigError
+from pipeline.models.value_heads import HLGaussValueHead, ScalarValueHead
+
+
+@dataclass
+class PPOConfig:
+    """PPO hyperparameters; the defaults are Table 3 of the paper."""
+
+    clip_coef: float = 0.2  # PPO clip
+    update_epochs: int = 4  # PPO epochs
+    num_minibatches: int = 2  # number of batches per epoch
+    learning_rate: float = 1.25e-4  # Adam
+    adam_eps: float = 1e-5  # epsilon
+    gamma: float = 0.99
+    gae_lambda: float = 0.95  # Table 3's tau
+    vf_coef: float = 0.5  # value loss coefficient
+    ent_coef: float = 0.01  # entropy loss coefficient
+    max_grad_norm: float = 0.5
+    normalize_advantages: bool = False  # Table 3: "normalized False"
+    clip_value_loss: bool = True  # habitat / CleanRL value clipping (scalar head only)
+    target_kl: float | None = None  # early stop of the epoch loop; None (off) as in the paper
+
+    def __post_init__(self) -> None:
+        rules = {
+            "clip_coef": (self.clip_coef > 0, "must be > 0"),
+            "update_epochs": (self.update_epochs >= 1, "must be >= 1"),
+            "num_minibatches": (self.num_minibatches >= 1, "must be >= 1"),
+            "learning_rate": (self.learning_rate > 0, "must be > 0"),
+            "adam_eps": (self.adam_eps > 0, "must be > 0"),
+            "gamma": (0.0 <= self.gamma <= 1.0, "must be in [0, 1]"),
+            "gae_lambda": (0.0 <= self.gae_lambda <= 1.0, "must be in [0, 1]"),
+            "vf_coef": (self.vf_coef >= 0, "must be >= 0"),
+            "ent_coef": (self.ent_coef >= 0, "must be >= 0"),
+            "max_grad_norm": (self.max_grad_norm > 0, "must be > 0"),
+            "target_kl": (
+                self.target_kl is None or self.target_kl > 0,
+                "must be > 0, or null for no early stop",
+            ),
+        }
+        defaults = {f.name: f.default for f in fields(PPOConfig)}
+        for name, (ok, rule) in rules.items():
+            if not ok:
+                raise ConfigError(f"ppo.{name}={getattr(self, name)} {rule}; the default is {defaults[name]}")
+
+
+def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of x over real (mask true) steps; padding contributes nothing."""
+    mask = mask.bool()
+    return torch.where(mask, x, torch.zeros_like(x)).sum() / mask.sum().clamp(min=1).to(x.dtype)
+
+
+def compute_gae(
+    rewards: torch.Tensor,
+    values: torch.Tensor,
+    terminated: torch.Tensor,
+    truncated: torch.Tensor,
+    mask: torch.Tensor,
+    final_values: torch.Tensor,
+    gamma: float = 0.99,
+    gae_lambda: float = 0.95,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimation (Schulman et al. 2016) with terminations and truncations.
+
+    rewards, values, terminated, truncated, mask: (B, T). final_values: (B,), the value of the observation
+    that follows each row's last real step. After a termination the next state is worth 0 (no bootstrap);
+    after a truncation (time limit) or at the end of an unfinished row we bootstrap from ``final_values``. A
+    row may hold several episodes back to back if all but the last end by termination; a truncation must be a
+    row's last real step, because only there do we know the value of the observation after it. Returns
+    (advantages, returns), both 0 on padding.
+    """
+    b, t = rewards.shape
+    mask = mask.bool()
+    terminated = terminated.bool() & mask
+    truncated = truncated.bool() & mask
+    # Padding may hold anything (even nan); zero it so it cannot leak through 0 * nan.
+    rewards = torch.where(mask, rewards, torch.zeros_like(rewards))
+    values = torch.where(mask, values, torch.zeros_like(values))
+    lengths = mask.sum(dim=1)
+    steps = torch.arange(t, device=rewards.device).unsqueeze(0)
+    is_last = (steps == (lengths - 1).unsqueeze(1)) & mask
+    if (truncated & ~is_last).any():
+        raise ValueError(
+            "compute_gae: a truncation that is not the last real step of its row has no bootstrap value; "
+            "put each truncated episode in its own row"
+        )
+    # V(s_{t+1}): the next step's value inside a row, final_values after the row's last real step.
+    next_values = torch.zeros_like(values)
+    next_values[:, :-1] = values[:, 1:]
+    next_values = torch.where(is_last, final_values.to(values.dtype).unsqueeze(1), next_values)
+    # No bootstrap after termination (a where, not a product, so a nan final value is harmless).
+    next_values = torch.where(terminated, torch.zeros_like(next_values), next_values)
+    deltas = rewards + gamma * next_values - values
+    # The recursion stops at every episode end: after a termination and after a row's last real step.
+    carry = (~terminated & ~is_last).to(values.dtype)
+    advantages = torch.zeros_like(values)
+    lastgaelam = torch.zeros(b, dtype=values.dtype, device=values.device)
+    for step in reversed(range(t)):
+        lastgaelam = deltas[:, step] + gamma * gae_lambda * carry[:, step] * lastgaelam
+        advantages[:, step] = lastgaelam
+    returns = (advantages + values) * mask.to(values.dtype)
+    return advantages, returns
+
+
+def normalize_advantages(advantages: torch.Tensor, mask: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """Zero-mean unit-std over real steps (off by default: Table 3 says "normalized False")."""
+    mean = masked_mean(advantages, mask)
+    var = masked_mean((advantages - mean) ** 2, mask)
+    return (advantages - mean) / (var.sqrt() + eps) * mask.to(advantages.dtype)
+
+
+def policy_loss(
+    new_log_prob: torch.Tensor,
+    old_log_prob: torch.Tensor,
+    advantages: torch.Tensor,
+    mask: torch.Tensor,
+    clip_coef: float = 0.2,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Clipped surrogate (Schulman et al. 2017, eq. 7), negated for minimisation.
+
+    ``old_log_prob`` is the stored behaviour ``policy.log_prob``, so the ratio is also right for stale shards
+    in the asynchronous mode. Returns (loss, approx_kl, clip_fraction); the KL is the low-variance estimator
+    ``(ratio - 1) - log ratio`` (Schulman's blog, as in CleanRL).
+    """
+    logratio = new_log_prob - old_log_prob
+    ratio = logratio.exp()
+    pg_loss1 = -advantages * ratio
+    pg_loss2 = -advantages * torch.clamp(ratio, 1.0 - clip_coef, 1.0 + clip_coef)
+    loss = masked_mean(torch.max(pg_loss1, pg_loss2), mask)
+    with torch.no_grad():
+        approx_kl = masked_mean((ratio - 1.0) - logratio, mask)
+        clip_fraction = masked_mean(((ratio - 1.0).abs() > clip_coef).to(ratio.dtype), mask)
+    return loss, approx_kl, clip_fraction
+
+
+def value_loss(
+    new_values: torch.Tensor,
+    old_values: torch.Tensor,
+    returns: torch.Tensor,
+    mask: torch.Tensor,
+    clip_coef: float = 0.2,
+    clip: bool = True,
+) -> torch.Tensor:
+    """0.5 * squared error, clipped around the behaviour value like the policy ratio (habitat and CleanRL)."""
+    v_loss_unclipped = (new_values - returns) ** 2
+    if not clip:
+        return 0.5 * masked_mean(v_loss_unclipped, mask)
+    v_clipped = old_values + torch.clamp(new_values - old_values, -clip_coef, clip_coef)
+    v_loss_clipped = (v_clipped - returns) ** 2
+    return 0.5 * masked_mean(torch.max(v_loss_unclipped, v_loss_clipped), mask)
+
+
+def head_value_loss(
+    head: ScalarValueHead | HLGaussValueHead,
+    value_out: torch.Tensor,
+    old_values: torch.Tensor,
+    returns: torch.Tensor,
+    mask: torch.Tensor,
+    cfg: PPOConfig,
+) -> torch.Tensor:
+    """Value loss for whichever head the agent has: clipped MSE for the scalar head; for HL-Gauss,
+    cross-entropy to the HL-Gauss target of the return, unclipped (Farebrother et al. 2024 do not clip; a clip
+    on logits has no meaning). Both are scaled by 0.5 so vf_coef means the same for either."""
+    if isinstance(head, HLGaussValueHead):
+        return 0.5 * masked_mean(head.loss(value_out, returns), mask)
+    return value_loss(value_out, old_values, returns, mask, cfg.clip_coef, cfg.clip_value_loss)
+
+
+def total_loss(
+    pg_loss: torch.Tensor, v_loss: torch.Tensor, entropy: torch.Tensor, cfg: PPOConfig
+) -> torch.Tensor:
+    """pg + vf_coef * value - ent_coef * entropy (entropy as a masked mean). The SSL term is added by the
+    caller."""
+    return pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+
+
+def explained_variance(values: torch.Tensor, returns: torch.Tensor, mask: torch.Tensor) -> float:
+    """1 - Var[returns - values] / Var[returns] over real steps; nan when the returns do not vary."""
+    mask = mask.bool()
+    y_pred, y_true = values[mask].double(), returns[mask].double()
+    var_y = y_true.var(unbiased=False) if y_true.numel() > 0 else torch.tensor(0.0)
+    if var_y.item() == 0.0:
+        return float("nan")
+    return float(1.0 - (y_true - y_pred).var(unbiased=False) / var_y)
+
+
+def episode_minibatches(
+    num_episodes: int, num_minibatches: int, generator: torch.Generator
+) -> list[torch.Tensor]:
+    """Shuffle episode indices and split them into minibatches of complete episodes (DESIGN.md section 5)."""
+    if num_episodes < num_minibatches:
+        raise ConfigError(
+            f"ppo.num_minibatches={num_minibatches} is more than the {num_episodes} episodes in this batch; "
+            "collect more episodes per iteration or lower ppo.num_minibatches"
+        )
+    order = torch.randperm(num_episodes, generator=generator)
+    return list(torch.tensor_split(order, num_minibatches))
+
+
+def make_optimizer(params: Iterable[torch.nn.Parameter], cfg: PPOConfig) -> torch.optim.Adam:
+    """Adam with Table 3's learning rate and epsilon."""
+    return torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps)

@@ -1,0 +1,18 @@
+"""Learner-side models: visual encoders, the ImageNav and IceMaze agents, and value heads."""
+
+from pipeline.models.encoders import ENCODERS, ResNet18Half, SmallCNN, build_encoder
+from pipeline.models.icemaze_agent import IceMazeAgent
+from pipeline.models.imagenav_agent import ImageNavAgent
+from pipeline.models.value_heads import HLGaussValueHead, ScalarValueHead, build_value_head
+
+__all__ = [
+    "ENCODERS",
+    "HLGaussValueHead",
+    "IceMazeAgent",
+    "ImageNavAgent",
+    "ResNet18Half",
+    "ScalarValueHead",
+    "SmallCNN",
+    "build_encoder",
+    "build_value_head",
+]

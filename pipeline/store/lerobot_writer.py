@@ -1,0 +1,112 @@
+"""Write one shard as a LeRobot v3 dataset through lerobot's own ``LeRobotDataset`` API.
+
+``create`` -> ``save_episode`` per episode -> ``finalize`` (which writes the parquet footers), so the shard is
+exactly what any lerobot user loads with ``LeRobotDataset(repo_id, root=...)``. Images are lossless PNG image
+features. Two deliberate departures from the ``add_frame`` loop, both through ``save_episode(episode_data=...)``,
+lerobot's documented way to hand over a pre-built episode:
+
+- We encode the PNGs ourselves (OpenCV, zlib level 1, once per frame and view) instead of ``add_frame``'s
+  per-frame PIL encode at level 6, which manages ~80 frames/s here (DESIGN.md section 8).
+- The goal panorama is constant within an episode, so its 4 PNGs are encoded once and every frame points at the
+  same file. The parquet column then holds one distinct value per episode, which parquet's dictionary encoding
+  stores once, while every frame still carries the goal for a plain lerobot user.
+
+Per-episode metadata lerobot has no column for (scene, difficulty, poses, seeds, outcome) goes to
+``meta/navpipe_episodes.jsonl`` in the shard, one line per episode, next to lerobot's own files.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from pipeline.store.episode import Episode
+from pipeline.store.schema import Schema
+
+EPISODES_JSONL = "meta/navpipe_episodes.jsonl"
+PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+
+
+def write_png(path: Path, rgb: np.ndarray) -> str:
+    """Lossless PNG of an RGB uint8 image (OpenCV wants BGR, so the channels are swapped on the way)."""
+    if not cv2.imwrite(str(path), np.ascontiguousarray(rgb[..., ::-1]), PNG_PARAMS):
+        raise OSError(f"could not write {path}")
+    return str(path)
+
+
+class LeRobotShardWriter:
+    """Writes complete episodes into a LeRobot v3 dataset at ``root`` (a temporary shard folder)."""
+
+    format = "lerobot"
+
+    def __init__(self, root: Path, schema: Schema, repo_id: str) -> None:
+        self.root = Path(root)
+        self.schema = schema
+        self._dataset = LeRobotDataset.create(
+            repo_id=repo_id,
+            fps=schema.fps,
+            features=schema.lerobot_features(),
+            root=self.root,
+            robot_type=schema.env_id,
+            use_videos=False,
+            video_backend="pyav",  # no video here; skips probing torchcodec, which needs FFmpeg's libraries
+        )
+        self._staging = self.root / ".staging"
+        self._episodes_meta: list[dict] = []
+        self.episodes = 0
+        self.frames = 0
+
+    def _image_paths(self, episode: Episode, index: int) -> dict[str, list[str]]:
+        """Encode every image field to PNG files; a constant field is encoded once and shared by all frames."""
+        steps = len(episode)
+        paths: dict[str, list[str]] = {}
+        for feature in self.schema.of_kind("image"):
+            folder = self._staging / f"episode_{index:06d}" / feature.name
+            folder.mkdir(parents=True, exist_ok=True)
+            frames = episode.data[feature.name]
+            if feature.constant:
+                paths[feature.name] = [write_png(folder / "frame_000000.png", frames[0])] * steps
+            else:
+                paths[feature.name] = [write_png(folder / f"frame_{t:06d}.png", frames[t]) for t in range(steps)]
+        return paths
+
+    def add_episode(self, episode: Episode) -> None:
+        """Hand one finished episode to ``LeRobotDataset.save_episode`` as a pre-built episode buffer."""
+        steps = len(episode)
+        index = self._dataset.meta.total_episodes
+        buffer: dict = {
+            "size": steps,
+            "task": [self.schema.task] * steps,
+            "episode_index": index,
+            "frame_index": np.arange(steps, dtype=np.int64),
+            "timestamp": np.arange(steps, dtype=np.float32) / np.float32(self.schema.fps),
+            "index": [],
+            "task_index": [],
+        }
+        buffer.update(self._image_paths(episode, index))
+        for feature in self.schema.features:
+            if feature.kind != "image":
+                buffer[feature.name] = np.ascontiguousarray(episode.data[feature.name])
+        self._dataset.save_episode(episode_data=buffer)
+        shutil.rmtree(self._staging)
+        self._episodes_meta.append({"episode_index": index, **episode.meta})
+        self.episodes += 1
+        self.frames += steps
+
+    def close(self) -> None:
+        """Finalize (parquet footers, metadata flush) and write the per-episode metadata next to it."""
+        self._dataset.finalize()
+        path = self.root / EPISODES_JSONL
+        with open(path, "w") as f:
+            for meta in self._episodes_meta:
+                f.write(json.dumps(meta, sort_keys=True) + "\n")
+
+    def abort(self) -> None:
+        """Drop the unfinished shard; nothing of it was ever visible."""
+        self._dataset.finalize()
+        shutil.rmtree(self.root, ignore_errors=True)

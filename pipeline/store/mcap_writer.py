@@ -1,0 +1,184 @@
+"""Write one shard as an MCAP file that Foxglove opens and our reader turns back into the same arrays.
+
+Topics are the field names. Cameras go as ``foxglove.RawImage`` (``rgb8``; depth as ``32FC1``): lossless, and no
+PNG codec on the hot path since MCAP's zstd chunk compression already squeezes them. 2-D maps go as
+``foxglove.Grid``; the agent pose is also published as ``foxglove.PoseInFrame`` on ``/pose`` for the 3-D panel.
+Everything else of a frame (action, rewards, done flags, info, policy outputs, ``observation.state``) is one
+JSON message per step on ``step`` (schema ``navpipe.Step``, registered in the file); JSON keeps float32 values
+exact because every float32 is exactly representable in the float64 JSON numbers. A field constant within an
+episode (the goal panorama) is one message per episode, logged at the episode's first frame. The episode
+metadata is one ``navpipe.Episode`` message on ``episode``, logged after the episode's last frame: a reader
+knows an episode is complete when it sees it. Log times are a synthetic clock (frame counter / fps), never the
+wall clock, so the same collection gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from foxglove_schemas_protobuf.Grid_pb2 import Grid
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.Vector2_pb2 import Vector2
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf.timestamp_pb2 import Timestamp
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import register_schema
+
+from pipeline.store.episode import Episode
+from pipeline.store.schema import Feature, Schema
+
+STEP_TOPIC = "step"
+EPISODE_TOPIC = "episode"
+POSE_TOPIC = "/pose"
+SHARD_METADATA = "navpipe.shard"
+LIBRARY = "navpipe-store"
+FRAME_ID = "world"
+
+GRID_TYPES = {
+    "uint8": PackedElementField.UINT8,
+    "int8": PackedElementField.INT8,
+    "uint16": PackedElementField.UINT16,
+    "int16": PackedElementField.INT16,
+    "uint32": PackedElementField.UINT32,
+    "int32": PackedElementField.INT32,
+    "float32": PackedElementField.FLOAT32,
+    "float64": PackedElementField.FLOAT64,
+}
+
+
+def _json_schema(title: str, properties: dict[str, Any]) -> bytes:
+    return json.dumps({"title": title, "type": "object", "properties": properties}, sort_keys=True).encode()
+
+
+def _step_properties(features: list[Feature]) -> dict[str, Any]:
+    props: dict[str, Any] = {"episode_index": {"type": "integer"}, "frame_index": {"type": "integer"}}
+    for f in features:
+        item = {"type": "boolean" if f.dtype == "bool" else "number"}
+        props[f.name] = {"type": "array", "items": item, "description": f"{f.dtype} {list(f.shape)}"}
+    return props
+
+
+def _timestamp(ns: int) -> Timestamp:
+    return Timestamp(seconds=ns // 1_000_000_000, nanos=ns % 1_000_000_000)
+
+
+def encode_image(feature: Feature, frame: np.ndarray, ns: int) -> bytes:
+    """A foxglove.RawImage of one camera frame: rgb8 for colour, 32FC1 for depth."""
+    h, w = frame.shape[:2]
+    if feature.kind == "depth":
+        data, encoding, step = np.ascontiguousarray(frame, dtype="<f4").tobytes(), "32FC1", 4 * w
+    else:
+        data, encoding, step = np.ascontiguousarray(frame).tobytes(), "rgb8", 3 * w
+    msg = RawImage(
+        timestamp=_timestamp(ns), frame_id=feature.name, width=w, height=h, encoding=encoding, step=step, data=data
+    )
+    return msg.SerializeToString()
+
+
+def encode_grid(feature: Feature, frame: np.ndarray, ns: int, cell_size: float = 0.1) -> bytes:
+    """A foxglove.Grid of a 2-D map; one packed field named ``value`` of the map's own dtype."""
+    rows, cols = frame.shape
+    itemsize = np.dtype(feature.dtype).itemsize
+    msg = Grid(
+        timestamp=_timestamp(ns),
+        frame_id=FRAME_ID,
+        pose=Pose(position=Vector3(), orientation=Quaternion(w=1.0)),
+        column_count=cols,
+        cell_size=Vector2(x=cell_size, y=cell_size),
+        row_stride=cols * itemsize,
+        cell_stride=itemsize,
+        fields=[PackedElementField(name="value", offset=0, type=GRID_TYPES[feature.dtype])],
+        data=np.ascontiguousarray(frame).tobytes(),
+    )
+    return msg.SerializeToString()
+
+
+def encode_pose(pose: np.ndarray, ns: int) -> bytes:
+    """The (x, y, yaw) pose as a foxglove.PoseInFrame, for the 3-D panel only (the exact values are in step)."""
+    x, y, yaw = (float(v) for v in pose[:3])
+    quat = Quaternion(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
+    msg = PoseInFrame(
+        timestamp=_timestamp(ns), frame_id=FRAME_ID, pose=Pose(position=Vector3(x=x, y=y), orientation=quat)
+    )
+    return msg.SerializeToString()
+
+
+class McapShardWriter:
+    """Writes complete episodes into one MCAP file at ``path`` (a temporary shard name)."""
+
+    format = "mcap"
+
+    def __init__(self, path: Path, schema: Schema, shard_info: dict[str, str]) -> None:
+        self.path = Path(path)
+        self.schema = schema
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=4 << 20, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=LIBRARY)
+        self._writer.add_metadata(SHARD_METADATA, {**shard_info, "schema": json.dumps(schema.to_dict())})
+        self._dt_ns = 1_000_000_000 // schema.fps
+        self._clock = 0
+        self._channels = self._register_channels()
+        self.episodes = 0
+        self.frames = 0
+
+    def _register_channels(self) -> dict[str, int]:
+        w = self._writer
+        image_id = register_schema(w, RawImage)
+        grid_id = register_schema(w, Grid)
+        pose_id = register_schema(w, PoseInFrame)
+        steps = self.schema.of_kind("array")
+        step_id = w.register_schema("navpipe.Step", SchemaEncoding.JSONSchema, _json_schema("navpipe.Step", _step_properties(steps)))
+        episode_id = w.register_schema("navpipe.Episode", SchemaEncoding.JSONSchema, _json_schema("navpipe.Episode", {}))
+        channels = {}
+        for f in self.schema.features:
+            if f.kind in ("image", "depth", "grid"):
+                sid = grid_id if f.kind == "grid" else image_id
+                channels[f.name] = w.register_channel(f.name, MessageEncoding.Protobuf, sid)
+        channels[POSE_TOPIC] = w.register_channel(POSE_TOPIC, MessageEncoding.Protobuf, pose_id)
+        channels[STEP_TOPIC] = w.register_channel(STEP_TOPIC, MessageEncoding.JSON, step_id)
+        channels[EPISODE_TOPIC] = w.register_channel(EPISODE_TOPIC, MessageEncoding.JSON, episode_id)
+        return channels
+
+    def _add(self, topic: str, ns: int, data: bytes) -> None:
+        self._writer.add_message(channel_id=self._channels[topic], log_time=ns, data=data, publish_time=ns)
+
+    def _add_frame_fields(self, episode: Episode, index: int, t: int, ns: int) -> None:
+        for f in self.schema.features:
+            if f.kind == "array" or (f.constant and t > 0):
+                continue
+            frame = episode.data[f.name][t]
+            encode = encode_grid if f.kind == "grid" else encode_image
+            self._add(f.name, ns, encode(f, frame, ns))
+        step = {"episode_index": index, "frame_index": t}
+        for f in self.schema.of_kind("array"):
+            step[f.name] = episode.data[f.name][t].tolist()
+        self._add(STEP_TOPIC, ns, json.dumps(step).encode())
+        self._add(POSE_TOPIC, ns, encode_pose(episode.data["observation.state"][t], ns))
+
+    def add_episode(self, episode: Episode) -> None:
+        """Append all frames of one episode, then its metadata message, which marks it complete."""
+        index = self.episodes
+        for t in range(len(episode)):
+            self._add_frame_fields(episode, index, t, self._clock)
+            self._clock += self._dt_ns
+        meta = {"episode_index": index, **episode.meta}
+        self._add(EPISODE_TOPIC, self._clock - self._dt_ns + 1, json.dumps(meta, sort_keys=True).encode())
+        self.episodes += 1
+        self.frames += len(episode)
+
+    def close(self) -> None:
+        """Write the summary and footer (``finish``), then close the file."""
+        self._writer.finish()
+        self._file.close()
+
+    def abort(self) -> None:
+        self._file.close()
+        self.path.unlink(missing_ok=True)

@@ -1,0 +1,250 @@
+"""What a stored frame holds: field names, dtypes and shapes, derived from an env's Gymnasium spaces.
+
+Both formats write from one :class:`Schema`, so the two can never disagree on a field. The per-env part is a
+small :class:`EnvLayout` (which ``info`` keys are stored per step, which go into the episode metadata, which
+observations are constant within an episode); everything else is derived from the observation and action
+spaces, so a new observation key in an env lands in the store without a code change here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from pipeline.envs import ICEMAZE_ID, IMAGENAV_ID
+from pipeline.errors import NavpipeError
+
+# A render-free stand-in with ImageNav's spaces and info (pipeline.actors.synthetic), for store tests and benches.
+SYNTHETIC_ID = "navpipe/SyntheticImageNav-v0"
+
+
+@dataclass(frozen=True)
+class EnvLayout:
+    """The env-specific part of a schema: how ``info`` is split between steps and episode metadata."""
+
+    env_id: str
+    fps: int  # LeRobot needs an integer frame rate; these are step rates, not wall-clock rates
+    task: str  # LeRobot's per-frame task string
+    step_info: tuple[str, ...]  # stored per step as ``info.<key>`` (what rewards are recomputed from)
+    episode_info: tuple[str, ...]  # read from the reset info into the episode metadata
+    outcome_info: tuple[str, ...]  # read from the last step's info into the episode metadata
+    constant_obs: tuple[str, ...] = ()  # constant within an episode: stored once where the format allows
+    state_info: str = "pose"  # info key stored as ``observation.state`` (privileged, analysis only)
+    difficulty_key: str | None = None  # episode metadata key that validate groups SR/SPL by
+
+
+IMAGENAV_LAYOUT = EnvLayout(
+    env_id=IMAGENAV_ID,
+    fps=10,
+    task="Navigate to where the goal panorama was taken.",
+    step_info=("geodesic_distance", "success", "collided", "room_type"),
+    episode_info=(
+        "episode_id",
+        "scene_id",
+        "split",
+        "difficulty",
+        "start_pose",
+        "goal_pose",
+        "geodesic_start_distance",
+        "episode_seed",
+    ),
+    outcome_info=("success", "spl", "path_length", "geodesic_distance"),
+    constant_obs=("goal",),
+    difficulty_key="difficulty",
+)
+
+ICEMAZE_LAYOUT = EnvLayout(
+    env_id=ICEMAZE_ID,
+    fps=4,  # one env step is 0.75 s of simulated time (DESIGN.md section 8); LeRobot wants an int
+    task="Reach the goal through the hallway whose ramp is not icy.",
+    step_info=("distance_to_goal", "on_ice", "moved", "fell"),
+    episode_info=("icy_hallway", "episode_seed"),
+    outcome_info=("distance_to_goal", "fell", "termination"),
+)
+
+LAYOUTS = {
+    IMAGENAV_ID: IMAGENAV_LAYOUT,
+    ICEMAZE_ID: ICEMAZE_LAYOUT,
+    SYNTHETIC_ID: dataclasses.replace(IMAGENAV_LAYOUT, env_id=SYNTHETIC_ID),
+}
+
+
+def layout_for(env_id: str) -> EnvLayout:
+    """The layout of a known env id, or a clear error naming the known ones."""
+    if env_id not in LAYOUTS:
+        raise NavpipeError(f"the store has no layout for env {env_id!r}; known envs: {sorted(LAYOUTS)}")
+    return LAYOUTS[env_id]
+
+
+@dataclass(frozen=True)
+class Feature:
+    """One stored per-step field.
+
+    ``kind`` picks the on-disk encoding: ``image`` (HxWx3 uint8: PNG in LeRobot, foxglove.RawImage in MCAP),
+    ``depth`` (HxW float: RawImage 32FC1 in MCAP), ``grid`` (2-D map: foxglove.Grid in MCAP) or ``array``
+    (everything else, in the step message). ``source`` says where the actor takes the value from:
+    ``obs:<key>[:<view>]``, ``info:<key>``, or one of ``action``, ``reward``, ``done``, ``terminated``,
+    ``truncated``, ``log_prob``, ``value``, ``version``.
+    """
+
+    name: str
+    dtype: str
+    shape: tuple[int, ...]
+    kind: str
+    source: str
+    constant: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "shape": list(self.shape)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Feature:
+        return cls(**{**data, "shape": tuple(data["shape"])})
+
+
+@dataclass(frozen=True)
+class Schema:
+    """All fields of a dataset's frames plus the layout they came from; stored in the manifest and shards."""
+
+    env_id: str
+    fps: int
+    task: str
+    features: tuple[Feature, ...]
+    episode_info: tuple[str, ...]
+    outcome_info: tuple[str, ...]
+    difficulty_key: str | None = None
+
+    def __getitem__(self, name: str) -> Feature:
+        for feature in self.features:
+            if feature.name == name:
+                return feature
+        raise KeyError(name)
+
+    @property
+    def names(self) -> list[str]:
+        return [f.name for f in self.features]
+
+    def of_kind(self, *kinds: str) -> list[Feature]:
+        return [f for f in self.features if f.kind in kinds]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "env_id": self.env_id,
+            "fps": self.fps,
+            "task": self.task,
+            "features": [f.to_dict() for f in self.features],
+            "episode_info": list(self.episode_info),
+            "outcome_info": list(self.outcome_info),
+            "difficulty_key": self.difficulty_key,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Schema:
+        return cls(
+            env_id=data["env_id"],
+            fps=int(data["fps"]),
+            task=data["task"],
+            features=tuple(Feature.from_dict(f) for f in data["features"]),
+            episode_info=tuple(data["episode_info"]),
+            outcome_info=tuple(data["outcome_info"]),
+            difficulty_key=data.get("difficulty_key"),
+        )
+
+    def lerobot_features(self) -> dict[str, dict[str, Any]]:
+        """The ``features`` argument of ``LeRobotDataset.create``: images as PNG image features (lossless)."""
+        out: dict[str, dict[str, Any]] = {}
+        for f in self.features:
+            if f.kind == "image":
+                out[f.name] = {"dtype": "image", "shape": list(f.shape), "names": ["height", "width", "channels"]}
+            else:
+                out[f.name] = {"dtype": f.dtype, "shape": list(f.shape), "names": None}
+        return out
+
+
+def _obs_features(key: str, space: gymnasium.Space, layout: EnvLayout) -> list[Feature]:
+    """Features for one observation key; a 4-D uint8 panorama becomes one image feature per view."""
+    if not isinstance(space, gymnasium.spaces.Box):
+        raise NavpipeError(f"observation {key!r} has space {space}; the store handles Box observations only")
+    shape, dtype = tuple(int(s) for s in space.shape), np.dtype(space.dtype).name
+    constant = key in layout.constant_obs
+    is_rgb = dtype == "uint8" and len(shape) >= 3 and shape[-1] == 3
+    if is_rgb and len(shape) == 4:
+        return [
+            Feature(f"observation.images.{key}_{i}", dtype, shape[1:], "image", f"obs:{key}:{i}", constant)
+            for i in range(shape[0])
+        ]
+    if is_rgb and len(shape) == 3:
+        return [Feature(f"observation.images.{key}", dtype, shape, "image", f"obs:{key}", constant)]
+    if key == "depth" and len(shape) == 2:
+        return [Feature(f"observation.{key}", "float32", shape, "depth", f"obs:{key}", constant)]
+    if len(shape) == 2 and min(shape) >= 8:
+        return [Feature(f"observation.{key}", dtype, shape, "grid", f"obs:{key}", constant)]
+    return [Feature(f"observation.{key}", dtype, shape or (1,), "array", f"obs:{key}", constant)]
+
+
+def _value_dtype_shape(value: Any) -> tuple[str, tuple[int, ...]]:
+    """Store dtype and shape of an info value (scalars become shape (1,), floats float32, ints int64)."""
+    arr = np.asarray(value)
+    if arr.dtype == np.bool_:
+        dtype = "bool"
+    elif np.issubdtype(arr.dtype, np.integer):
+        dtype = "int64"
+    elif np.issubdtype(arr.dtype, np.floating):
+        dtype = "float32"
+    else:
+        raise NavpipeError(f"info value {value!r} of type {arr.dtype} cannot be stored per step")
+    return dtype, tuple(arr.shape) or (1,)
+
+
+def _action_feature(space: gymnasium.Space) -> Feature:
+    if isinstance(space, gymnasium.spaces.Discrete):
+        return Feature("action", "int64", (1,), "array", "action")
+    if isinstance(space, gymnasium.spaces.Box):
+        return Feature("action", "float32", tuple(int(s) for s in space.shape), "array", "action")
+    raise NavpipeError(f"action space {space} is not supported by the store (Discrete or Box only)")
+
+
+def build_schema(
+    env_id: str,
+    observation_space: gymnasium.spaces.Dict,
+    action_space: gymnasium.Space,
+    reset_info: dict[str, Any],
+) -> Schema:
+    """Derive every stored field from an env's single (not batched) spaces and one reset ``info``."""
+    layout = layout_for(env_id)
+    features: list[Feature] = []
+    for key, space in observation_space.spaces.items():
+        features += _obs_features(key, space, layout)
+    missing = [k for k in (*layout.step_info, layout.state_info) if k not in reset_info]
+    if missing:
+        raise NavpipeError(f"env {env_id} gives no info key(s) {missing} at reset; the store layout needs them")
+    pose_dtype, pose_shape = _value_dtype_shape(reset_info[layout.state_info])
+    features.append(Feature("observation.state", pose_dtype, pose_shape, "array", f"info:{layout.state_info}"))
+    features.append(_action_feature(action_space))
+    features += [
+        Feature("next.reward", "float32", (1,), "array", "reward"),
+        Feature("next.done", "bool", (1,), "array", "done"),
+        Feature("next.terminated", "bool", (1,), "array", "terminated"),
+        Feature("next.truncated", "bool", (1,), "array", "truncated"),
+    ]
+    for key in layout.step_info:
+        dtype, shape = _value_dtype_shape(reset_info[key])
+        features.append(Feature(f"info.{key}", dtype, shape, "array", f"info:{key}"))
+    features += [
+        Feature("policy.log_prob", "float32", (1,), "array", "log_prob"),
+        Feature("policy.value", "float32", (1,), "array", "value"),
+        Feature("policy.version", "int64", (1,), "array", "version"),
+    ]
+    return Schema(
+        env_id=env_id,
+        fps=layout.fps,
+        task=layout.task,
+        features=tuple(features),
+        episode_info=layout.episode_info,
+        outcome_info=layout.outcome_info,
+        difficulty_key=layout.difficulty_key,
+    )
