@@ -13,7 +13,9 @@ import sys
 
 # One line per subcommand, in the order `navpipe --help` lists them.
 COMMANDS = (
+    "demo",
     "render",
+    "episodes",
 )
 
 

@@ -81,9 +81,14 @@ class MultiCameraRenderer:
         mujoco.mjv_updateScene(
             self.model, data, self._option, self._perturb, self._cameras[0], mujoco.mjtCatBit.mjCAT_ALL, self._scene
         )
+        scene = self._scene
+        headlight = scene.lights[0] if scene.nlight and scene.lights[0].headlight else None
         for cam, viewport in zip(self._cameras, self._viewports, strict=True):
-            mujoco.mjv_updateCamera(self.model, data, cam, self._scene)
-            mujoco.mjr_render(viewport, self._scene, self._con)
+            mujoco.mjv_updateCamera(self.model, data, cam, scene)
+            if headlight is not None:  # mjv_updateScene aimed the headlight along the first camera only
+                headlight.pos[:] = scene.camera[0].pos
+                headlight.dir[:] = scene.camera[0].forward
+            mujoco.mjr_render(viewport, scene, self._con)
         mujoco.mjr_readPixels(self._buffer, None, self._full, self._con)
         n = len(self._cameras)
         # OpenGL rows run bottom-up; split the strip into views and flip each upright.

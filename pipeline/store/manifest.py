@@ -45,7 +45,7 @@ class ShardRecord:
     policy: str
     policy_version: int
     seed: int
-    seed_index_start: int  # episode j of the shard was seeded from (seed, seed_index_start + j)
+    seed_index_start: int  # episodes are seeded from (seed, seed_index); the shard's indices lie in [start, end)
     seed_index_end: int
     actor: int
     episodes: int

@@ -170,7 +170,8 @@ def maze_mjcf(
     <texture name="wall" type="2d" builtin="checker" rgb1="0.62 0.66 0.72" rgb2="0.40 0.45 0.55"
              width="64" height="64"/>
     <material name="floor" rgba="0.55 0.52 0.47 1" specular="0" shininess="0" reflectance="0"/>
-    <material name="wall" texture="wall" texrepeat="4 2" texuniform="true" specular="0" reflectance="0"/>
+    <material name="wall" texture="wall" texrepeat="4 2" texuniform="true" specular="0" reflectance="0"
+              emission="0.6"/>
     <material name="goal" rgba="0.85 0.1 0.1 1" specular="0"/>
     <material name="robot" rgba="0.75 0.75 0.72 1" specular="0.2"/>
     <material name="robot_dark" rgba="0.15 0.15 0.17 1" specular="0.2"/>

@@ -1,0 +1,6 @@
+"""ImageNav in procedurally generated apartments with typed rooms (the paper's task on MuJoCo)."""
+
+from pipeline.envs.imagenav.env import ACTION_NAMES, ROOM_TYPES, ImageNavConfig, ImageNavEnv
+from pipeline.envs.imagenav.episodes import DIFFICULTIES, Episode
+
+__all__ = ["ACTION_NAMES", "DIFFICULTIES", "ROOM_TYPES", "Episode", "ImageNavConfig", "ImageNavEnv"]

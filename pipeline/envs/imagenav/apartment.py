@@ -595,14 +595,14 @@ def apartment_mjcf(apt: Apartment, eye_height: float, resolution: int, visual_xm
   <statistic extent="{extent:.3f}" center="{apt.width / 2:.3f} {apt.height / 2:.3f} 1"/>
   <visual>
     <global fovy="90" offwidth="{4 * resolution}" offheight="{resolution}"/>
-    <headlight ambient="0.45 0.45 0.45" diffuse="0.35 0.35 0.35" specular="0 0 0"/>
+    <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
     <map znear="{0.05 / extent:.5f}" zfar="{3.0:.1f}"/>
     {visual_xml}
   </visual>
   <default><geom contype="0" conaffinity="0" material="matte"/></default>
   <asset><material name="matte" specular="0.1" shininess="0.1"/>{"".join(assets)}</asset>
   <worldbody>
-    <light directional="true" pos="0 0 5" dir="0.3 0.2 -1" diffuse="0.4 0.4 0.4" specular="0 0 0" castshadow="false"/>
+    <light directional="true" pos="0 0 5" dir="0.3 0.2 -1" diffuse="0.2 0.2 0.2" specular="0 0 0" castshadow="false"/>
     {"".join(body)}
     <body name="agent" mocap="true" pos="{apt.width / 2:.3f} {apt.height / 2:.3f} {eye_height:.3f}">
       {"".join(cameras)}

@@ -9,6 +9,7 @@ or sparse ``2.5 * success - 0.01`` (eq. 3).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -193,12 +194,29 @@ class ImageNavEnv(gym.Env):
         self._episode_cursor = 0
         if self.config.episode_set:
             try:
-                self._episode_set, _ = read_episode_set(resolve_episode_set(self.config.episode_set))
+                self._episode_set, meta = read_episode_set(resolve_episode_set(self.config.episode_set))
             except (FileNotFoundError, ValueError) as exc:
                 raise ConfigError(f"episode_set={self.config.episode_set!r}: {exc}") from None
+            self._check_episode_set(meta)
         self.episode: Episode | None = None
         self.geodesic: GeodesicField | None = None
         self._rgb: np.ndarray | None = None
+
+    def _check_episode_set(self, meta: dict) -> None:
+        """An episode set is only valid for the scenes it was drawn in: refuse a mismatched config."""
+        cfg = self.config
+        expected = {
+            "scene_seed": cfg.scene_seed,
+            "agent_radius": cfg.agent_radius,
+            "layout": json.loads(json.dumps(dataclasses.asdict(cfg.layout))),
+            "scene_ids": list(cfg.scene_ids(meta.get("split", cfg.split))),
+        }
+        for key, value in expected.items():
+            if key in meta and meta[key] != value:
+                raise ConfigError(
+                    f"episode_set={cfg.episode_set!r} was drawn with {key}={meta[key]!r} but this env has "
+                    f"{key}={value!r}; use the matching config or regenerate the set with `navpipe episodes`"
+                )
 
     # ---- scenes -------------------------------------------------------------------------------------------
     def _load_scene(self, scene_id: int) -> _Scene:

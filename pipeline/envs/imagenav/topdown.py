@@ -54,3 +54,19 @@ def plot_topdown(
         handles = [mpatches.Patch(color=MAP_COLOURS[t], label=t.replace("_", " ")) for t in present]
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
     return ax
+
+
+def plot_panoramas(goal: np.ndarray, frames: list[tuple[int, np.ndarray]], room_types: list[str] | None = None):
+    """A sheet with the goal panorama on top and observation panoramas (step, (4, H, W, 3)) below it."""
+    import matplotlib.pyplot as plt
+
+    rows = [("goal", goal)] + [(f"t={t}", pano) for t, pano in frames]
+    fig, axes = plt.subplots(len(rows), 1, figsize=(8, 2.1 * len(rows)))
+    for ax, (label, pano) in zip(np.atleast_1d(axes), rows, strict=True):
+        ax.imshow(np.concatenate(list(pano), axis=1))
+        ax.set_ylabel(label, rotation=0, ha="right", va="center")
+        width = pano.shape[2]
+        ax.set_xticks([width * (k + 0.5) for k in range(4)], ["0°", "90°", "180°", "270°"], fontsize=7)
+        ax.set_yticks([])
+    fig.tight_layout()
+    return fig

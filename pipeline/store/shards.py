@@ -1,0 +1,188 @@
+"""The life of a shard: written under a temporary name, finalized, fsynced, renamed, then recorded.
+
+Until :meth:`PendingShard.commit` returns, nothing a reader trusts has changed: readers go through the manifest,
+and the manifest lists a shard only after its files are complete and durable under their final name. An actor
+killed at any point leaves at worst a ``.tmp.<pid>.*`` entry (or, killed between rename and manifest update, an
+unlisted shard); :func:`remove_untrusted` clears both before the next collection appends.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+from pipeline.store.episode import Episode
+from pipeline.store.lerobot_writer import LeRobotShardWriter
+from pipeline.store.manifest import (
+    FORMATS,
+    ShardRecord,
+    StoreError,
+    add_shard,
+    fsync_path,
+    load_manifest,
+    sha256_file,
+)
+from pipeline.store.mcap_writer import McapShardWriter
+from pipeline.store.schema import Schema
+
+SHARDS_DIR = "shards"
+TMP_PREFIX = ".tmp."
+
+
+class ShardWriter(Protocol):
+    """One writer per shard and format: add complete episodes, then close (finalize) or abort."""
+
+    format: str
+    episodes: int
+    frames: int
+
+    def add_episode(self, episode: Episode) -> None: ...
+    def close(self) -> None: ...
+    def abort(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class ShardInfo:
+    """What the actor knows about a shard before writing it; the manifest record adds counts and checksums."""
+
+    shard_id: str
+    env_id: str
+    env_config_hash: str
+    split: str
+    policy: str
+    policy_version: int
+    seed: int
+    actor: int
+
+
+def shard_relpath(shard_id: str, fmt: str) -> str:
+    return f"{SHARDS_DIR}/{shard_id}.{fmt}"
+
+
+def _shard_files(path: Path) -> list[Path]:
+    return [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+
+
+def checksums(path: Path) -> dict[str, str]:
+    """sha256 of every file of a shard, keyed by path relative to the shard (``.`` for a one-file shard)."""
+    if path.is_file():
+        return {".": sha256_file(path)}
+    return {p.relative_to(path).as_posix(): sha256_file(p) for p in _shard_files(path)}
+
+
+def _fsync_tree(path: Path) -> None:
+    for file in _shard_files(path):
+        fsync_path(file)
+    if path.is_dir():
+        for folder in sorted({p.parent for p in _shard_files(path)} | {path}, reverse=True):
+            fsync_path(folder)
+
+
+class PendingShard:
+    """A shard being written under a temporary name in ``root/shards``."""
+
+    def __init__(self, root: Path, fmt: str, schema: Schema, info: ShardInfo) -> None:
+        if fmt not in FORMATS:
+            raise StoreError(f"unknown format {fmt!r}; known formats: {', '.join(FORMATS)}")
+        self.root = Path(root)
+        self.info = info
+        self.format = fmt
+        self.final = self.root / shard_relpath(info.shard_id, fmt)
+        self.tmp = self.root / SHARDS_DIR / f"{TMP_PREFIX}{os.getpid()}.{info.shard_id}.{fmt}"
+        self.tmp.parent.mkdir(parents=True, exist_ok=True)
+        if fmt == "lerobot":
+            self.writer: ShardWriter = LeRobotShardWriter(self.tmp, schema, repo_id=f"navpipe/{info.shard_id}")
+        else:
+            shard_info = {"shard_id": info.shard_id, "env_id": info.env_id, "split": info.split}
+            self.writer = McapShardWriter(self.tmp, schema, shard_info)
+
+        self._seed_indices: list[int] = []
+
+    @property
+    def episodes(self) -> int:
+        return self.writer.episodes
+
+    def add_episode(self, episode: Episode) -> None:
+        self.writer.add_episode(episode)
+        self._seed_indices.append(int(episode.meta.get("seed_index", -1)))
+
+    def commit(self) -> ShardRecord:
+        """Finalize, fsync, rename into place, then record in the manifest: only now is the shard visible."""
+        self.writer.close()
+        _fsync_tree(self.tmp)
+        files = checksums(self.tmp)
+        size = sum(p.stat().st_size for p in _shard_files(self.tmp))
+        if self.final.exists():
+            raise StoreError(f"{self.final} already exists; two collections used the same seed range")
+        os.rename(self.tmp, self.final)
+        fsync_path(self.final.parent)
+        info = self.info
+        record = ShardRecord(
+            shard_id=info.shard_id,
+            format=self.format,
+            path=shard_relpath(info.shard_id, self.format),
+            env_id=info.env_id,
+            env_config_hash=info.env_config_hash,
+            split=info.split,
+            policy=info.policy,
+            policy_version=info.policy_version,
+            seed=info.seed,
+            seed_index_start=min(self._seed_indices, default=0),
+            seed_index_end=max(self._seed_indices, default=-1) + 1,
+            actor=info.actor,
+            episodes=self.writer.episodes,
+            frames=self.writer.frames,
+            bytes=size,
+            files=files,
+        )
+        add_shard(self.root, record)
+        return record
+
+    def abort(self) -> None:
+        self.writer.abort()
+        _remove(self.tmp)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path, ignore_errors=True)
+    elif path.exists():
+        path.unlink()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def untrusted_entries(root: Path) -> list[Path]:
+    """Entries of ``shards/`` no reader trusts: temporaries of dead writers, and shards the manifest lacks."""
+    folder = Path(root) / SHARDS_DIR
+    if not folder.is_dir():
+        return []
+    listed = {s.path for s in load_manifest(root).shards}
+    out = []
+    for entry in sorted(folder.iterdir()):
+        if entry.name.startswith(TMP_PREFIX):
+            pid = entry.name[len(TMP_PREFIX) :].split(".", 1)[0]
+            if not pid.isdigit() or not _pid_alive(int(pid)):
+                out.append(entry)
+        elif f"{SHARDS_DIR}/{entry.name}" not in listed:
+            out.append(entry)
+    return out
+
+
+def remove_untrusted(root: Path) -> list[Path]:
+    """Delete what a crashed collection left behind (call only while holding the collect lock)."""
+    entries = untrusted_entries(root)
+    for entry in entries:
+        _remove(entry)
+    return entries
