@@ -75,10 +75,26 @@ class IceMazeConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"icemaze.{name}={value!r} must be a whole number >= 1")
-        for name in ("rgb_height", "rgb_width", "depth_height", "depth_width", "render_height", "render_width"):
+        for name in (
+            "rgb_height",
+            "rgb_width",
+            "depth_height",
+            "depth_width",
+            "render_height",
+            "render_width",
+        ):
             if getattr(self, name) > 4096:
-                raise ConfigError(f"icemaze.{name}={getattr(self, name)} is too large; use at most 4096 pixels")
-        for name in ("depth_max", "occupancy_resolution", "control_dt", "timestep", "goal_radius", "ice_friction"):
+                raise ConfigError(
+                    f"icemaze.{name}={getattr(self, name)} is too large; use at most 4096 pixels"
+                )
+        for name in (
+            "depth_max",
+            "occupancy_resolution",
+            "control_dt",
+            "timestep",
+            "goal_radius",
+            "ice_friction",
+        ):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not value > 0 or not math.isfinite(value):
                 raise ConfigError(f"icemaze.{name}={value!r} must be a positive number")
@@ -97,7 +113,9 @@ class IceMazeConfig:
         if not 0.0 <= self.swap_probability <= 1.0:
             raise ConfigError(f"icemaze.swap_probability={self.swap_probability!r} must lie in [0, 1]")
         if self.reward not in REWARDS:
-            raise ConfigError(f"icemaze.reward={self.reward!r} is not one of {sorted(REWARDS)}; pick one of those")
+            raise ConfigError(
+                f"icemaze.reward={self.reward!r} is not one of {sorted(REWARDS)}; pick one of those"
+            )
         if self.ice_friction >= self.ground_friction:
             raise ConfigError(
                 f"icemaze.ice_friction={self.ice_friction} must be below ground_friction={self.ground_friction}, "
@@ -118,7 +136,9 @@ def resolve_config(config: IceMazeConfig | dict[str, Any] | None, overrides: dic
     elif isinstance(config, dict):
         data = dict(config)
     else:
-        raise ConfigError(f"IceMaze config must be an IceMazeConfig, a dict or None, got {type(config).__name__}")
+        raise ConfigError(
+            f"IceMaze config must be an IceMazeConfig, a dict or None, got {type(config).__name__}"
+        )
     data.update(overrides)
     return from_dict(IceMazeConfig, data)
 
@@ -216,7 +236,9 @@ class IceMazeEnv(gym.Env):
         options = dict(options or {})
         unknown = sorted(set(options) - {"icy_hallway", "start_pose"})
         if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; IceMaze accepts 'icy_hallway' and 'start_pose'")
+            raise ValueError(
+                f"unknown reset option(s) {unknown}; IceMaze accepts 'icy_hallway' and 'start_pose'"
+            )
         if seed is not None:
             self.icy_hallway = "right"  # the same seed gives the same layout, whatever ran before
         swap = self.np_random.random() < self.config.swap_probability
@@ -231,7 +253,9 @@ class IceMazeEnv(gym.Env):
 
         sx, sy, syaw = self.layout.start
         spread = self.config.start_jitter
-        start = np.array([sx + spread * jitter[0], sy + spread * jitter[1], syaw + START_YAW_JITTER * jitter[2]])
+        start = np.array(
+            [sx + spread * jitter[0], sy + spread * jitter[1], syaw + START_YAW_JITTER * jitter[2]]
+        )
         if "start_pose" in options:
             start = np.asarray(options["start_pose"], dtype=np.float64).reshape(3)
         self._place_robot(start)
@@ -243,7 +267,9 @@ class IceMazeEnv(gym.Env):
         return self._observation(), self._info(moved=False, termination="")
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        command = np.clip(np.asarray(action, dtype=np.float64).reshape(3), robot.COMMAND_LOW, robot.COMMAND_HIGH)
+        command = np.clip(
+            np.asarray(action, dtype=np.float64).reshape(3), robot.COMMAND_LOW, robot.COMMAND_HIGH
+        )
         before = self.data.qpos[:2].copy()
         self._simulate(command)
         self._steps += 1
@@ -272,7 +298,9 @@ class IceMazeEnv(gym.Env):
         """The maze from above (rgb_array), robot included; None without a render mode."""
         if self.render_mode != "rgb_array":
             return None
-        renderer = self._renderer("overview", self.config.render_height, self.config.render_width, depth=False)
+        renderer = self._renderer(
+            "overview", self.config.render_height, self.config.render_width, depth=False
+        )
         renderer.update_scene(self.data, camera="overview")
         return renderer.render()
 
@@ -285,7 +313,9 @@ class IceMazeEnv(gym.Env):
     def _set_ice(self, hallway: str) -> None:
         for name, geoms in self._ramp_geoms.items():
             icy = name == hallway
-            self.model.geom_friction[geoms, 0] = self.config.ice_friction if icy else self.config.ground_friction
+            self.model.geom_friction[geoms, 0] = (
+                self.config.ice_friction if icy else self.config.ground_friction
+            )
 
     def _place_robot(self, pose: np.ndarray) -> None:
         """Robot standing at (x, y, yaw), settled on its feet for a quarter second before the episode starts."""
@@ -326,7 +356,9 @@ class IceMazeEnv(gym.Env):
         """Whether a foot touches the icy ramp now."""
         contacts = self.data.contact.geom[: self.data.ncon]
         icy = self._ramp_geoms[self.icy_hallway]
-        return bool(np.any(np.isin(contacts, icy).any(axis=1) & np.isin(contacts, self._foot_geoms).any(axis=1)))
+        return bool(
+            np.any(np.isin(contacts, icy).any(axis=1) & np.isin(contacts, self._foot_geoms).any(axis=1))
+        )
 
     def _pose(self) -> np.ndarray:
         return np.array([self.data.qpos[0], self.data.qpos[1], yaw_of(self.data.qpos[3:7])])
@@ -418,4 +450,10 @@ class IceMazeEnv(gym.Env):
         gyro = self.data.sensor("gyro").data
         imu = np.concatenate([accel, gyro, [yaw_of(self.data.qpos[3:7])]]).astype(np.float32)
         goal_delta = (np.asarray(self.layout.goal) - self.data.qpos[:2]).astype(np.float32)
-        return {"rgb": rgb, "depth": depth, "occupancy": self._occupancy(), "goal_delta": goal_delta, "imu": imu}
+        return {
+            "rgb": rgb,
+            "depth": depth,
+            "occupancy": self._occupancy(),
+            "goal_delta": goal_delta,
+            "imu": imu,
+        }

@@ -39,7 +39,7 @@ HIP_POS = np.array([[sx * HIP_X, sy * HIP_Y, 0.0] for sx, sy in (_SIDE[leg] for 
 LATERAL = np.array([_SIDE[leg][1] * THIGH_OFFSET for leg in LEGS])
 FOOT_NOMINAL = HIP_POS + np.stack([np.zeros(4), LATERAL, np.full(4, -STAND_HEIGHT)], axis=1)
 STAND_QPOS = np.tile([0.0, 0.9, -1.8], 4)
-_MAX_CORRECTION = np.array([0.3, 0.2, 0.5])  # bound on the gait's integral velocity correction
+_MAX_CORRECTION = np.array([0.15, 0.1, 0.3])  # bound on the gait's integral velocity correction
 
 
 def robot_mjcf(name: str = "robot", pos: tuple[float, float, float] = (0.0, 0.0, 0.32)) -> str:
@@ -129,7 +129,9 @@ def leg_inverse_kinematics(feet: np.ndarray) -> np.ndarray:
     reach = np.clip(np.hypot(x, r), 0.08, THIGH_LENGTH + CALF_LENGTH - 1e-3)
     cos_knee = (reach**2 - THIGH_LENGTH**2 - CALF_LENGTH**2) / (2 * THIGH_LENGTH * CALF_LENGTH)
     knee = -np.arccos(np.clip(cos_knee, -1.0, 1.0))
-    thigh = np.arctan2(-x, r) - np.arctan2(CALF_LENGTH * np.sin(knee), THIGH_LENGTH + CALF_LENGTH * np.cos(knee))
+    thigh = np.arctan2(-x, r) - np.arctan2(
+        CALF_LENGTH * np.sin(knee), THIGH_LENGTH + CALF_LENGTH * np.cos(knee)
+    )
     return np.stack([abduction, thigh, knee], axis=1).reshape(-1)
 
 
@@ -142,7 +144,7 @@ class TrotGait:
 
     def __init__(
         self,
-        period: float = 0.36,
+        period: float = 0.3,
         duty: float = 0.5,
         step_height: float = 0.07,
         integral_gain: float = 2.0,
@@ -177,7 +179,9 @@ class TrotGait:
         correction, bounded so that slipping on ice cannot wind it up without limit.
         """
         error = np.asarray(command) - measured
-        self.correction = np.clip(self.correction + self.integral_gain * error * dt, -_MAX_CORRECTION, _MAX_CORRECTION)
+        self.correction = np.clip(
+            self.correction + self.integral_gain * error * dt, -_MAX_CORRECTION, _MAX_CORRECTION
+        )
         sweep = self.foot_velocity(np.asarray(command) + self.correction)
 
         self.time += dt
