@@ -283,7 +283,11 @@ class ImageAugment:
                 f"augment expects (*, 3, {self.image_size}, {self.image_size}) images, got {tuple(x.shape)}; "
                 "set image_size to the stored frame size"
             )
-        if torch.broadcast_shapes(tuple(params.shape), lead) != lead:
+        try:
+            broadcast = torch.broadcast_shapes(tuple(params.shape), lead)
+        except RuntimeError:
+            broadcast = None
+        if broadcast != lead:
             raise ValueError(
                 f"augment params of shape {tuple(params.shape)} do not broadcast to images {lead}"
             )
