@@ -78,6 +78,8 @@ class MultiCameraRenderer:
             self._setup()
         else:
             shared_gl_context()
+            # Renderers share the GL context: bind our own framebuffer, another renderer may have bound its.
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         mujoco.mjv_updateScene(
             self.model, data, self._option, self._perturb, self._cameras[0], mujoco.mjtCatBit.mjCAT_ALL, self._scene
         )

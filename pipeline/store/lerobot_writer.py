@@ -23,7 +23,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from pipeline.store.episode import Episode
 from pipeline.store.schema import Schema
@@ -45,6 +44,9 @@ class LeRobotShardWriter:
     format = "lerobot"
 
     def __init__(self, root: Path, schema: Schema, repo_id: str) -> None:
+        # Imported here: lerobot pulls in torch and datasets (~6 s of CPU), which readers and MCAP never need.
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
         self.root = Path(root)
         self.schema = schema
         self._dataset = LeRobotDataset.create(

@@ -49,7 +49,8 @@ class IceMazeConfig:
     max_steps: int = 250  # seed: "each trajectory comprises 250 steps"; truncated after this many
     goal_radius: float = 0.5  # m; reaching within this of the goal ends the episode
     stuck_steps: int = 20  # seed: terminal when the robot "has not moved for 20 consecutive steps"
-    move_threshold: float = 0.05  # m; a step that moves the body less than this did not move
+    move_threshold: float = 0.05  # m; a step that moves the body less than this is "stationary" (info["moved"])
+    stuck_radius: float = 0.5  # m; never leaving a circle this big for stuck_steps steps counts as not moving
     reward: RewardName = "min_distance"  # seed rewards 1, 2, 3: "sparse", "progress", "min_distance"
     ice_friction: float = 0.05  # seed: "icy friction (mu = 0.05)"
     ground_friction: float = 1.0  # floor and dry ramp
@@ -225,7 +226,7 @@ class IceMazeEnv(gym.Env):
         self.icy_hallway = "right"  # the base layout: ice on the shorter way; reset swaps it
         self._distances: list[float] = []
         self._moved: list[bool] = []
-        self._still_steps = 0
+        self._positions: list[np.ndarray] = []
         self._steps = 0
 
     # ----------------------------------------------------------------------------------------------- episode
@@ -262,7 +263,7 @@ class IceMazeEnv(gym.Env):
 
         self._distances = [self._distance_to_goal()]
         self._moved = []
-        self._still_steps = 0
+        self._positions = [self.data.qpos[:2].copy()]
         self._steps = 0
         return self._observation(), self._info(moved=False, termination="")
 
@@ -275,7 +276,7 @@ class IceMazeEnv(gym.Env):
         self._steps += 1
 
         moved = bool(np.linalg.norm(self.data.qpos[:2] - before) >= self.config.move_threshold)
-        self._still_steps = 0 if moved else self._still_steps + 1
+        self._positions.append(self.data.qpos[:2].copy())
         distance = self._distance_to_goal()
         self._distances.append(distance)
         self._moved.append(moved)
@@ -286,7 +287,7 @@ class IceMazeEnv(gym.Env):
         termination = ""
         if distance <= self.config.goal_radius:
             termination = "goal"
-        elif self._still_steps >= self.config.stuck_steps:
+        elif self._stuck():
             termination = "fell" if self._fell() else "stuck"
         terminated = termination != ""
         truncated = not terminated and self._steps >= self.config.max_steps
@@ -343,6 +344,15 @@ class IceMazeEnv(gym.Env):
             self.data.ctrl[:] = self.gait.step(command, self._body_velocity(), dt)
             mujoco.mj_step(self.model, self.data)
         self.stage_seconds["physics"] += time.perf_counter() - start
+
+    def _stuck(self) -> bool:
+        """No motion for ``stuck_steps`` consecutive steps: the body stayed within ``stuck_radius`` of where it
+        was that many steps ago. A radius rather than a per-step threshold, because a robot slipping on ice
+        shuffles 5-25 cm every step without getting anywhere (measured on the icy ramp)."""
+        window = self._positions[-(self.config.stuck_steps + 1) :]
+        if len(window) <= self.config.stuck_steps:
+            return False
+        return bool(np.all(np.linalg.norm(np.array(window) - window[0], axis=1) < self.config.stuck_radius))
 
     def _distance_to_goal(self) -> float:
         return float(np.linalg.norm(self.data.qpos[:2] - np.asarray(self.layout.goal)))

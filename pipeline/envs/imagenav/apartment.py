@@ -506,7 +506,9 @@ def _furnish(
         geoms.extend(Geom(g.shape, g.pos, g.size, g.rgba, room.id, g.kind) for g in item_geoms)
         placed.append(Placed(item.name, room.id, footprint, item.obstacle))
 
-    for builder in style.required + tuple(optional):
+    for builder in style.required:  # a type's signature pieces get several sizes and many spots to fit
+        any(try_wall(builder(rng)) for _ in range(5))
+    for builder in optional:
         try_wall(builder(rng))
     for builder in style.centre:
         try_centre(builder(rng))

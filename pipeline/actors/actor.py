@@ -1,0 +1,215 @@
+"""One actor process: its own vector env, its own policy, its own shards.
+
+The actor plays the episodes whose seed indices it was given, writes each finished episode to one shard per
+format, and commits a shard every ``episodes_per_shard`` episodes (and at the end). Episode ``j`` of seed ``s``
+is seeded from ``SeedSequence([s, j])``: the env seed, the policy seed and the augmentation seed all derive
+from it, so an episode is the same whichever actor or sub-env plays it. Sub-envs left idle once the actor's
+episodes are all assigned keep stepping (a vector env steps all) but nothing of theirs is stored.
+"""
+
+from __future__ import annotations
+
+import traceback
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pipeline.actors.envs import env_entry, make_policy, make_vector_env
+from pipeline.errors import NavpipeError
+from pipeline.store.dataset import RolloutDataset
+from pipeline.store.episode import EpisodeRecorder, to_jsonable
+from pipeline.store.shards import PendingShard, ShardInfo
+
+
+@dataclass(frozen=True)
+class ActorTask:
+    """Everything an actor process needs (plain values: it crosses a spawn boundary)."""
+
+    actor: int
+    env: str
+    env_config: dict[str, Any]
+    env_config_hash: str
+    policy: str
+    root: str
+    formats: tuple[str, ...]
+    seed: int
+    first_index: int  # this actor plays seed indices [first_index, first_index + episodes)
+    episodes: int
+    num_envs: int
+    episodes_per_shard: int
+
+
+def episode_seeds(seed: int, index: int) -> tuple[int, int, int]:
+    """(env, policy, augmentation) seeds of episode ``index`` of a collection seeded ``seed``."""
+    env_seed, policy_seed, aug_seed = np.random.SeedSequence([seed, index]).generate_state(3)
+    return int(env_seed), int(policy_seed), int(aug_seed)
+
+
+def unbatch_info(infos: dict[str, Any], n: int) -> list[dict[str, Any]]:
+    """Gymnasium's batched info dict (values plus ``_key`` masks) back into one dict per sub-env."""
+    out: list[dict[str, Any]] = [{} for _ in range(n)]
+    for key, values in infos.items():
+        if key.startswith("_"):
+            continue
+        mask = infos.get(f"_{key}", np.ones(n, bool))
+        for i in range(n):
+            if mask[i]:
+                out[i][key] = values[i]
+    return out
+
+
+def _sub_obs(obs: dict[str, np.ndarray], i: int) -> dict[str, np.ndarray]:
+    return {k: v[i] for k, v in obs.items()}
+
+
+class _ShardSet:
+    """The open shards of one actor (one per format), rotated every ``episodes_per_shard`` episodes."""
+
+    def __init__(self, ds: RolloutDataset, task: ActorTask, policy_name: str, policy_version: int) -> None:
+        self.ds, self.task = ds, task
+        self.policy_name, self.policy_version = policy_name, policy_version
+        self.count = 0
+        self.open: list[PendingShard] = []
+
+    def _start(self) -> None:
+        t = self.task
+        info = ShardInfo(
+            shard_id=f"s{t.seed}-i{t.first_index:06d}-{self.count:03d}",
+            env_id=self.ds.manifest.env_id,
+            env_config_hash=t.env_config_hash,
+            split=str(t.env_config.get("split", "")),
+            policy=self.policy_name,
+            policy_version=self.policy_version,
+            seed=t.seed,
+            actor=t.actor,
+        )
+        self.open = [self.ds.new_shard(fmt, info) for fmt in t.formats]
+        self.count += 1
+
+    def add(self, episode) -> None:
+        if not self.task.formats:
+            return
+        if not self.open:
+            self._start()
+        for shard in self.open:
+            shard.add_episode(episode)
+        if self.open[0].episodes >= self.task.episodes_per_shard:
+            self.commit()
+
+    def commit(self) -> None:
+        for shard in self.open:
+            shard.commit()
+        self.open = []
+
+    def abort(self) -> None:
+        for shard in self.open:
+            shard.abort()
+        self.open = []
+
+
+def play(task: ActorTask, progress: Any = None) -> int:
+    """Play and store the actor's episodes; returns the number of frames played (= stored, with formats)."""
+    entry = env_entry(task.env)
+    ds = RolloutDataset.open(task.root)
+    envs = make_vector_env(entry, task.env_config, task.num_envs)
+    policy = make_policy(task.policy, entry, envs)
+    shards = _ShardSet(ds, task, policy.name, policy.version)
+    n = envs.num_envs
+    next_index = task.first_index
+    stop_index = task.first_index + task.episodes
+    slots: list[int | None] = [None] * n  # seed index each sub-env is playing, None when idle
+    recorders: list[EpisodeRecorder | None] = [None] * n
+
+    def assign(i: int) -> int:
+        """Give sub-env i the next episode (or an unstored idle one); returns the env seed to reset with."""
+        nonlocal next_index
+        if next_index >= stop_index:
+            slots[i], recorders[i] = None, None
+            return 0
+        env_seed, policy_seed, aug_seed = episode_seeds(task.seed, next_index)
+        slots[i] = next_index
+        policy.reset(i, policy_seed)
+        if not task.formats:  # store off (the benchmark baseline): play only
+            return env_seed
+        recorders[i] = EpisodeRecorder(
+            ds.schema,
+            {
+                "seed": task.seed,
+                "seed_index": next_index,
+                "env_seed": env_seed,
+                "policy_seed": policy_seed,
+                "augmentation_seed": aug_seed,
+                "policy": policy.name,
+                "policy_version": policy.version,
+                "actor": task.actor,
+            },
+        )
+        next_index += 1
+        return env_seed
+
+    def start_meta(i: int, info: dict[str, Any]) -> None:
+        if recorders[i] is not None:
+            recorders[i].meta.update({k: to_jsonable(info[k]) for k in ds.schema.episode_info if k in info})
+
+    frames = 0
+    ep_steps = [0] * n
+    try:
+        obs, batched = envs.reset(seed=[assign(i) for i in range(n)])
+        infos = unbatch_info(batched, n)
+        for i in range(n):
+            start_meta(i, infos[i])
+        while any(s is not None for s in slots):
+            out = policy.act(obs, infos)
+            next_obs, rewards, terms, truncs, batched = envs.step(out.actions)
+            step_infos = unbatch_info(batched, n)
+            done = np.logical_or(terms, truncs)
+            for i in range(n):
+                if slots[i] is None:
+                    continue
+                ep_steps[i] += 1
+                if recorders[i] is not None:
+                    recorders[i].add_step(
+                        _sub_obs(obs, i),
+                        infos[i],
+                        out.actions[i],
+                        float(out.log_probs[i]),
+                        float(out.values[i]),
+                        policy.version,
+                        float(rewards[i]),
+                        bool(terms[i]),
+                        bool(truncs[i]),
+                    )
+                if done[i]:
+                    if recorders[i] is not None:
+                        shards.add(recorders[i].finish(step_infos[i]))
+                    frames += ep_steps[i]
+                    if progress is not None:
+                        progress.put(("episode", task.actor, ep_steps[i]))
+                    ep_steps[i] = 0
+            if done.any():
+                seeds = [assign(i) if done[i] else 0 for i in range(n)]
+                next_obs, reset_batched = envs.reset(seed=seeds, options={"reset_mask": done})
+                reset_infos = unbatch_info(reset_batched, n)
+                for i in np.flatnonzero(done):
+                    step_infos[i] = reset_infos[i]
+                    start_meta(i, reset_infos[i])
+            obs, infos = next_obs, step_infos
+        shards.commit()
+    except BaseException:
+        shards.abort()
+        raise
+    finally:
+        envs.close()
+    return frames
+
+
+def actor_main(task: ActorTask, progress: Any) -> None:
+    """Process entry point: play, then report ``done`` or the error text on the progress queue."""
+    try:
+        frames = play(task, progress)
+    except BaseException as exc:  # reported to the parent, which prints one clear message
+        message = str(exc) if isinstance(exc, NavpipeError) else traceback.format_exc()
+        progress.put(("error", task.actor, message))
+        raise SystemExit(1) from None
+    progress.put(("done", task.actor, frames))

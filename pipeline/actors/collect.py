@@ -1,0 +1,189 @@
+"""``collect``: K actor processes fill one dataset; the parent checks inputs, shows progress, reports.
+
+Everything that can be wrong with the input (env, policy, formats, output folder, a dataset of another env or
+config) is checked in the parent before any process starts, so bad input touches nothing. The parent holds
+``collect.lock`` for the whole run (one collection per dataset at a time) and, under it, clears what a crashed
+earlier run left (temporary shards), so the new run appends cleanly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import queue
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from pipeline.actors.actor import ActorTask, actor_main
+from pipeline.actors.envs import check_policy_spec, env_entry, make_env, resolve_env_config
+from pipeline.config import ConfigError, save_config
+from pipeline.errors import NavpipeError
+from pipeline.store.dataset import RolloutDataset
+from pipeline.store.manifest import FORMATS, locked
+from pipeline.store.schema import build_schema
+from pipeline.store.shards import remove_untrusted
+
+STORE_ROOT = Path("datasets")
+
+
+@dataclass
+class CollectConfig:
+    """What ``navpipe collect`` runs; every field can come from configs/collect/*.yaml or key=value."""
+
+    env: str = "imagenav"  # imagenav | icemaze | synthetic (render-free stand-in, for tests and benches)
+    policy: str = "random"  # random | oracle | path to a checkpoint
+    episodes: int = 8
+    actors: int = 2  # actor processes; each runs its own vector env and writes its own shards
+    envs_per_actor: int = 1  # sub-envs of each actor's vector env (a batched policy forward covers them)
+    formats: tuple[str, ...] = ("lerobot", "mcap")  # empty: store off (benchmark baseline)
+    out: str = "imagenav"  # dataset folder; a bare name means datasets/<name>
+    split: str | None = None  # train | test; None keeps the env config's own
+    seed: int = 0
+    episodes_per_shard: int = 16
+    env_config: dict[str, Any] = field(default_factory=dict)  # fields of the env's config dataclass
+
+    def __post_init__(self) -> None:
+        unknown = [f for f in self.formats if f not in FORMATS]
+        if unknown:
+            raise ConfigError(f"formats={list(self.formats)}: unknown {unknown}; pick from {list(FORMATS)}")
+        for name in ("episodes", "actors", "envs_per_actor", "episodes_per_shard"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}={getattr(self, name)} must be >= 1")
+        if self.split not in (None, "train", "test"):
+            raise ConfigError(f"split={self.split!r} must be train or test")
+
+
+@dataclass
+class CollectResult:
+    root: Path
+    episodes: int
+    frames: int
+    seconds: float
+    failures: dict[int, str]
+
+    @property
+    def frames_per_s(self) -> float:
+        return self.frames / max(self.seconds, 1e-9)
+
+
+def dataset_root(out: str) -> Path:
+    """A bare name goes under the store root ``datasets/``; a path is taken as given."""
+    path = Path(out)
+    return STORE_ROOT / path if len(path.parts) == 1 and not path.is_absolute() else path
+
+
+def _probe_schema(entry, env_config: dict[str, Any]):
+    """Build the schema from one real env: its spaces and the info of one reset."""
+    env = make_env(entry, env_config)
+    try:
+        _, info = env.reset(seed=0)
+        return build_schema(entry.gym_id, env.observation_space, env.action_space, info)
+    finally:
+        env.close()
+
+
+def _split_work(total: int, actors: int) -> list[tuple[int, int]]:
+    """(offset, count) per actor: contiguous blocks as equal as possible."""
+    base, extra = divmod(total, actors)
+    out, offset = [], 0
+    for k in range(actors):
+        count = base + (1 if k < extra else 0)
+        out.append((offset, count))
+        offset += count
+    return [w for w in out if w[1] > 0]
+
+
+def _run_actors(tasks: list[ActorTask], total: int, show_progress: bool) -> tuple[int, int, dict[int, str]]:
+    """Start the actor processes (spawn), follow their progress, collect their errors."""
+    ctx = mp.get_context("spawn")
+    progress = ctx.Queue()
+    procs = {t.actor: ctx.Process(target=actor_main, args=(t, progress), name=f"navpipe-actor-{t.actor}") for t in tasks}
+    for p in procs.values():
+        p.start()
+    episodes = frames = 0
+    failures: dict[int, str] = {}
+    finished: set[int] = set()
+    start = time.perf_counter()
+    bar = tqdm(total=total, unit="ep", desc="collect", disable=not show_progress, dynamic_ncols=True)
+    try:
+        while len(finished) < len(procs):
+            try:
+                kind, actor, value = progress.get(timeout=0.5)
+            except queue.Empty:
+                for k, p in procs.items():
+                    if k not in finished and not p.is_alive() and p.exitcode not in (None, 0):
+                        failures.setdefault(k, f"actor {k} died (exit code {p.exitcode})")
+                        finished.add(k)
+                continue
+            if kind == "episode":
+                episodes, frames = episodes + 1, frames + value
+                elapsed = time.perf_counter() - start
+                bar.set_postfix_str(f"{episodes / elapsed:.2f} ep/s, {frames / elapsed:.0f} frames/s")
+                bar.update(1)
+            elif kind == "error":
+                failures[actor] = value
+                finished.add(actor)
+            elif kind == "done":
+                finished.add(actor)
+    except KeyboardInterrupt:
+        for p in procs.values():
+            p.terminate()
+        raise
+    finally:
+        bar.close()
+        for p in procs.values():
+            p.join()
+    return episodes, frames, failures
+
+
+def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
+    """Run a collection into ``cfg.out``; raises NavpipeError with one clear message on bad input or failure."""
+    entry = env_entry(cfg.env)
+    check_policy_spec(cfg.policy)
+    env_config = resolve_env_config(entry, cfg.env_config, cfg.split)
+    root = dataset_root(cfg.out)
+    schema = _probe_schema(entry, env_config)
+    ds = RolloutDataset.open_for_append(root, entry.gym_id, env_config, schema)
+    with locked(root, "collect.lock", blocking=False):
+        remove_untrusted(root)
+        ds.refresh()
+        first = ds.next_seed_index(cfg.seed)
+        save_config(cfg, root / "runs" / f"collect-s{cfg.seed}-i{first:06d}.yaml")
+        tasks = [
+            ActorTask(
+                actor=k,
+                env=cfg.env,
+                env_config=env_config,
+                env_config_hash=config_hash_of(env_config),
+                policy=cfg.policy,
+                root=str(root),
+                formats=tuple(cfg.formats),
+                seed=cfg.seed,
+                first_index=first + offset,
+                episodes=count,
+                num_envs=cfg.envs_per_actor,
+                episodes_per_shard=cfg.episodes_per_shard,
+            )
+            for k, (offset, count) in enumerate(_split_work(cfg.episodes, cfg.actors))
+        ]
+        start = time.perf_counter()
+        episodes, frames, failures = _run_actors(tasks, cfg.episodes, show_progress)
+        seconds = time.perf_counter() - start
+    if failures:
+        lines = "\n".join(f"  actor {k}: {msg.strip()}" for k, msg in sorted(failures.items()))
+        raise NavpipeError(
+            f"{len(failures)} of {len(tasks)} actors failed; shards they committed are kept, the rest was "
+            f"dropped, and running collect again appends cleanly:\n{lines}"
+        )
+    return CollectResult(root=root, episodes=episodes, frames=frames, seconds=seconds, failures=failures)
+
+
+def config_hash_of(env_config: dict[str, Any]) -> str:
+    """Hash of the full resolved env config (split included), as recorded per shard."""
+    blob = json.dumps(env_config, sort_keys=True, separators=(",", ":")).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]

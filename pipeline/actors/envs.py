@@ -1,0 +1,100 @@
+"""Which envs an actor can run, how their configs resolve, and how their vector envs and policies are made.
+
+Env modules are imported by name only when used, so an env still being written elsewhere costs nothing until
+someone collects from it, and then fails with a message that says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+from pipeline.actors.policies import CheckpointPolicy, OraclePolicy, Policy, RandomPolicy
+from pipeline.config import from_dict, to_dict
+from pipeline.errors import NavpipeError
+from pipeline.store.schema import ICEMAZE_ID, IMAGENAV_ID, SYNTHETIC_ID
+
+
+@dataclass(frozen=True)
+class EnvEntry:
+    name: str
+    gym_id: str
+    config_class: str  # "module:Class" of the env's config dataclass
+    oracle_class: str  # "module:Class" built as Oracle(env.unwrapped), with act(obs, info) -> action
+
+
+ENVS = {
+    "imagenav": EnvEntry(
+        "imagenav", IMAGENAV_ID, "pipeline.envs.imagenav.env:ImageNavConfig", "pipeline.envs.imagenav.policies:OraclePolicy"
+    ),
+    "icemaze": EnvEntry(
+        "icemaze", ICEMAZE_ID, "pipeline.envs.icemaze.env:IceMazeConfig", "pipeline.envs.icemaze.policies:OraclePolicy"
+    ),
+    "synthetic": EnvEntry(
+        "synthetic", SYNTHETIC_ID, "pipeline.actors.synthetic:SyntheticConfig", "pipeline.actors.synthetic:SyntheticOracle"
+    ),
+}
+
+
+def env_entry(name: str) -> EnvEntry:
+    if name not in ENVS:
+        raise NavpipeError(f"unknown env {name!r}; pick one of {', '.join(ENVS)}")
+    return ENVS[name]
+
+
+def _import(target: str, what: str) -> Any:
+    module_name, _, attr = target.partition(":")
+    try:
+        return getattr(importlib.import_module(module_name), attr)
+    except ImportError as exc:
+        raise NavpipeError(f"{what} ({target}) cannot be imported: {exc}; is that env installed?") from None
+    except AttributeError:
+        raise NavpipeError(f"{what} ({target}) does not exist in this version") from None
+
+
+def resolve_env_config(entry: EnvEntry, values: dict[str, Any], split: str | None) -> dict[str, Any]:
+    """Every field of the env's config dataclass, defaults filled in and validated (ConfigError if bad)."""
+    import pipeline  # noqa: F401  (registers the envs with Gymnasium)
+
+    cls = _import(entry.config_class, f"the config of env {entry.name}")
+    values = dict(values)
+    if split is not None:
+        if "split" not in {f.name for f in dataclasses.fields(cls)}:
+            raise NavpipeError(f"env {entry.name} has no train/test split; drop --split")
+        values["split"] = split
+    return to_dict(from_dict(cls, values, prefix="env_config."))
+
+
+def make_env(entry: EnvEntry, env_config: dict[str, Any]) -> gymnasium.Env:
+    import pipeline  # noqa: F401
+
+    if entry.name == "synthetic":
+        import pipeline.actors.synthetic  # noqa: F401
+    return gymnasium.make(entry.gym_id, config=dict(env_config))
+
+
+def make_vector_env(entry: EnvEntry, env_config: dict[str, Any], num_envs: int) -> SyncVectorEnv:
+    """One process, ``num_envs`` copies; we reset finished sub-envs ourselves, each with its episode's seed."""
+    fns = [lambda: make_env(entry, env_config) for _ in range(num_envs)]
+    return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.DISABLED)
+
+
+def check_policy_spec(spec: str) -> None:
+    """Fail before any process starts if --policy is neither a known policy nor an existing path."""
+    if spec not in ("random", "oracle") and not Path(spec).exists():
+        raise NavpipeError(f"--policy {spec!r} is neither random, oracle nor an existing checkpoint path")
+
+
+def make_policy(spec: str, entry: EnvEntry, envs: SyncVectorEnv) -> Policy:
+    if spec == "random":
+        return RandomPolicy(envs.single_action_space, envs.num_envs)
+    if spec == "oracle":
+        factory = _import(entry.oracle_class, f"the oracle policy of env {entry.name}")
+        return OraclePolicy(factory, list(envs.envs))
+    return CheckpointPolicy(Path(spec), envs.single_observation_space, envs.single_action_space, envs.num_envs)

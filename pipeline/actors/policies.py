@@ -1,0 +1,149 @@
+"""Behaviour policies the actors run: one small protocol, random and oracle now, checkpoints through a hook.
+
+A policy acts on the batched observation of an actor's vector env and returns, per sub-env, the action, its
+log-probability under the policy (stored as ``policy.log_prob``, for the PPO ratio) and a value estimate
+(``policy.value``). ``reset(i, seed)`` starts a new episode in sub-env ``i``: a recurrent policy clears its
+state, a stochastic one reseeds from the episode's seed, so an episode depends on its own seed only and
+not on which sub-env or actor played it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import gymnasium
+import numpy as np
+
+from pipeline.errors import NavpipeError
+
+
+@dataclass
+class PolicyOutput:
+    """Per sub-env: ``actions`` (batched like the action space), ``log_probs`` and ``values`` (float32, (N,))."""
+
+    actions: np.ndarray
+    log_probs: np.ndarray
+    values: np.ndarray
+
+
+class Policy(Protocol):
+    name: str  # "random", "oracle", or the checkpoint path
+    version: int  # stored as policy.version; the learner's iteration for checkpoints, 0 otherwise
+
+    def reset(self, env_index: int, seed: int) -> None: ...
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput: ...
+
+
+def uniform_log_prob(space: gymnasium.Space) -> float:
+    """log-density of the uniform distribution over an action space (what RandomPolicy samples from)."""
+    if isinstance(space, gymnasium.spaces.Discrete):
+        return -math.log(int(space.n))
+    if isinstance(space, gymnasium.spaces.Box):
+        return -float(np.sum(np.log(space.high.astype(np.float64) - space.low.astype(np.float64))))
+    raise NavpipeError(f"random policy: unsupported action space {space}")
+
+
+class RandomPolicy:
+    """Uniform over the single-env action space; each episode's draws come from its own seed."""
+
+    name = "random"
+    version = 0
+
+    def __init__(self, action_space: gymnasium.Space, num_envs: int) -> None:
+        self.space = action_space
+        self.log_prob = np.float32(uniform_log_prob(action_space))
+        self._rngs = [np.random.default_rng(i) for i in range(num_envs)]
+
+    def reset(self, env_index: int, seed: int) -> None:
+        self._rngs[env_index] = np.random.default_rng(seed)
+
+    def _sample(self, rng: np.random.Generator) -> Any:
+        if isinstance(self.space, gymnasium.spaces.Discrete):
+            return int(self.space.start + rng.integers(int(self.space.n)))
+        return rng.uniform(self.space.low, self.space.high).astype(self.space.dtype)
+
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
+        n = len(self._rngs)
+        actions = np.asarray([self._sample(rng) for rng in self._rngs])
+        return PolicyOutput(actions, np.full(n, self.log_prob, np.float32), np.zeros(n, np.float32))
+
+
+class OraclePolicy:
+    """The env's own privileged oracle, one per sub-env; deterministic, so log_prob is log(1) = 0."""
+
+    name = "oracle"
+    version = 0
+
+    def __init__(self, oracle_factory: Callable[[Any], Any], sub_envs: list[gymnasium.Env]) -> None:
+        self._factory = oracle_factory
+        self._envs = [env.unwrapped for env in sub_envs]
+        self._oracles = [oracle_factory(env) for env in self._envs]
+
+    def reset(self, env_index: int, seed: int) -> None:
+        oracle = self._oracles[env_index]
+        if hasattr(oracle, "reset"):
+            oracle.reset()
+
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
+        n = len(self._oracles)
+        single = [{k: v[i] for k, v in obs.items()} for i in range(n)]
+        actions = np.asarray([o.act(single[i], infos[i]) for i, o in enumerate(self._oracles)])
+        return PolicyOutput(actions, np.zeros(n, np.float32), np.zeros(n, np.float32))
+
+
+# A checkpoint loader turns a path into a Policy: (path, observation_space, action_space, num_envs) -> Policy.
+CheckpointLoader = Callable[[Path, gymnasium.Space, gymnasium.Space, int], Policy]
+CHECKPOINT_LOADER_ENTRY = "pipeline.learn.checkpoint:load_policy"
+_loader: CheckpointLoader | None = None
+
+
+def register_checkpoint_loader(loader: CheckpointLoader | None) -> None:
+    """Install the function that loads checkpoints (the learner does; tests may install a fake one)."""
+    global _loader
+    _loader = loader
+
+
+def _resolve_loader() -> CheckpointLoader:
+    if _loader is not None:
+        return _loader
+    module_name, _, attr = CHECKPOINT_LOADER_ENTRY.partition(":")
+    try:
+        return getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError):
+        raise NavpipeError(
+            f"checkpoint policies need the learner's loader {CHECKPOINT_LOADER_ENTRY}, which is not in this "
+            "version yet; use --policy random or --policy oracle"
+        ) from None
+
+
+class CheckpointPolicy:
+    """A trained policy loaded from a checkpoint path the first time it is used (lazily, in the actor)."""
+
+    def __init__(self, path: Path, observation_space: gymnasium.Space, action_space: gymnasium.Space, num_envs: int):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise NavpipeError(f"checkpoint {self.path} does not exist; pass --policy random, oracle or a checkpoint")
+        self.name = str(self.path)
+        self._args = (observation_space, action_space, num_envs)
+        self._policy: Policy | None = None
+
+    @property
+    def policy(self) -> Policy:
+        if self._policy is None:
+            self._policy = _resolve_loader()(self.path, *self._args)
+        return self._policy
+
+    @property
+    def version(self) -> int:
+        return int(self.policy.version)
+
+    def reset(self, env_index: int, seed: int) -> None:
+        self.policy.reset(env_index, seed)
+
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
+        return self.policy.act(obs, infos)
