@@ -17,6 +17,13 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.cli import render
 
     render_args = argparse.Namespace(
-        episodes=3, policy="oracle", split="test", difficulty="any", resolution=64, seed=0, out=args.out, overrides=[]
+        episodes=3,
+        policy="oracle",
+        split="test",
+        difficulty="any",
+        resolution=64,
+        seed=0,
+        out=args.out,
+        overrides=[],
     )
     return render.run(render_args)

@@ -8,6 +8,7 @@ framebuffer and read back with one ``mjr_readPixels``.
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -59,7 +60,11 @@ class MultiCameraRenderer:
         self._con = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self._scene = mujoco.MjvScene(self.model, maxgeom=self.model.ngeom + 16)
-        for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
+        for flag in (
+            mujoco.mjtRndFlag.mjRND_SHADOW,
+            mujoco.mjtRndFlag.mjRND_REFLECTION,
+            mujoco.mjtRndFlag.mjRND_SKYBOX,
+        ):
             self._scene.flags[flag] = 0
         self._option = mujoco.MjvOption()
         self._perturb = mujoco.MjvPerturb()
@@ -69,7 +74,9 @@ class MultiCameraRenderer:
             cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
             cam.fixedcamid = cam_id
             self._cameras.append(cam)
-        self._viewports = [mujoco.MjrRect(i * self.width, 0, self.width, self.height) for i in range(len(self._cameras))]
+        self._viewports = [
+            mujoco.MjrRect(i * self.width, 0, self.width, self.height) for i in range(len(self._cameras))
+        ]
         self._full = mujoco.MjrRect(0, 0, total_w, self.height)
 
     def render(self, data: mujoco.MjData, out: np.ndarray | None = None) -> np.ndarray:
@@ -81,7 +88,13 @@ class MultiCameraRenderer:
             # Renderers share the GL context: bind our own framebuffer, another renderer may have bound its.
             mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         mujoco.mjv_updateScene(
-            self.model, data, self._option, self._perturb, self._cameras[0], mujoco.mjtCatBit.mjCAT_ALL, self._scene
+            self.model,
+            data,
+            self._option,
+            self._perturb,
+            self._cameras[0],
+            mujoco.mjtCatBit.mjCAT_ALL,
+            self._scene,
         )
         scene = self._scene
         headlight = scene.lights[0] if scene.nlight and scene.lights[0].headlight else None
@@ -107,7 +120,5 @@ class MultiCameraRenderer:
             self._con = None
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown: GL may already be gone
             self.close()
-        except Exception:  # interpreter shutdown: GL may already be gone
-            pass

@@ -245,7 +245,12 @@ def _shared_walls(rects: list, min_overlap: float) -> list[tuple[int, int, bool,
         for b in range(a + 1, len(rects)):
             ax0, ay0, ax1, ay1 = rects[a]
             bx0, by0, bx1, by1 = rects[b]
-            for coord_a, coord_b, horizontal in ((ax1, bx0, False), (bx1, ax0, False), (ay1, by0, True), (by1, ay0, True)):
+            for coord_a, coord_b, horizontal in (
+                (ax1, bx0, False),
+                (bx1, ax0, False),
+                (ay1, by0, True),
+                (by1, ay0, True),
+            ):
                 if abs(coord_a - coord_b) > 1e-6:
                     continue
                 lo, hi = (max(ax0, bx0), min(ax1, bx1)) if horizontal else (max(ay0, by0), min(ay1, by1))
@@ -461,9 +466,10 @@ def _furnish(
                 continue
             item_geoms, footprint = _transform(item, origin, du, dv, u)
             tall = max(p.pos[2] + p.size[2 if p.shape == "box" else 1] for p in item.parts) > 1.2
-            if item.on_wall or tall:
-                if any(u - item.width / 2 < e1 and e0 < u + item.width / 2 for e0, e1 in wall_items[side]):
-                    continue
+            if (item.on_wall or tall) and any(
+                u - item.width / 2 < e1 and e0 < u + item.width / 2 for e0, e1 in wall_items[side]
+            ):
+                continue
             if not item.on_wall:
                 if any(_overlaps(footprint, k) for k in keepouts) or any(
                     _overlaps(footprint, f, 0.05) for f in floor_items

@@ -25,7 +25,13 @@ import numpy as np
 from pipeline.config import ConfigError, from_dict
 from pipeline.envs.imagenav import rooms
 from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig, apartment_mjcf, generate_apartment
-from pipeline.envs.imagenav.episodes import DIFFICULTIES, Episode, NoEpisodeError, read_episode_set, sample_episode
+from pipeline.envs.imagenav.episodes import (
+    DIFFICULTIES,
+    Episode,
+    NoEpisodeError,
+    read_episode_set,
+    sample_episode,
+)
 from pipeline.envs.imagenav.geodesic import GeodesicField
 from pipeline.envs.rendering import FAST_VISUAL_XML, MultiCameraRenderer
 
@@ -63,11 +69,23 @@ class ImageNavConfig:
             (self.resolution >= 8, f"resolution={self.resolution} must be at least 8 pixels (default 64)"),
             (self.resolution <= 1024, f"resolution={self.resolution} must be at most 1024 pixels"),
             (self.max_steps >= 1, f"max_steps={self.max_steps} must be at least 1 (paper: 500)"),
-            (self.success_distance > 0, f"success_distance={self.success_distance} must be positive (paper: 1.0)"),
+            (
+                self.success_distance > 0,
+                f"success_distance={self.success_distance} must be positive (paper: 1.0)",
+            ),
             (self.forward_step > 0, f"forward_step={self.forward_step} must be positive (paper: 0.25)"),
-            (0 < self.turn_degrees < 180, f"turn_degrees={self.turn_degrees} must be in (0, 180) (paper: 10)"),
-            (0 < self.agent_radius < 0.5, f"agent_radius={self.agent_radius} must be in (0, 0.5) m (default 0.18)"),
-            (0.2 <= self.eye_height < self.layout.wall_height, f"eye_height={self.eye_height} must be below the walls"),
+            (
+                0 < self.turn_degrees < 180,
+                f"turn_degrees={self.turn_degrees} must be in (0, 180) (paper: 10)",
+            ),
+            (
+                0 < self.agent_radius < 0.5,
+                f"agent_radius={self.agent_radius} must be in (0, 0.5) m (default 0.18)",
+            ),
+            (
+                0.2 <= self.eye_height < self.layout.wall_height,
+                f"eye_height={self.eye_height} must be below the walls",
+            ),
             (self.num_train_scenes >= 1, f"num_train_scenes={self.num_train_scenes} must be at least 1"),
             (self.num_test_scenes >= 1, f"num_test_scenes={self.num_test_scenes} must be at least 1"),
         ]
@@ -137,7 +155,9 @@ class _Scene:
         self.id = scene_id
         self.apartment = apt
         self.navigable = apt.navigable_grid(cfg.agent_radius)
-        self.model = mujoco.MjModel.from_xml_string(apartment_mjcf(apt, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML))
+        self.model = mujoco.MjModel.from_xml_string(
+            apartment_mjcf(apt, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML)
+        )
         self.data = mujoco.MjData(self.model)
         cams = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, f"view{k}") for k in range(4)]
         self.renderer = MultiCameraRenderer(self.model, cams, cfg.resolution, cfg.resolution)
@@ -284,7 +304,9 @@ class ImageNavEnv(gym.Env):
         episode, field_ = self._next_episode(options or {})
         self._scene = self._load_scene(episode.scene_id)
         self.episode = episode
-        self.geodesic = field_ or GeodesicField(self._scene.navigable, episode.goal[:2], self._scene.apartment.resolution)
+        self.geodesic = field_ or GeodesicField(
+            self._scene.navigable, episode.goal[:2], self._scene.apartment.resolution
+        )
         self._pose = np.array(episode.start, dtype=np.float64)
         self._steps = 0
         self._path_length = 0.0
@@ -341,7 +363,13 @@ class ImageNavEnv(gym.Env):
         if self.config.reward == "dense":
             reward -= self._distance - previous  # paper eq. 2: minus the change in geodesic distance
         obs = self._observe()
-        return obs, float(reward), terminated, truncated, self._info(success, collided, terminated or truncated)
+        return (
+            obs,
+            float(reward),
+            terminated,
+            truncated,
+            self._info(success, collided, terminated or truncated),
+        )
 
     # ---- observations -------------------------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:

@@ -9,7 +9,13 @@ from tqdm import tqdm
 
 from pipeline.config import to_dict
 from pipeline.envs.imagenav.env import ImageNavConfig, load_apartment
-from pipeline.envs.imagenav.episodes import DIFFICULTIES, Episode, NoEpisodeError, sample_episode, write_episode_set
+from pipeline.envs.imagenav.episodes import (
+    DIFFICULTIES,
+    Episode,
+    NoEpisodeError,
+    sample_episode,
+    write_episode_set,
+)
 
 
 def generate_episode_set(config: ImageNavConfig, split: str, per_difficulty: int, seed: int) -> list[Episode]:

@@ -70,8 +70,16 @@ def sample_episode(
             continue
         j = int(rng.integers(band_rows.size))
         start_xy = ((band_cols[j] + 0.5) * resolution, (band_rows[j] + 0.5) * resolution)
-        start = (round(float(start_xy[0]), 4), round(float(start_xy[1]), 4), round(float(rng.uniform(-math.pi, math.pi)), 6))
-        goal = (round(float(goal_xy[0]), 4), round(float(goal_xy[1]), 4), round(float(rng.uniform(-math.pi, math.pi)), 6))
+        start = (
+            round(float(start_xy[0]), 4),
+            round(float(start_xy[1]), 4),
+            round(float(rng.uniform(-math.pi, math.pi)), 6),
+        )
+        goal = (
+            round(float(goal_xy[0]), 4),
+            round(float(goal_xy[1]), 4),
+            round(float(rng.uniform(-math.pi, math.pi)), 6),
+        )
         episode = Episode(
             episode_id=episode_id,
             scene_id=scene_id,

@@ -143,7 +143,10 @@ def tv_stand(rng: Rng) -> Item:
     w = rng.uniform(1.2, 1.8)
     wood = _pick(rng, WOODS + [(0.15, 0.15, 0.15)])
     screen_w = min(w - 0.1, rng.uniform(0.9, 1.4))
-    parts = (_box(0, 0.22, 0.25, w / 2, 0.22, 0.25, wood), _box(0, 0.12, 0.95, screen_w / 2, 0.03, 0.35, BLACK))
+    parts = (
+        _box(0, 0.22, 0.25, w / 2, 0.22, 0.25, wood),
+        _box(0, 0.12, 0.95, screen_w / 2, 0.03, 0.35, BLACK),
+    )
     return Item("tv", parts, w, 0.45)
 
 
@@ -159,7 +162,10 @@ def bookshelf(rng: Rng) -> Item:
 
 def counter_run(rng: Rng) -> Item:
     w = rng.uniform(1.8, 3.2)
-    cabinet, top = _pick(rng, WHITES + WOODS), _pick(rng, [(0.2, 0.2, 0.22), (0.85, 0.85, 0.82), (0.5, 0.45, 0.4)])
+    cabinet, top = (
+        _pick(rng, WHITES + WOODS),
+        _pick(rng, [(0.2, 0.2, 0.22), (0.85, 0.85, 0.82), (0.5, 0.45, 0.4)]),
+    )
     parts = (
         _box(0, 0.3, 0.43, w / 2, 0.3, 0.43, cabinet),
         _box(0, 0.31, 0.89, w / 2, 0.31, 0.03, top),
@@ -201,7 +207,10 @@ def bathtub(rng: Rng) -> Item:
     white = _pick(rng, WHITES, 0.02)
     w = rng.uniform(1.5, 1.8)
     water = (0.55, 0.75, 0.9, 1.0)
-    parts = (_box(0, 0.37, 0.27, w / 2, 0.37, 0.27, white), _box(0, 0.37, 0.55, w / 2 - 0.08, 0.3, 0.01, water))
+    parts = (
+        _box(0, 0.37, 0.27, w / 2, 0.37, 0.27, white),
+        _box(0, 0.37, 0.55, w / 2 - 0.08, 0.3, 0.01, water),
+    )
     return Item("bathtub", parts, w, 0.75)
 
 
@@ -236,7 +245,10 @@ def filing_cabinet(rng: Rng) -> Item:
 
 def washer(rng: Rng) -> Item:
     white = _pick(rng, WHITES, 0.02)
-    parts = (_box(0, 0.3, 0.43, 0.3, 0.3, 0.43, white), _box(0, 0.61, 0.5, 0.18, 0.01, 0.18, (0.15, 0.2, 0.25, 1)))
+    parts = (
+        _box(0, 0.3, 0.43, 0.3, 0.3, 0.43, white),
+        _box(0, 0.61, 0.5, 0.18, 0.01, 0.18, (0.15, 0.2, 0.25, 1)),
+    )
     return Item("washer", parts, 0.6, 0.62)
 
 
@@ -352,33 +364,49 @@ def _carpet(a: tuple, speckle: float = 0.25) -> FloorStyle:
 
 STYLES: dict[str, RoomStyle] = {
     "kitchen": RoomStyle(
-        floors=(_tiles((0.9, 0.9, 0.88), (0.35, 0.35, 0.38), 0.35), _tiles((0.85, 0.8, 0.7), (0.7, 0.6, 0.5), 0.45)),
+        floors=(
+            _tiles((0.9, 0.9, 0.88), (0.35, 0.35, 0.38), 0.35),
+            _tiles((0.85, 0.8, 0.7), (0.7, 0.6, 0.5), 0.45),
+        ),
         walls=((0.95, 0.93, 0.85), (0.85, 0.92, 0.85), (0.98, 0.98, 0.98)),
         required=(counter_run, stove, fridge),
         optional=(window, painting, plant),
     ),
     "bedroom": RoomStyle(
-        floors=(_carpet((0.80, 0.72, 0.62)), _carpet((0.60, 0.58, 0.72)), _planks((0.72, 0.55, 0.38), (0.66, 0.5, 0.34))),
+        floors=(
+            _carpet((0.80, 0.72, 0.62)),
+            _carpet((0.60, 0.58, 0.72)),
+            _planks((0.72, 0.55, 0.38), (0.66, 0.5, 0.34)),
+        ),
         walls=((0.80, 0.82, 0.95), (0.95, 0.85, 0.85), (0.90, 0.88, 0.80)),
         required=(bed, nightstand, wardrobe),
         optional=(painting, window, nightstand, plant),
     ),
     "bathroom": RoomStyle(
-        floors=(_tiles((0.95, 0.95, 0.95), (0.3, 0.5, 0.7), 0.15), _tiles((0.9, 0.95, 0.92), (0.5, 0.75, 0.7), 0.12)),
+        floors=(
+            _tiles((0.95, 0.95, 0.95), (0.3, 0.5, 0.7), 0.15),
+            _tiles((0.9, 0.95, 0.92), (0.5, 0.75, 0.7), 0.12),
+        ),
         walls=((0.75, 0.88, 0.95), (0.92, 0.96, 0.96), (0.80, 0.92, 0.85)),
         required=(toilet, bathtub, sink),
         optional=(plant,),
         min_area=4.0,
     ),
     "living_room": RoomStyle(
-        floors=(_planks((0.62, 0.45, 0.28), (0.56, 0.40, 0.25)), _planks((0.78, 0.66, 0.5), (0.72, 0.6, 0.45))),
+        floors=(
+            _planks((0.62, 0.45, 0.28), (0.56, 0.40, 0.25)),
+            _planks((0.78, 0.66, 0.5), (0.72, 0.6, 0.45)),
+        ),
         walls=((0.95, 0.92, 0.82), (0.85, 0.85, 0.80), (0.78, 0.85, 0.78)),
         required=(sofa, tv_stand),
         optional=(bookshelf, armchair, plant, painting, window),
         centre=(coffee_table, rug),
     ),
     "dining_room": RoomStyle(
-        floors=(_planks((0.45, 0.3, 0.2), (0.4, 0.27, 0.17)), _tiles((0.8, 0.72, 0.62), (0.72, 0.64, 0.55), 0.5)),
+        floors=(
+            _planks((0.45, 0.3, 0.2), (0.4, 0.27, 0.17)),
+            _tiles((0.8, 0.72, 0.62), (0.72, 0.64, 0.55), 0.5),
+        ),
         walls=((0.92, 0.82, 0.70), (0.85, 0.75, 0.75), (0.95, 0.95, 0.90)),
         required=(sideboard,),
         optional=(painting, window, plant, bookshelf),
@@ -391,7 +419,10 @@ STYLES: dict[str, RoomStyle] = {
         optional=(filing_cabinet, bookshelf, plant, window),
     ),
     "hallway": RoomStyle(
-        floors=(_tiles((0.6, 0.58, 0.55), (0.5, 0.48, 0.45), 0.6), _planks((0.68, 0.52, 0.36), (0.62, 0.47, 0.32))),
+        floors=(
+            _tiles((0.6, 0.58, 0.55), (0.5, 0.48, 0.45), 0.6),
+            _planks((0.68, 0.52, 0.36), (0.62, 0.47, 0.32)),
+        ),
         walls=((0.96, 0.96, 0.94), (0.90, 0.88, 0.84)),
         required=(shoe_cabinet,),
         optional=(painting, painting, plant),

@@ -35,7 +35,11 @@ def plot_topdown(
     """Draw the map in metres; ``path`` is an (N, 2+) array of x, y positions."""
     import matplotlib.patches as mpatches
 
-    ax.imshow(topdown_raster(apt), origin="lower", extent=(0, apt.shape[1] * apt.resolution, 0, apt.shape[0] * apt.resolution))
+    ax.imshow(
+        topdown_raster(apt),
+        origin="lower",
+        extent=(0, apt.shape[1] * apt.resolution, 0, apt.shape[0] * apt.resolution),
+    )
     if path is not None and len(path):
         path = np.asarray(path)
         ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=2, label="path")
