@@ -112,9 +112,7 @@ def test_strong_augmentation_probabilities():
     assert p.blur.float().mean().item() == pytest.approx(0.5, abs=0.03)
     assert p.flip.float().mean().item() == pytest.approx(0.5, abs=0.03)
     assert p.sigma.min() >= 0.1 and p.sigma.max() <= 2.0
-    assert (
-        p.factors[:, 3].abs().max() <= 0.4 and p.factors[:, :3].min() >= 0.6 and p.factors[:, :3].max() <= 1.4
-    )
+    assert p.factors[:, 3].abs().max() <= 0.4 and p.factors[:, :3].min() >= 0.6 and p.factors[:, :3].max() <= 1.4
 
 
 def _fixed_params(**overrides) -> AugParams:
@@ -137,17 +135,11 @@ def test_weak_augmentation_matches_torchvision_formulas():
     x = torch.rand(1, 3, SIZE, SIZE, generator=torch.Generator().manual_seed(0))
     out = WeakAugment().apply(x, _fixed_params())
     ref = TF.resized_crop(x[0], 3, 5, 50, 57, [SIZE, SIZE], antialias=True)
-    ref = TF.adjust_hue(
-        TF.adjust_saturation(TF.adjust_contrast(TF.adjust_brightness(ref, 1.2), 0.8), 1.1), 0.1
-    )
+    ref = TF.adjust_hue(TF.adjust_saturation(TF.adjust_contrast(TF.adjust_brightness(ref, 1.2), 0.8), 1.1), 0.1)
     torch.testing.assert_close(out[0], ref, atol=5e-5, rtol=0)  # hue round trips differ by float rounding
-    reversed_order = _fixed_params(
-        order=torch.tensor([[3, 2, 1, 0]]), crop=torch.tensor([[0, 0, SIZE, SIZE]])
-    )
+    reversed_order = _fixed_params(order=torch.tensor([[3, 2, 1, 0]]), crop=torch.tensor([[0, 0, SIZE, SIZE]]))
     out = WeakAugment().apply(x, reversed_order)
-    ref = TF.adjust_brightness(
-        TF.adjust_contrast(TF.adjust_saturation(TF.adjust_hue(x[0], 0.1), 1.1), 0.8), 1.2
-    )
+    ref = TF.adjust_brightness(TF.adjust_contrast(TF.adjust_saturation(TF.adjust_hue(x[0], 0.1), 1.1), 0.8), 1.2)
     torch.testing.assert_close(out[0], ref, atol=5e-5, rtol=0)
 
 

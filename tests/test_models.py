@@ -31,11 +31,7 @@ def test_encoders_return_pooled_features_for_uint8_and_float(name, dim, size):
 
 def test_resnet18_half_has_half_width_channels():
     encoder = build_encoder("resnet18_half")
-    widths = [
-        m.out_channels
-        for m in encoder.modules()
-        if isinstance(m, torch.nn.Conv2d) and m.kernel_size == (3, 3)
-    ]
+    widths = [m.out_channels for m in encoder.modules() if isinstance(m, torch.nn.Conv2d) and m.kernel_size == (3, 3)]
     assert sorted(set(widths)) == [32, 64, 128, 256]
     assert not any(isinstance(m, torch.nn.modules.batchnorm._BatchNorm) for m in encoder.modules())
 

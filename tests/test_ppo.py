@@ -61,9 +61,7 @@ def _gae_batch():
 
 def test_gae_terminations_and_truncations_match_hand_computation():
     rewards, values, terminated, truncated, mask, final_values = _gae_batch()
-    adv, ret = compute_gae(
-        rewards, values, terminated, truncated, mask, final_values, gamma=0.9, gae_lambda=0.8
-    )
+    adv, ret = compute_gae(rewards, values, terminated, truncated, mask, final_values, gamma=0.9, gae_lambda=0.8)
     # row 0: d2 = 3 - 0.3 = 2.7 (no bootstrap); d1 = 2 + 0.9*0.3 - 0.4 = 1.87; d0 = 1 + 0.9*0.4 - 0.5 = 0.86
     #        A2 = 2.7, A1 = 1.87 + 0.72*2.7 = 3.814, A0 = 0.86 + 0.72*3.814 = 3.60608
     # row 1: d1 = 1 + 0.9*2.0 - 1.0 = 1.8 (bootstrap from the final obs); d0 = 1 + 0.9*1.0 - 0.5 = 1.4
@@ -83,9 +81,7 @@ def test_gae_with_lambda_one_is_the_discounted_return_minus_value():
     truncated = torch.tensor([[0, 0, 0, 1]], dtype=torch.bool)
     terminated = torch.zeros(1, 4, dtype=torch.bool)
     gamma, bootstrap = 0.9, 5.0
-    adv, ret = compute_gae(
-        rewards, values, terminated, truncated, mask, torch.tensor([bootstrap]), gamma, 1.0
-    )
+    adv, ret = compute_gae(rewards, values, terminated, truncated, mask, torch.tensor([bootstrap]), gamma, 1.0)
     g, expected = bootstrap, []
     for r in reversed(rewards[0].tolist()):
         g = r + gamma * g

@@ -67,9 +67,7 @@ def test_momentum_contrast_starts_as_a_copy_and_keeps_no_gradient():
 
 
 def _panoramas(b: int = 6) -> torch.Tensor:
-    return torch.randint(
-        0, 256, (b, 4, 3, 64, 64), dtype=torch.uint8, generator=torch.Generator().manual_seed(0)
-    )
+    return torch.randint(0, 256, (b, 4, 3, 64, 64), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
 
 
 def test_ssl_loss_trains_the_online_branch_only_and_is_seeded():

@@ -32,7 +32,6 @@ from kornia.color import rgb_to_grayscale
 from kornia.enhance import (
     adjust_brightness_accumulative,
     adjust_contrast_with_mean_subtraction,
-    adjust_hue,
     adjust_saturation_with_gray_subtraction,
 )
 from kornia.filters import gaussian_blur2d
@@ -43,6 +42,7 @@ from pipeline.models.encoders import to_float_image
 
 AugMode = Literal["episodic", "inconsistent", "none"]
 AUG_MODES = ("episodic", "inconsistent", "none")
+PIXEL_CHUNK = 32  # images per chunk of pixel ops: ~1.5 MB at 64 px, stays in L2/L3 cache
 RRC_TRIES = 10  # torchvision's RandomResizedCrop tries 10 times before falling back to a centre crop
 GOAL_STREAM = 1 << 62  # stream of the goal panorama's draw; frame streams are t + 1, far below this
 _MASK64 = (1 << 64) - 1
@@ -89,7 +89,7 @@ class AugParams:
     def shape(self) -> torch.Size:
         return self.jitter.shape
 
-    def __getitem__(self, index: int | slice | tuple) -> AugParams:
+    def __getitem__(self, index: int | slice | tuple | torch.Tensor) -> AugParams:
         """Index the leading (draw) dims, e.g. ``params[t]`` is frame t's draws."""
         return AugParams(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
 
@@ -107,9 +107,7 @@ class AugParams:
 
     @staticmethod
     def stack(params: Sequence[AugParams], dim: int = 0) -> AugParams:
-        return AugParams(
-            **{f.name: torch.stack([getattr(p, f.name) for p in params], dim) for f in fields(AugParams)}
-        )
+        return AugParams(**{f.name: torch.stack([getattr(p, f.name) for p in params], dim) for f in fields(AugParams)})
 
     def equal(self, other: AugParams) -> bool:
         return all(torch.equal(getattr(self, f.name), getattr(other, f.name)) for f in fields(self))
@@ -177,9 +175,7 @@ class ImageAugment:
         low = torch.tensor([max(0.0, 1.0 - b), max(0.0, 1.0 - c), max(0.0, 1.0 - s), -h], dtype=torch.float64)
         high = torch.tensor([1.0 + b, 1.0 + c, 1.0 + s, h], dtype=torch.float64)
         factors = low + (high - low) * torch.rand(n, 4, generator=generator, dtype=torch.float64)
-        order = torch.argsort(
-            torch.rand(n, 4, generator=generator, dtype=torch.float64), dim=1
-        )  # randperm(4)
+        order = torch.argsort(torch.rand(n, 4, generator=generator, dtype=torch.float64), dim=1)  # randperm(4)
         gray = torch.rand(n, generator=generator, dtype=torch.float64) < self.gray_p
         blur = torch.rand(n, generator=generator, dtype=torch.float64) < self.blur_p
         s0, s1 = self.blur_sigma
@@ -204,9 +200,7 @@ class ImageAugment:
         area = float(size * size)
         s0, s1 = self.crop_scale
         log_r0, log_r1 = math.log(self.crop_ratio[0]), math.log(self.crop_ratio[1])
-        target_area = area * (
-            s0 + (s1 - s0) * torch.rand(n, RRC_TRIES, generator=generator, dtype=torch.float64)
-        )
+        target_area = area * (s0 + (s1 - s0) * torch.rand(n, RRC_TRIES, generator=generator, dtype=torch.float64))
         aspect = torch.exp(
             log_r0 + (log_r1 - log_r0) * torch.rand(n, RRC_TRIES, generator=generator, dtype=torch.float64)
         )
@@ -216,9 +210,7 @@ class ImageAugment:
         first = ok.long().argmax(dim=1, keepdim=True)  # index of the first valid try (0 if none is valid)
         any_ok = ok.any(dim=1)
         w = torch.where(any_ok, w.gather(1, first).squeeze(1), torch.full((n,), size))
-        h = torch.where(
-            any_ok, h.gather(1, first).squeeze(1), torch.full((n,), size)
-        )  # square input: full image
+        h = torch.where(any_ok, h.gather(1, first).squeeze(1), torch.full((n,), size))  # square input: full image
         u_top = torch.rand(n, generator=generator, dtype=torch.float64)
         u_left = torch.rand(n, generator=generator, dtype=torch.float64)
         top = torch.floor(u_top * (size - h + 1).double()).long().clamp(max=size - h)
@@ -244,9 +236,7 @@ class ImageAugment:
         if self.mode == "episodic":
             return self.params_for_step(aug_seed, 0).unsqueeze(0)
         if num_frames is None:
-            raise ValueError(
-                "params_for_episode: inconsistent augmentation needs num_frames (one draw per frame)"
-            )
+            raise ValueError("params_for_episode: inconsistent augmentation needs num_frames (one draw per frame)")
         return AugParams.stack([self.params_for_step(aug_seed, t) for t in range(num_frames)])
 
     def params_for_goal(self, aug_seed: int) -> AugParams | None:
@@ -261,9 +251,7 @@ class ImageAugment:
             return None
         return AugParams.stack([self.params_for_step(s, t) for s, t in zip(aug_seeds, steps, strict=True)])
 
-    def params_for_episodes(
-        self, aug_seeds: Sequence[int], num_frames: int | None = None
-    ) -> AugParams | None:
+    def params_for_episodes(self, aug_seeds: Sequence[int], num_frames: int | None = None) -> AugParams | None:
         """Draws for a padded batch of B episodes: (B, 1, V) episodic or (B, T, V) inconsistent."""
         if self.mode == "none":
             return None
@@ -288,34 +276,21 @@ class ImageAugment:
         except RuntimeError:
             broadcast = None
         if broadcast != lead:
-            raise ValueError(
-                f"augment params of shape {tuple(params.shape)} do not broadcast to images {lead}"
-            )
+            raise ValueError(f"augment params of shape {tuple(params.shape)} do not broadcast to images {lead}")
         num_draws = math.prod(params.shape)
         # draw[i] = which draw image i uses; a draw shared by many frames (episodic) is one group.
         draw = torch.arange(num_draws).reshape(params.shape).expand(lead).reshape(-1)
         flat = params.reshape(num_draws)
         x = x.reshape(-1, *x.shape[-3:])
-        draw_d = draw.to(x.device)
-
-        def per_image(field: torch.Tensor) -> torch.Tensor:
-            return field.to(x.device)[draw_d]
-
-        # MoCo v2 order (Chen et al. 2020b): crop, colour jitter, grayscale, blur, flip.
         x = self._crop_resize(x, draw, flat.crop)
-        if any(s > 0 for s in self.strengths):
-            x = self._color_jitter(x, per_image(flat.jitter), per_image(flat.factors), per_image(flat.order))
-        if self.gray_p > 0:
-            x = _apply_to(x, per_image(flat.gray), lambda y, _: rgb_to_grayscale(y).expand(-1, 3, -1, -1))
-        if self.blur_p > 0:
-            sigma = per_image(flat.sigma).unsqueeze(1).expand(-1, 2)  # (sigma_y, sigma_x), isotropic
-            kernel = (self.blur_kernel, self.blur_kernel)
-            x = _apply_to(
-                x, per_image(flat.blur), lambda y, idx: gaussian_blur2d(y, kernel, sigma[idx], "reflect")
-            )
-        if self.flip_p > 0:
-            x = _apply_to(x, per_image(flat.flip), lambda y, _: y.flip(-1))
-        return x.reshape(*lead, *x.shape[-3:])
+        per_image = flat[draw]
+        # The pixel ops run on chunks that stay in cache: each is a chain of elementwise passes, which on a
+        # whole (B*T*V) batch would stream every pass through memory (about 3x slower here).
+        out = torch.empty_like(x)
+        for start in range(0, x.shape[0], PIXEL_CHUNK):
+            chunk = slice(start, start + PIXEL_CHUNK)
+            out[chunk] = self._pixel_ops(x[chunk], per_image[chunk])
+        return out.reshape(*lead, *x.shape[-3:])
 
     def _crop_resize(self, x: torch.Tensor, draw: torch.Tensor, crops: torch.Tensor) -> torch.Tensor:
         """Crop each draw's box and resize it back to image_size (bilinear, antialias, as torchvision's
@@ -333,31 +308,64 @@ class ImageAugment:
                 out[idx] = x[idx]
                 continue
             patch = x[idx, :, top : top + h, left : left + w]
-            out[idx] = F.interpolate(
-                patch, size=(size, size), mode="bilinear", align_corners=False, antialias=True
-            )
+            out[idx] = F.interpolate(patch, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
         return out
+
+    def _pixel_ops(self, x: torch.Tensor, p: AugParams) -> torch.Tensor:
+        """Everything after the crop, in MoCo v2's order (Chen et al. 2020b): colour jitter, grayscale, blur,
+        flip. ``p`` holds one draw per image of ``x``."""
+        device = x.device
+        if any(s > 0 for s in self.strengths):
+            x = self._color_jitter(x, p.jitter.to(device), p.factors.to(device), p.order.to(device))
+        if self.gray_p > 0:
+            x = _apply_to(x, p.gray.to(device), lambda y, _: rgb_to_grayscale(y).expand(-1, 3, -1, -1))
+        if self.blur_p > 0:
+            sigma = p.sigma.to(device).unsqueeze(1).expand(-1, 2)  # (sigma_y, sigma_x), isotropic
+            kernel = (self.blur_kernel, self.blur_kernel)
+            x = _apply_to(x, p.blur.to(device), lambda y, idx: gaussian_blur2d(y, kernel, sigma[idx], "reflect"))
+        if self.flip_p > 0:
+            x = _apply_to(x, p.flip.to(device), lambda y, _: y.flip(-1))
+        return x
 
     def _color_jitter(
         self, x: torch.Tensor, jitter: torch.Tensor, factors: torch.Tensor, order: torch.Tensor
     ) -> torch.Tensor:
-        """torchvision's ColorJitter with a per-image random order: at position k, each image runs op
-        order[k]."""
+        """torchvision's ColorJitter with a random order per image: images that share an order run together."""
         ops = (
             adjust_brightness_accumulative,
             adjust_contrast_with_mean_subtraction,
             adjust_saturation_with_gray_subtraction,
-            lambda y, f: adjust_hue(y, f * (2.0 * math.pi)),  # hue factor in turns -> radians
+            adjust_hue_turns,
         )
-        x = x.clone()
-        for k in range(4):
-            for j, op in enumerate(ops):
-                if self.strengths[j] == 0:
-                    continue  # torchvision skips an op whose strength is 0
-                idx = (jitter & (order[:, k] == j)).nonzero().squeeze(1)
-                if idx.numel() > 0:
-                    x[idx] = op(x[idx], factors[idx, j])
+        perm_id = order[:, 0] * 64 + order[:, 1] * 16 + order[:, 2] * 4 + order[:, 3]
+        for pid in torch.unique(perm_id[jitter]).tolist():
+            idx = (jitter & (perm_id == pid)).nonzero().squeeze(1)
+            y = x[idx]
+            for j in order[idx[0]].tolist():
+                if self.strengths[j] > 0:  # torchvision skips an op whose strength is 0
+                    y = ops[j](y, factors[idx, j])
+            x = x.index_copy(0, idx, y)
         return x
+
+
+def adjust_hue_turns(x: torch.Tensor, hue: torch.Tensor) -> torch.Tensor:
+    """torchvision's adjust_hue (shift the HSV hue by ``hue`` turns, keep S and V) for (N, 3, H, W) in [0, 1]
+    with one shift per image. Deviation: we use this closed form (hue from torchvision's _rgb2hsv, then
+    RGB = V - V*S*clamp(min(k, 4 - k), 0, 1) with k = (n + 6h) mod 6, n = 5, 3, 1) instead of kornia's
+    adjust_hue, which round-trips through a full HSV image and is about 2x slower here; both agree with
+    torchvision to ~1e-6."""
+    r, g, b = x.unbind(-3)
+    maxc = x.amax(dim=-3)
+    chroma = maxc - x.amin(dim=-3)
+    safe = torch.where(chroma > 0, chroma, torch.ones_like(chroma))  # grey pixels: any hue, chroma 0 anyway
+    rc, gc, bc = (maxc - r) / safe, (maxc - g) / safe, (maxc - b) / safe
+    hr = (maxc == r) * (bc - gc)
+    hg = ((maxc == g) & (maxc != r)) * (2.0 + rc - bc)
+    hb = ((maxc != g) & (maxc != r)) * (4.0 + gc - rc)
+    h = torch.remainder((hr + hg + hb) / 6.0 + hue.view(-1, 1, 1), 1.0)
+    n = torch.tensor([5.0, 3.0, 1.0], device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
+    k = torch.remainder(n + 6.0 * h.unsqueeze(-3), 6.0)
+    return maxc.unsqueeze(-3) - chroma.unsqueeze(-3) * torch.clamp(torch.minimum(k, 4.0 - k), 0.0, 1.0)
 
 
 def _apply_to(
@@ -411,9 +419,7 @@ class StrongAugment(ImageAugment):
         )
 
 
-def build_augment(
-    kind: str, mode: AugMode = "episodic", image_size: int = 64, num_views: int = 4
-) -> ImageAugment:
+def build_augment(kind: str, mode: AugMode = "episodic", image_size: int = 64, num_views: int = 4) -> ImageAugment:
     """``kind`` "weak" (RL default) or "strong" (Figure 5 variant); ``mode`` "episodic", "inconsistent" or
     "none"."""
     if kind == "weak":

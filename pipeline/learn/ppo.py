@@ -178,9 +178,7 @@ def head_value_loss(
     return value_loss(value_out, old_values, returns, mask, cfg.clip_coef, cfg.clip_value_loss)
 
 
-def total_loss(
-    pg_loss: torch.Tensor, v_loss: torch.Tensor, entropy: torch.Tensor, cfg: PPOConfig
-) -> torch.Tensor:
+def total_loss(pg_loss: torch.Tensor, v_loss: torch.Tensor, entropy: torch.Tensor, cfg: PPOConfig) -> torch.Tensor:
     """pg + vf_coef * value - ent_coef * entropy (entropy as a masked mean). The SSL term is added by the
     caller."""
     return pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
@@ -196,9 +194,7 @@ def explained_variance(values: torch.Tensor, returns: torch.Tensor, mask: torch.
     return float(1.0 - (y_true - y_pred).var(unbiased=False) / var_y)
 
 
-def episode_minibatches(
-    num_episodes: int, num_minibatches: int, generator: torch.Generator
-) -> list[torch.Tensor]:
+def episode_minibatches(num_episodes: int, num_minibatches: int, generator: torch.Generator) -> list[torch.Tensor]:
     """Shuffle episode indices and split them into minibatches of complete episodes (DESIGN.md section 5)."""
     if num_episodes < num_minibatches:
         raise ConfigError(

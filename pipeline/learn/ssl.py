@@ -27,9 +27,7 @@ from pipeline.learn.augment import ImageAugment
 class SSLConfig:
     """SSL hyperparameters; temperature and momentum are Table 3's, the projection is MoCo v2's."""
 
-    weight: float = (
-        1.0  # coefficient of L_SSL added to the PPO loss (the paper does not give one: our choice)
-    )
+    weight: float = 1.0  # coefficient of L_SSL added to the PPO loss (the paper does not give one: our choice)
     temperature: float = 0.07  # Table 3
     momentum: float = 0.999  # Table 3
     projection_dim: int = 128  # MoCo v2's output width
@@ -82,9 +80,7 @@ class ProjectionHead(nn.Module):
 
     def __init__(self, in_dim: int, hidden_dim: int, out_dim: int) -> None:
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(in_dim, hidden_dim), nn.ReLU(inplace=True), nn.Linear(hidden_dim, out_dim)
-        )
+        self.net = nn.Sequential(nn.Linear(in_dim, hidden_dim), nn.ReLU(inplace=True), nn.Linear(hidden_dim, out_dim))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)

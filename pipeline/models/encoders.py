@@ -72,9 +72,7 @@ class ResNet18Half(nn.Module):
     agent is built on (section 4.1).
     """
 
-    def __init__(
-        self, image_size: int = 64, base_planes: int = 32, blocks: tuple[int, ...] = (2, 2, 2, 2)
-    ) -> None:
+    def __init__(self, image_size: int = 64, base_planes: int = 32, blocks: tuple[int, ...] = (2, 2, 2, 2)) -> None:
         super().__init__()
         ngroups = base_planes // 2
         self.image_size = image_size
@@ -142,7 +140,6 @@ def build_encoder(name: str, image_size: int = 64, **kwargs: int) -> nn.Module:
         raise ConfigError(f"encoder={name!r} is not known; use one of {sorted(ENCODERS)}")
     if image_size not in SUPPORTED_IMAGE_SIZES:
         raise ConfigError(
-            f"image_size={image_size} is not supported by the encoders; "
-            f"use one of {list(SUPPORTED_IMAGE_SIZES)}"
+            f"image_size={image_size} is not supported by the encoders; use one of {list(SUPPORTED_IMAGE_SIZES)}"
         )
     return ENCODERS[name](image_size=image_size, **kwargs)

@@ -96,9 +96,7 @@ class IceMazeAgent(nn.Module):
         if critic not in ("state_value", "seed"):
             raise ConfigError(f"critic={critic!r} is not known; use 'state_value' (default) or 'seed'")
         if not -imu_dim <= heading_index < imu_dim:
-            raise ConfigError(
-                f"heading_index={heading_index} is outside the IMU vector of {imu_dim}; fix imu_dim"
-            )
+            raise ConfigError(f"heading_index={heading_index} is outside the IMU vector of {imu_dim}; fix imu_dim")
         if max_depth <= 0:
             raise ConfigError(f"max_depth={max_depth} must be > 0 (metres); the depth image is divided by it")
         self.kwargs: dict[str, Any] = {

@@ -81,9 +81,7 @@ class HLGaussValueHead(nn.Module):
         if num_bins < 2:
             raise ConfigError(f"value_head num_bins={num_bins} must be at least 2; the default is 51")
         if not sigma_ratio > 0:
-            raise ConfigError(
-                f"value_head sigma_ratio={sigma_ratio} must be > 0; Farebrother et al. use 0.75"
-            )
+            raise ConfigError(f"value_head sigma_ratio={sigma_ratio} must be > 0; Farebrother et al. use 0.75")
         self.linear = layer_init(nn.Linear(in_features, num_bins), std=0.01)  # start near uniform
         edges = torch.linspace(v_min, v_max, num_bins + 1)
         self.register_buffer("bin_edges", edges, persistent=False)
