@@ -177,3 +177,17 @@ def test_bad_inputs_fail_clearly():
         WeakAugment("sometimes")
     with pytest.raises(ConfigError, match="kind"):
         build_augment("medium")
+
+
+@pytest.mark.parametrize("mode", ["episodic", "inconsistent", "none"])
+def test_mask_skips_padding_without_changing_real_frames(mode):
+    aug = WeakAugment(mode)
+    episodes = torch.stack([_frames(0), _frames(1)])
+    mask = torch.tensor([[1, 1, 1, 1, 1, 1], [1, 1, 0, 0, 0, 0]], dtype=torch.bool)
+    params = aug.params_for_episodes([3, 4], T)
+    full = aug.apply(episodes, params)
+    masked = aug.apply(episodes, params, mask=mask)
+    torch.testing.assert_close(masked[mask], full[mask], atol=1e-6, rtol=0)
+    assert (masked[~mask] == 0).all()
+    with pytest.raises(ValueError, match="mask"):
+        aug.apply(episodes, params, mask=mask[:, :3])

@@ -258,13 +258,13 @@ class ImageAugment:
         return AugParams.stack([self.params_for_episode(s, num_frames) for s in aug_seeds])
 
     # ----------------------------------------------------------------------------------------- applying
-    def apply(self, images: torch.Tensor, params: AugParams | None) -> torch.Tensor:
+    def apply(self, images: torch.Tensor, params: AugParams | None, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Augment images (*lead, 3, H, W) with params whose shape broadcasts to ``lead`` (e.g. (B, 1, V)
         against (B, T, V)). Each image is processed on its own, so results do not depend on the batch around
-        it."""
+        it. ``mask`` (a leading part of ``lead``, e.g. (B, T)) skips padded frames; they come back as zeros."""
         x = to_float_image(images)
         if params is None:
-            return x
+            return x if mask is None else x * _expand_mask(mask, x.shape[:-3]).to(x.dtype)[..., None, None, None]
         lead = tuple(x.shape[:-3])
         if x.shape[-3:] != (3, self.image_size, self.image_size):
             raise ValueError(
@@ -282,14 +282,17 @@ class ImageAugment:
         draw = torch.arange(num_draws).reshape(params.shape).expand(lead).reshape(-1)
         flat = params.reshape(num_draws)
         x = x.reshape(-1, *x.shape[-3:])
+        out = torch.zeros_like(x)
+        keep = torch.arange(x.shape[0]) if mask is None else _expand_mask(mask, lead).reshape(-1).cpu().nonzero()[:, 0]
+        x, draw = x[keep.to(x.device)], draw[keep]
         x = self._crop_resize(x, draw, flat.crop)
         per_image = flat[draw]
         # The pixel ops run on chunks that stay in cache: each is a chain of elementwise passes, which on a
         # whole (B*T*V) batch would stream every pass through memory (about 3x slower here).
-        out = torch.empty_like(x)
         for start in range(0, x.shape[0], PIXEL_CHUNK):
             chunk = slice(start, start + PIXEL_CHUNK)
-            out[chunk] = self._pixel_ops(x[chunk], per_image[chunk])
+            x[chunk] = self._pixel_ops(x[chunk], per_image[chunk])
+        out[keep.to(out.device)] = x
         return out.reshape(*lead, *x.shape[-3:])
 
     def _crop_resize(self, x: torch.Tensor, draw: torch.Tensor, crops: torch.Tensor) -> torch.Tensor:
@@ -366,6 +369,14 @@ def adjust_hue_turns(x: torch.Tensor, hue: torch.Tensor) -> torch.Tensor:
     n = torch.tensor([5.0, 3.0, 1.0], device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
     k = torch.remainder(n + 6.0 * h.unsqueeze(-3), 6.0)
     return maxc.unsqueeze(-3) - chroma.unsqueeze(-3) * torch.clamp(torch.minimum(k, 4.0 - k), 0.0, 1.0)
+
+
+def _expand_mask(mask: torch.Tensor, lead: tuple[int, ...] | torch.Size) -> torch.Tensor:
+    """A (B, T) mask spread over the remaining leading dims, e.g. to (B, T, V)."""
+    lead = tuple(lead)
+    if tuple(mask.shape) != lead[: mask.ndim]:
+        raise ValueError(f"augment mask of shape {tuple(mask.shape)} must be a leading part of {lead}")
+    return mask.bool().reshape(*mask.shape, *([1] * (len(lead) - mask.ndim))).expand(lead)
 
 
 def _apply_to(
