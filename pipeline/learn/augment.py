@@ -44,6 +44,9 @@ AugMode = Literal["episodic", "inconsistent", "none"]
 AUG_MODES = ("episodic", "inconsistent", "none")
 PIXEL_CHUNK = 32  # images per chunk of pixel ops: ~1.5 MB at 64 px, stays in L2/L3 cache
 RRC_TRIES = 10  # torchvision's RandomResizedCrop tries 10 times before falling back to a centre crop
+# Uniforms per draw, in column order: crop area and ratio per try, crop position (top, left), colour factors,
+# colour order, coins (jitter, grayscale, blur, flip), blur sigma.
+UNIFORM_COLUMNS = (RRC_TRIES, RRC_TRIES, 2, 4, 4, 4, 1)
 GOAL_STREAM = 1 << 62  # stream of the goal panorama's draw; frame streams are t + 1, far below this
 _MASK64 = (1 << 64) - 1
 
@@ -165,56 +168,48 @@ class ImageAugment:
 
     # ------------------------------------------------------------------------------------------ drawing
     def sample(self, shape: Sequence[int], generator: torch.Generator) -> AugParams:
-        """Draw parameters for ``shape`` independent images. Every field is drawn every time, in a fixed
-        order, so the generator's stream (and so every later draw) does not depend on the probabilities."""
+        """Draw parameters for ``shape`` independent images from one block of uniforms (one generator call:
+        the per-frame draws of inconsistent mode are dominated by call overhead). Every field is drawn every
+        time, so a generator's stream does not depend on the probabilities."""
         shape = tuple(shape)
         n = math.prod(shape)
-        top, left, height, width = self._sample_crops(n, generator)
-        jitter = torch.rand(n, generator=generator, dtype=torch.float64) < self.jitter_p
+        u = torch.rand(n, sum(UNIFORM_COLUMNS), generator=generator, dtype=torch.float64)
+        u_area, u_ratio, u_pos, u_factors, u_order, u_coins, u_sigma = torch.split(u, UNIFORM_COLUMNS, dim=1)
+        top, left, height, width = self._crop_boxes(u_area, u_ratio, u_pos)
         b, c, s, h = self.strengths
         low = torch.tensor([max(0.0, 1.0 - b), max(0.0, 1.0 - c), max(0.0, 1.0 - s), -h], dtype=torch.float64)
         high = torch.tensor([1.0 + b, 1.0 + c, 1.0 + s, h], dtype=torch.float64)
-        factors = low + (high - low) * torch.rand(n, 4, generator=generator, dtype=torch.float64)
-        order = torch.argsort(torch.rand(n, 4, generator=generator, dtype=torch.float64), dim=1)  # randperm(4)
-        gray = torch.rand(n, generator=generator, dtype=torch.float64) < self.gray_p
-        blur = torch.rand(n, generator=generator, dtype=torch.float64) < self.blur_p
         s0, s1 = self.blur_sigma
-        sigma = s0 + (s1 - s0) * torch.rand(n, generator=generator, dtype=torch.float64)
-        flip = torch.rand(n, generator=generator, dtype=torch.float64) < self.flip_p
         params = AugParams(
             crop=torch.stack([top, left, height, width], dim=1),
-            jitter=jitter,
-            factors=factors.float(),
-            order=order,
-            gray=gray,
-            blur=blur,
-            sigma=sigma.float(),
-            flip=flip,
+            jitter=u_coins[:, 0] < self.jitter_p,
+            factors=(low + (high - low) * u_factors).float(),
+            order=torch.argsort(u_order, dim=1),  # a uniform random permutation of the 4 colour ops
+            gray=u_coins[:, 1] < self.gray_p,
+            blur=u_coins[:, 2] < self.blur_p,
+            sigma=(s0 + (s1 - s0) * u_sigma[:, 0]).float(),
+            flip=u_coins[:, 3] < self.flip_p,
         )
         return params.reshape(*shape)
 
-    def _sample_crops(self, n: int, generator: torch.Generator) -> tuple[torch.Tensor, ...]:
+    def _crop_boxes(self, u_area: torch.Tensor, u_ratio: torch.Tensor, u_pos: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """torchvision's RandomResizedCrop.get_params, vectorised: RRC_TRIES tries per image, the first valid
-        one wins, else the centre crop clamped to the ratio range."""
+        one wins, else the whole (square) image, which is torchvision's fallback for a square input."""
         size = self.image_size
-        area = float(size * size)
+        n = u_area.shape[0]
         s0, s1 = self.crop_scale
         log_r0, log_r1 = math.log(self.crop_ratio[0]), math.log(self.crop_ratio[1])
-        target_area = area * (s0 + (s1 - s0) * torch.rand(n, RRC_TRIES, generator=generator, dtype=torch.float64))
-        aspect = torch.exp(
-            log_r0 + (log_r1 - log_r0) * torch.rand(n, RRC_TRIES, generator=generator, dtype=torch.float64)
-        )
+        target_area = float(size * size) * (s0 + (s1 - s0) * u_area)
+        aspect = torch.exp(log_r0 + (log_r1 - log_r0) * u_ratio)
         w = torch.round(torch.sqrt(target_area * aspect)).long()
         h = torch.round(torch.sqrt(target_area / aspect)).long()
         ok = (w > 0) & (w <= size) & (h > 0) & (h <= size)
         first = ok.long().argmax(dim=1, keepdim=True)  # index of the first valid try (0 if none is valid)
         any_ok = ok.any(dim=1)
         w = torch.where(any_ok, w.gather(1, first).squeeze(1), torch.full((n,), size))
-        h = torch.where(any_ok, h.gather(1, first).squeeze(1), torch.full((n,), size))  # square input: full image
-        u_top = torch.rand(n, generator=generator, dtype=torch.float64)
-        u_left = torch.rand(n, generator=generator, dtype=torch.float64)
-        top = torch.floor(u_top * (size - h + 1).double()).long().clamp(max=size - h)
-        left = torch.floor(u_left * (size - w + 1).double()).long().clamp(max=size - w)
+        h = torch.where(any_ok, h.gather(1, first).squeeze(1), torch.full((n,), size))
+        top = torch.floor(u_pos[:, 0] * (size - h + 1).double()).long().clamp(max=size - h)
+        left = torch.floor(u_pos[:, 1] * (size - w + 1).double()).long().clamp(max=size - w)
         return top, left, h, w
 
     def params_for_step(self, aug_seed: int, step: int) -> AugParams | None:
