@@ -102,7 +102,9 @@ def _run_actors(tasks: list[ActorTask], total: int, show_progress: bool) -> tupl
     """Start the actor processes (spawn), follow their progress, collect their errors."""
     ctx = mp.get_context("spawn")
     progress = ctx.Queue()
-    procs = {t.actor: ctx.Process(target=actor_main, args=(t, progress), name=f"navpipe-actor-{t.actor}") for t in tasks}
+    procs = {
+        t.actor: ctx.Process(target=actor_main, args=(t, progress), name=f"navpipe-actor-{t.actor}") for t in tasks
+    }
     for p in procs.values():
         p.start()
     episodes = frames = 0
@@ -116,8 +118,8 @@ def _run_actors(tasks: list[ActorTask], total: int, show_progress: bool) -> tupl
                 kind, actor, value = progress.get(timeout=0.5)
             except queue.Empty:
                 for k, p in procs.items():
-                    if k not in finished and not p.is_alive() and p.exitcode not in (None, 0):
-                        failures.setdefault(k, f"actor {k} died (exit code {p.exitcode})")
+                    if k not in finished and not p.is_alive() and progress.empty():
+                        failures[k] = f"actor {k} died (exit code {p.exitcode}) before finishing its episodes"
                         finished.add(k)
                 continue
             if kind == "episode":

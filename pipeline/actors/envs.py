@@ -31,13 +31,19 @@ class EnvEntry:
 
 ENVS = {
     "imagenav": EnvEntry(
-        "imagenav", IMAGENAV_ID, "pipeline.envs.imagenav.env:ImageNavConfig", "pipeline.envs.imagenav.policies:OraclePolicy"
+        "imagenav",
+        IMAGENAV_ID,
+        "pipeline.envs.imagenav.env:ImageNavConfig",
+        "pipeline.envs.imagenav.policies:OraclePolicy",
     ),
     "icemaze": EnvEntry(
         "icemaze", ICEMAZE_ID, "pipeline.envs.icemaze.env:IceMazeConfig", "pipeline.envs.icemaze.policies:OraclePolicy"
     ),
     "synthetic": EnvEntry(
-        "synthetic", SYNTHETIC_ID, "pipeline.actors.synthetic:SyntheticConfig", "pipeline.actors.synthetic:SyntheticOracle"
+        "synthetic",
+        SYNTHETIC_ID,
+        "pipeline.actors.synthetic:SyntheticConfig",
+        "pipeline.actors.synthetic:SyntheticOracle",
     ),
 }
 

@@ -27,7 +27,7 @@ class SyntheticConfig:
     """Knobs of the stand-in env (names as in ImageNavConfig where they overlap)."""
 
     resolution: int = 16
-    max_steps: int = 40
+    max_steps: int = 60
     split: Literal["train", "test"] = "train"
     difficulty: Literal["easy", "medium", "hard", "any"] = "any"
     reward: Literal["dense", "sparse"] = "dense"
@@ -104,7 +104,7 @@ class SyntheticImageNavEnv(gymnasium.Env):
         self._pose, self._path, self._success, self._steps = self._start.copy(), 0.0, False, 0
         self._start_d = float(dist)
         self._goal_view = self._view(self._goal)
-        return {"rgb": self._view(self._pose), "goal": self._goal_view}, self._info()
+        return {"rgb": self._view(self._pose), "goal": self._goal_view.copy()}, self._info()
 
     def step(self, action):
         action = int(action)
@@ -123,7 +123,7 @@ class SyntheticImageNavEnv(gymnasium.Env):
         reward = 2.5 * self._success - 0.01
         if self.config.reward == "dense":
             reward -= info_d - before
-        obs = {"rgb": self._view(self._pose), "goal": self._goal_view}
+        obs = {"rgb": self._view(self._pose), "goal": self._goal_view.copy()}
         return obs, float(reward), terminated, truncated, self._info()
 
 

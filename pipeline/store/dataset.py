@@ -127,7 +127,9 @@ class RolloutDataset:
             raise StoreError(f"unknown format {format!r}; known formats: {', '.join(FORMATS)}")
         chosen: dict[str, ShardRecord] = {}
         order = [format] if format else list(FORMATS)
-        for s in sorted(self.manifest.shards, key=lambda s: (s.shard_id, order.index(s.format) if s.format in order else 9)):
+        for s in sorted(
+            self.manifest.shards, key=lambda s: (s.shard_id, order.index(s.format) if s.format in order else 9)
+        ):
             if (
                 s.format not in order
                 or s.shard_id in chosen
@@ -193,4 +195,6 @@ class RolloutDataset:
 
     def __repr__(self) -> str:
         c = self.counts()
-        return f"RolloutDataset({str(self.root)!r}, env={self.manifest.env_id}, formats={self.formats}, {json.dumps(c)})"
+        return (
+            f"RolloutDataset({str(self.root)!r}, env={self.manifest.env_id}, formats={self.formats}, {json.dumps(c)})"
+        )

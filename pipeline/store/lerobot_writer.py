@@ -47,6 +47,10 @@ class LeRobotShardWriter:
         # Imported here: lerobot pulls in torch and datasets (~6 s of CPU), which readers and MCAP never need.
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+        import datasets
+
+        datasets.disable_progress_bars()  # save_episode's per-episode "Map:" bars would bury collect's own bar
+
         self.root = Path(root)
         self.schema = schema
         self._dataset = LeRobotDataset.create(

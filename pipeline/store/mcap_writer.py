@@ -119,7 +119,7 @@ class McapShardWriter:
     def __init__(self, path: Path, schema: Schema, shard_info: dict[str, str]) -> None:
         self.path = Path(path)
         self.schema = schema
-        self._file = open(self.path, "wb")
+        self._file = open(self.path, "wb")  # noqa: SIM115  (open for the writer's lifetime; closed in close)
         self._writer = Writer(self._file, chunk_size=4 << 20, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=LIBRARY)
         self._writer.add_metadata(SHARD_METADATA, {**shard_info, "schema": json.dumps(schema.to_dict())})
@@ -135,8 +135,12 @@ class McapShardWriter:
         grid_id = register_schema(w, Grid)
         pose_id = register_schema(w, PoseInFrame)
         steps = self.schema.of_kind("array")
-        step_id = w.register_schema("navpipe.Step", SchemaEncoding.JSONSchema, _json_schema("navpipe.Step", _step_properties(steps)))
-        episode_id = w.register_schema("navpipe.Episode", SchemaEncoding.JSONSchema, _json_schema("navpipe.Episode", {}))
+        step_id = w.register_schema(
+            "navpipe.Step", SchemaEncoding.JSONSchema, _json_schema("navpipe.Step", _step_properties(steps))
+        )
+        episode_id = w.register_schema(
+            "navpipe.Episode", SchemaEncoding.JSONSchema, _json_schema("navpipe.Episode", {})
+        )
         channels = {}
         for f in self.schema.features:
             if f.kind in ("image", "depth", "grid"):
