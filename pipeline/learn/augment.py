@@ -168,12 +168,15 @@ class ImageAugment:
 
     # ------------------------------------------------------------------------------------------ drawing
     def sample(self, shape: Sequence[int], generator: torch.Generator) -> AugParams:
-        """Draw parameters for ``shape`` independent images from one block of uniforms (one generator call:
-        the per-frame draws of inconsistent mode are dominated by call overhead). Every field is drawn every
-        time, so a generator's stream does not depend on the probabilities."""
+        """Draw parameters for ``shape`` independent images. All uniforms come from one generator call, and
+        every field is drawn every time, so a generator's stream does not depend on the probabilities."""
         shape = tuple(shape)
-        n = math.prod(shape)
-        u = torch.rand(n, sum(UNIFORM_COLUMNS), generator=generator, dtype=torch.float64)
+        u = torch.rand(math.prod(shape), sum(UNIFORM_COLUMNS), generator=generator, dtype=torch.float64)
+        return self.from_uniforms(u).reshape(*shape)
+
+    def from_uniforms(self, u: torch.Tensor) -> AugParams:
+        """Parameters of N draws from their (N, sum(UNIFORM_COLUMNS)) uniforms. Row-wise, so the draws of many
+        frames can be turned into parameters in one batch with the same result as one by one."""
         u_area, u_ratio, u_pos, u_factors, u_order, u_coins, u_sigma = torch.split(u, UNIFORM_COLUMNS, dim=1)
         top, left, height, width = self._crop_boxes(u_area, u_ratio, u_pos)
         b, c, s, h = self.strengths
@@ -190,7 +193,7 @@ class ImageAugment:
             sigma=(s0 + (s1 - s0) * u_sigma[:, 0]).float(),
             flip=u_coins[:, 3] < self.flip_p,
         )
-        return params.reshape(*shape)
+        return params
 
     def _crop_boxes(self, u_area: torch.Tensor, u_ratio: torch.Tensor, u_pos: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """torchvision's RandomResizedCrop.get_params, vectorised: RRC_TRIES tries per image, the first valid
@@ -216,8 +219,13 @@ class ImageAugment:
         """Draws (V,) for frame ``step`` of an episode: what an actor applies. None when mode is "none"."""
         if self.mode == "none":
             return None
+        return self.from_uniforms(self._step_uniforms(aug_seed, step))
+
+    def _step_uniforms(self, aug_seed: int, step: int) -> torch.Tensor:
+        """(V, columns) uniforms of frame ``step``: stream 0 for every frame when episodic, t + 1 otherwise."""
         stream = 0 if self.mode == "episodic" else step + 1
-        return self.sample((self.num_views,), make_generator(stream_seed(aug_seed, stream)))
+        generator = make_generator(stream_seed(aug_seed, stream))
+        return torch.rand(self.num_views, sum(UNIFORM_COLUMNS), generator=generator, dtype=torch.float64)
 
     def params_for_episode(self, aug_seed: int, num_frames: int | None = None) -> AugParams | None:
         """Draws for a whole episode, what a learner applies to its (T, V, 3, H, W) frames.
@@ -232,7 +240,9 @@ class ImageAugment:
             return self.params_for_step(aug_seed, 0).unsqueeze(0)
         if num_frames is None:
             raise ValueError("params_for_episode: inconsistent augmentation needs num_frames (one draw per frame)")
-        return AugParams.stack([self.params_for_step(aug_seed, t) for t in range(num_frames)])
+        # One generator per frame (so an actor can draw frame t alone), one vectorised transform for all frames.
+        u = torch.cat([self._step_uniforms(aug_seed, t) for t in range(num_frames)])
+        return self.from_uniforms(u).reshape(num_frames, self.num_views)
 
     def params_for_goal(self, aug_seed: int) -> AugParams | None:
         """Draws (V,) for the episode's goal panorama, which is encoded once per episode in every mode."""
