@@ -37,7 +37,7 @@ ENVS = {
         "pipeline.envs.imagenav.policies:OraclePolicy",
     ),
     "icemaze": EnvEntry(
-        "icemaze", ICEMAZE_ID, "pipeline.envs.icemaze.env:IceMazeConfig", "pipeline.envs.icemaze.policies:OraclePolicy"
+        "icemaze", ICEMAZE_ID, "pipeline.envs.icemaze.env:IceMazeConfig", "pipeline.actors.envs:IceMazeOracle"
     ),
     "synthetic": EnvEntry(
         "synthetic",
@@ -46,6 +46,29 @@ ENVS = {
         "pipeline.actors.synthetic:SyntheticOracle",
     ),
 }
+
+
+class IceMazeOracle:
+    """IceMaze's AdaptiveHallwayPolicy behind the oracle interface (``act(obs, info)``).
+
+    That policy plans its route from the first info of an episode, which the actor only has after the env
+    reset, so its own reset happens lazily on the first ``act`` of each episode.
+    """
+
+    def __init__(self, env: gymnasium.Env) -> None:
+        from pipeline.envs.icemaze.policies import AdaptiveHallwayPolicy
+
+        self.policy = AdaptiveHallwayPolicy(env.unwrapped.layout)
+        self._fresh = True
+
+    def reset(self) -> None:
+        self._fresh = True
+
+    def act(self, obs: dict[str, Any], info: dict[str, Any]) -> Any:
+        if self._fresh:
+            self.policy.reset(info)
+            self._fresh = False
+        return self.policy(info)
 
 
 def env_entry(name: str) -> EnvEntry:

@@ -17,10 +17,12 @@ Writing (actors): ``RolloutDataset.open_for_append(root, env_id, env_config, sch
 from pipeline.store.batches import EpisodeBatch, iter_batches
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.episode import Episode, EpisodeRecorder
+from pipeline.store.export import export_lerobot
 from pipeline.store.manifest import FORMATS, ShardRecord, StoreError
 from pipeline.store.readers import read_shard
 from pipeline.store.schema import Feature, Schema, build_schema, layout_for
 from pipeline.store.shards import ShardInfo
+from pipeline.store.validate import ValidationReport, validate_dataset
 
 __all__ = [
     "FORMATS",
@@ -33,8 +35,11 @@ __all__ = [
     "ShardInfo",
     "ShardRecord",
     "StoreError",
+    "ValidationReport",
     "build_schema",
+    "export_lerobot",
     "iter_batches",
     "layout_for",
     "read_shard",
+    "validate_dataset",
 ]

@@ -1,0 +1,76 @@
+"""Play an env with K actor processes and store every episode as LeRobot v3 and/or MCAP shards.
+
+Examples:
+  navpipe collect --env imagenav --policy oracle --episodes 16 --actors 2 --format lerobot,mcap --out demo
+  navpipe collect --config configs/collect/smoke.yaml resolution=32 episodes_per_shard=4
+
+Trailing key=value overrides set fields of the collect config (see configs/collect/*.yaml) when the first key
+is one of them, and fields of the env's config otherwise (``resolution=32`` is ``env_config.resolution=32``).
+Collecting into an existing dataset appends shards if the env config matches, and refuses otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+NAME = "collect"
+HELP = "play an env with actor processes and store the episodes (LeRobot v3 / MCAP shards)"
+
+FLAGS = {
+    "env": "env",
+    "policy": "policy",
+    "episodes": "episodes",
+    "actors": "actors",
+    "envs_per_actor": "envs_per_actor",
+    "format": "formats",
+    "out": "out",
+    "split": "split",
+    "seed": "seed",
+    "episodes_per_shard": "episodes_per_shard",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", help="imagenav | icemaze | synthetic (render-free stand-in; default imagenav)")
+    parser.add_argument("--policy", help="random | oracle | path to a checkpoint (default random)")
+    parser.add_argument("--episodes", type=int, help="episodes to collect in total (default 8)")
+    parser.add_argument("--actors", type=int, help="actor processes, each with its own shards (default 2)")
+    parser.add_argument("--envs-per-actor", dest="envs_per_actor", type=int, help="vector env size (default 1)")
+    parser.add_argument("--format", help="comma list of lerobot, mcap (default lerobot,mcap)")
+    parser.add_argument("--out", help="dataset folder; a bare name goes under datasets/ (default imagenav)")
+    parser.add_argument("--split", help="train | test (default: the env config's)")
+    parser.add_argument("--seed", type=int, help="collection seed (default 0)")
+    parser.add_argument("--episodes-per-shard", dest="episodes_per_shard", type=int, help="default 16")
+    parser.add_argument("--config", help="YAML file with collect settings, e.g. configs/collect/imagenav.yaml")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("overrides", nargs="*", help="key=value settings, e.g. resolution=32 max_steps=100")
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    """Flags given on the command line, then the trailing key=value pairs (env ones under env_config.)."""
+    from pipeline.actors import CollectConfig
+    from pipeline.config import ConfigError
+
+    fields = {f.name for f in dataclasses.fields(CollectConfig)}
+    out = [f"{field}={getattr(args, flag)}" for flag, field in FLAGS.items() if getattr(args, flag) is not None]
+    for item in args.overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like key=value (e.g. resolution=32)")
+        key = item.split("=", 1)[0].split(".")[0]
+        out.append(item if key in fields else f"env_config.{item}")
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipeline.actors import CollectConfig, collect
+    from pipeline.config import load_config
+
+    cfg = load_config(CollectConfig, args.config, _overrides(args))
+    result = collect(cfg, show_progress=not args.no_progress)
+    print(
+        f"collected {result.episodes} episodes, {result.frames} frames in {result.seconds:.1f} s "
+        f"({result.episodes / result.seconds:.2f} episodes/s, {result.frames_per_s:.0f} frames/s) "
+        f"into {result.root} as {', '.join(cfg.formats) or 'nothing (store off)'}"
+    )
+    return 0

@@ -1,0 +1,30 @@
+"""Merge a dataset's shards into one LeRobot v3 dataset (lerobot's own aggregation) with a dataset card.
+
+Example: navpipe export datasets/imagenav --to lerobot exports/imagenav
+Then, anywhere lerobot is installed: LeRobotDataset("navpipe/imagenav", root="exports/imagenav").
+"""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "export"
+HELP = "merge a dataset's shards into one shareable LeRobot v3 dataset with a README card"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", help="dataset folder (a bare name means datasets/<name>)")
+    parser.add_argument("--to", required=True, choices=["lerobot"], help="target format")
+    parser.add_argument("out", help="new folder to write the exported dataset to")
+    parser.add_argument("--repo-id", help="Hugging Face repo id recorded in the card (default navpipe/<name>)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipeline.actors import dataset_root
+    from pipeline.store import RolloutDataset, export_lerobot
+
+    root = dataset_root(args.dataset)
+    out = export_lerobot(root, args.out, repo_id=args.repo_id)
+    counts = RolloutDataset.open(root).counts()
+    print(f"exported {counts['episodes']} episodes, {counts['frames']} frames of {root} to {out} (LeRobot v3)")
+    return 0

@@ -1,0 +1,188 @@
+"""Prove a dataset intact: manifest against files, checksums, schemas, counts, episode continuity.
+
+Every problem becomes one line naming the shard (and file) and what is wrong, so ``navpipe validate`` can list
+them all and exit non-zero. Leftovers of crashed collections (temporary shards, shards renamed but never
+recorded) are warnings, not problems: no reader trusts them, and the next collect removes them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+
+from pipeline.store.dataset import RolloutDataset
+from pipeline.store.episode import Episode
+from pipeline.store.manifest import ShardRecord, StoreError
+from pipeline.store.mcap_writer import SHARD_METADATA
+from pipeline.store.readers import read_shard
+from pipeline.store.schema import Schema
+from pipeline.store.shards import checksums, untrusted_entries
+
+
+@dataclass
+class ValidationReport:
+    root: Path
+    problems: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def render(self) -> str:
+        """A human summary: counts, then SR/SPL by difficulty, then warnings and problems."""
+        s = self.summary
+        lines = [
+            f"dataset {self.root}: env {s.get('env_id')}, {s.get('shards', 0)} shards "
+            f"({', '.join(f'{k}: {v}' for k, v in s.get('formats', {}).items())}), "
+            f"{s.get('episodes', 0)} episodes, {s.get('frames', 0)} frames",
+        ]
+        groups = s.get("by_difficulty", {})
+        if groups:
+            lines.append(f"{'difficulty':<12}{'episodes':>10}{'SR':>8}{'SPL':>8}")
+            for name, g in groups.items():
+                lines.append(f"{name:<12}{g['episodes']:>10}{g['success_rate']:>8.3f}{g['spl']:>8.3f}")
+        lines += [f"warning: {w}" for w in self.warnings]
+        lines += [f"problem: {p}" for p in self.problems]
+        lines.append("OK" if self.ok else f"INVALID: {len(self.problems)} problem(s)")
+        return "\n".join(lines)
+
+
+def _check_files(root: Path, record: ShardRecord) -> list[str]:
+    path = root / record.path
+    where = f"shard {record.path}"
+    if not path.exists():
+        return [f"{where}: missing on disk (listed in the manifest); restore it or collect again"]
+    actual = checksums(path)
+    problems = []
+    for name, digest in sorted(record.files.items()):
+        shown = record.path if name == "." else f"{record.path}/{name}"
+        if name not in actual:
+            problems.append(f"{where}: file {shown} is missing")
+        elif actual[name] != digest:
+            problems.append(f"{where}: {shown} fails its checksum (truncated or modified since it was committed)")
+    for name in sorted(set(actual) - set(record.files)):
+        problems.append(f"{where}: unexpected file {record.path}/{name} (not in the manifest)")
+    return problems
+
+
+def _check_schema(root: Path, record: ShardRecord, schema: Schema) -> list[str]:
+    path = root / record.path
+    if record.format == "lerobot":
+        info = json.loads((path / "meta" / "info.json").read_text())
+        expected = schema.lerobot_features()
+        for name, spec in expected.items():
+            got = info["features"].get(name)
+            if got is None or got["dtype"] != spec["dtype"] or list(got["shape"]) != list(spec["shape"]):
+                return [f"shard {record.path}: feature {name} is {got}, the dataset schema says {spec}"]
+        return []
+    with open(path, "rb") as f:
+        metadata = [m for m in make_reader(f).iter_metadata() if m.name == SHARD_METADATA]
+    if not metadata:
+        return [f"shard {record.path}: no {SHARD_METADATA} metadata record; not a navpipe MCAP shard"]
+    if json.loads(metadata[0].metadata["schema"]) != schema.to_dict():
+        return [f"shard {record.path}: its schema differs from the dataset's (written by another env or version)"]
+    return []
+
+
+def _check_episode(record: ShardRecord, index: int, ep: Episode) -> list[str]:
+    where = f"shard {record.path} episode {index}"
+    steps = len(ep)
+    done = ep.data["next.done"].reshape(-1) if "next.done" in ep.data else None
+    problems = []
+    for name, array in ep.data.items():
+        if array.shape[0] != steps:
+            problems.append(f"{where}: {name} has {array.shape[0]} frames, the metadata says {steps}")
+    if done is not None and (not done[-1] or done[:-1].any()):
+        problems.append(f"{where}: done flags are not set exactly on the last frame (a partial episode)")
+    return problems
+
+
+def _check_content(root: Path, record: ShardRecord, schema: Schema, metas: list[dict]) -> list[str]:
+    problems: list[str] = []
+    episodes = frames = 0
+    try:
+        for index, ep in enumerate(read_shard(root / record.path, record.format, schema)):
+            problems += _check_episode(record, index, ep)
+            episodes, frames = episodes + 1, frames + len(ep)
+            metas.append(ep.meta)
+    except (StoreError, OSError, ValueError, KeyError) as exc:
+        return [f"shard {record.path}: cannot be read ({type(exc).__name__}: {exc})"]
+    except Exception as exc:  # a damaged file can fail deep inside pyarrow or mcap: still one clear line
+        return [f"shard {record.path}: cannot be read ({type(exc).__name__}: {exc})"]
+    if episodes != record.episodes or frames != record.frames:
+        problems.append(
+            f"shard {record.path}: holds {episodes} episodes / {frames} frames, "
+            f"the manifest says {record.episodes} / {record.frames}"
+        )
+    return problems
+
+
+def _summary(ds: RolloutDataset, metas_by_format: dict[str, list[dict]], chosen: list[ShardRecord]) -> dict:
+    chosen_ids = {(s.shard_id, s.format) for s in chosen}
+    metas = [m for (sid, fmt), ms in metas_by_format.items() if (sid, fmt) in chosen_ids for m in ms]
+    key = ds.schema.difficulty_key
+    groups: dict[str, list[dict]] = defaultdict(list)
+    if key:
+        for m in metas:
+            groups[str(m.get(key))].append(m)
+            groups["all"].append(m)
+    by_difficulty = {
+        name: {
+            "episodes": len(ms),
+            "success_rate": float(np.mean([bool(m.get("success")) for m in ms])),
+            "spl": float(np.mean([float(m.get("spl", 0.0)) for m in ms])),
+        }
+        for name, ms in sorted(groups.items(), key=lambda kv: (kv[0] == "all", kv[0]))
+    }
+    formats: dict[str, int] = defaultdict(int)
+    for s in ds.manifest.shards:
+        formats[s.format] += 1
+    return {
+        "env_id": ds.manifest.env_id,
+        "shards": len(chosen),
+        "formats": dict(formats),
+        "episodes": sum(s.episodes for s in chosen),
+        "frames": sum(s.frames for s in chosen),
+        "by_difficulty": by_difficulty,
+    }
+
+
+def validate_dataset(root: str | Path) -> ValidationReport:
+    """Check everything the manifest promises; the report lists each problem found (``ok`` if none)."""
+    root = Path(root)
+    report = ValidationReport(root=root)
+    try:
+        ds = RolloutDataset.open(root)
+    except StoreError as exc:
+        report.problems.append(str(exc))
+        return report
+    metas: dict[tuple[str, str], list[dict]] = {}
+    for record in sorted(ds.manifest.shards, key=lambda s: (s.shard_id, s.format)):
+        problems = _check_files(root, record)
+        if not problems:
+            problems = _check_schema(root, record, ds.schema)
+        if not problems:
+            metas[(record.shard_id, record.format)] = []
+            problems = _check_content(root, record, ds.schema, metas[(record.shard_id, record.format)])
+        report.problems += problems
+    by_id: dict[str, list[ShardRecord]] = defaultdict(list)
+    for record in ds.manifest.shards:
+        by_id[record.shard_id].append(record)
+    for shard_id, records in sorted(by_id.items()):
+        if len({(r.episodes, r.frames) for r in records}) > 1:
+            report.problems.append(f"shard {shard_id}: its formats disagree on episode/frame counts")
+    report.warnings += [
+        f"{p.relative_to(root)} is left over from an interrupted collection; no reader uses it, "
+        "the next collect removes it"
+        for p in untrusted_entries(root)
+    ]
+    report.summary = _summary(ds, {k: v for k, v in metas.items()}, ds.shards())
+    return report
