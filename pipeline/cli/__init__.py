@@ -16,6 +16,7 @@ COMMANDS = (
     "demo",
     "render",
     "episodes",
+    "collect", "validate", "export",
 )
 
 
