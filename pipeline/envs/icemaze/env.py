@@ -29,6 +29,8 @@ RewardName = Literal["sparse", "progress", "min_distance"]
 START_YAW_JITTER = 0.25  # rad; the start heading varies this much around "facing down the maze"
 OCCUPIED, UNKNOWN, FREE = 255, 128, 0  # occupancy cell values: 255 * probability of being occupied
 OBSTACLE_Z = (0.10, 2.0)  # LiDAR returns between these heights (m) are obstacles; a 2.6 cm ramp is not
+# IMU saturation like a typical MEMS IMU (+-16 g, +-2000 deg/s); heading in [-pi, pi].
+IMU_LIMIT = np.array([16 * 9.81] * 3 + [math.radians(2000)] * 3 + [math.pi], dtype=np.float32)
 
 
 @dataclass
@@ -85,9 +87,7 @@ class IceMazeConfig:
             "render_width",
         ):
             if getattr(self, name) > 4096:
-                raise ConfigError(
-                    f"icemaze.{name}={getattr(self, name)} is too large; use at most 4096 pixels"
-                )
+                raise ConfigError(f"icemaze.{name}={getattr(self, name)} is too large; use at most 4096 pixels")
         for name in (
             "depth_max",
             "occupancy_resolution",
@@ -114,9 +114,7 @@ class IceMazeConfig:
         if not 0.0 <= self.swap_probability <= 1.0:
             raise ConfigError(f"icemaze.swap_probability={self.swap_probability!r} must lie in [0, 1]")
         if self.reward not in REWARDS:
-            raise ConfigError(
-                f"icemaze.reward={self.reward!r} is not one of {sorted(REWARDS)}; pick one of those"
-            )
+            raise ConfigError(f"icemaze.reward={self.reward!r} is not one of {sorted(REWARDS)}; pick one of those")
         if self.ice_friction >= self.ground_friction:
             raise ConfigError(
                 f"icemaze.ice_friction={self.ice_friction} must be below ground_friction={self.ground_friction}, "
@@ -137,9 +135,7 @@ def resolve_config(config: IceMazeConfig | dict[str, Any] | None, overrides: dic
     elif isinstance(config, dict):
         data = dict(config)
     else:
-        raise ConfigError(
-            f"IceMaze config must be an IceMazeConfig, a dict or None, got {type(config).__name__}"
-        )
+        raise ConfigError(f"IceMaze config must be an IceMazeConfig, a dict or None, got {type(config).__name__}")
     data.update(overrides)
     return from_dict(IceMazeConfig, data)
 
@@ -171,10 +167,13 @@ class IceMazeEnv(gym.Env):
         the left), 0 free, 128 unknown, 255 occupied, from the LiDAR's returns between 0.1 m and 2 m high.
       - ``goal_delta``: float32 (2,), goal minus robot position, world x and y (the seed's goal heuristic).
       - ``imu``: float32 (7,), linear acceleration (3, m/s^2) and angular velocity (3, rad/s) in the body
-        frame, then the heading (world yaw, rad).
+        frame, saturating at +-16 g and +-2000 deg/s, then the heading (world yaw, rad).
 
     ``reset(options=...)`` accepts ``icy_hallway`` ("left" or "right") to force the layout and ``start_pose``
     (x, y, yaw) to place the robot; the random draws happen either way, so the stream stays the same.
+
+    Rendering uses EGL. A process that has rendered must not fork new envs (Mesa deadlocks in the child):
+    give ``AsyncVectorEnv`` ``context="forkserver"`` or ``"spawn"`` unless the parent never rendered.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -220,7 +219,7 @@ class IceMazeEnv(gym.Env):
                 "depth": gym.spaces.Box(0.0, cfg.depth_max, (cfg.depth_height, cfg.depth_width), np.float32),
                 "occupancy": gym.spaces.Box(0, 255, (n, n), np.uint8),
                 "goal_delta": gym.spaces.Box(-reach, reach, (2,), np.float32),
-                "imu": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+                "imu": gym.spaces.Box(-IMU_LIMIT, IMU_LIMIT, dtype=np.float32),
             }
         )
         self.icy_hallway = "right"  # the base layout: ice on the shorter way; reset swaps it
@@ -237,9 +236,7 @@ class IceMazeEnv(gym.Env):
         options = dict(options or {})
         unknown = sorted(set(options) - {"icy_hallway", "start_pose"})
         if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {unknown}; IceMaze accepts 'icy_hallway' and 'start_pose'"
-            )
+            raise ValueError(f"unknown reset option(s) {unknown}; IceMaze accepts 'icy_hallway' and 'start_pose'")
         if seed is not None:
             self.icy_hallway = "right"  # the same seed gives the same layout, whatever ran before
         swap = self.np_random.random() < self.config.swap_probability
@@ -254,9 +251,7 @@ class IceMazeEnv(gym.Env):
 
         sx, sy, syaw = self.layout.start
         spread = self.config.start_jitter
-        start = np.array(
-            [sx + spread * jitter[0], sy + spread * jitter[1], syaw + START_YAW_JITTER * jitter[2]]
-        )
+        start = np.array([sx + spread * jitter[0], sy + spread * jitter[1], syaw + START_YAW_JITTER * jitter[2]])
         if "start_pose" in options:
             start = np.asarray(options["start_pose"], dtype=np.float64).reshape(3)
         self._place_robot(start)
@@ -268,9 +263,7 @@ class IceMazeEnv(gym.Env):
         return self._observation(), self._info(moved=False, termination="")
 
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        command = np.clip(
-            np.asarray(action, dtype=np.float64).reshape(3), robot.COMMAND_LOW, robot.COMMAND_HIGH
-        )
+        command = np.clip(np.asarray(action, dtype=np.float64).reshape(3), robot.COMMAND_LOW, robot.COMMAND_HIGH)
         before = self.data.qpos[:2].copy()
         self._simulate(command)
         self._steps += 1
@@ -280,9 +273,7 @@ class IceMazeEnv(gym.Env):
         distance = self._distance_to_goal()
         self._distances.append(distance)
         self._moved.append(moved)
-        reward = float(
-            episode_rewards(self.config.reward, self._distances, self._moved, self.config.goal_radius)[-1]
-        )
+        reward = float(episode_rewards(self.config.reward, self._distances, self._moved, self.config.goal_radius)[-1])
 
         termination = ""
         if distance <= self.config.goal_radius:
@@ -299,9 +290,7 @@ class IceMazeEnv(gym.Env):
         """The maze from above (rgb_array), robot included; None without a render mode."""
         if self.render_mode != "rgb_array":
             return None
-        renderer = self._renderer(
-            "overview", self.config.render_height, self.config.render_width, depth=False
-        )
+        renderer = self._renderer("overview", self.config.render_height, self.config.render_width, depth=False)
         renderer.update_scene(self.data, camera="overview")
         return renderer.render()
 
@@ -314,9 +303,7 @@ class IceMazeEnv(gym.Env):
     def _set_ice(self, hallway: str) -> None:
         for name, geoms in self._ramp_geoms.items():
             icy = name == hallway
-            self.model.geom_friction[geoms, 0] = (
-                self.config.ice_friction if icy else self.config.ground_friction
-            )
+            self.model.geom_friction[geoms, 0] = self.config.ice_friction if icy else self.config.ground_friction
 
     def _place_robot(self, pose: np.ndarray) -> None:
         """Robot standing at (x, y, yaw), settled on its feet for a quarter second before the episode starts."""
@@ -366,9 +353,7 @@ class IceMazeEnv(gym.Env):
         """Whether a foot touches the icy ramp now."""
         contacts = self.data.contact.geom[: self.data.ncon]
         icy = self._ramp_geoms[self.icy_hallway]
-        return bool(
-            np.any(np.isin(contacts, icy).any(axis=1) & np.isin(contacts, self._foot_geoms).any(axis=1))
-        )
+        return bool(np.any(np.isin(contacts, icy).any(axis=1) & np.isin(contacts, self._foot_geoms).any(axis=1)))
 
     def _pose(self) -> np.ndarray:
         return np.array([self.data.qpos[0], self.data.qpos[1], yaw_of(self.data.qpos[3:7])])
@@ -459,6 +444,7 @@ class IceMazeEnv(gym.Env):
         accel = self.data.sensor("accel").data
         gyro = self.data.sensor("gyro").data
         imu = np.concatenate([accel, gyro, [yaw_of(self.data.qpos[3:7])]]).astype(np.float32)
+        imu = np.clip(imu, -IMU_LIMIT, IMU_LIMIT)
         goal_delta = (np.asarray(self.layout.goal) - self.data.qpos[:2]).astype(np.float32)
         return {
             "rgb": rgb,

@@ -129,9 +129,7 @@ def leg_inverse_kinematics(feet: np.ndarray) -> np.ndarray:
     reach = np.clip(np.hypot(x, r), 0.08, THIGH_LENGTH + CALF_LENGTH - 1e-3)
     cos_knee = (reach**2 - THIGH_LENGTH**2 - CALF_LENGTH**2) / (2 * THIGH_LENGTH * CALF_LENGTH)
     knee = -np.arccos(np.clip(cos_knee, -1.0, 1.0))
-    thigh = np.arctan2(-x, r) - np.arctan2(
-        CALF_LENGTH * np.sin(knee), THIGH_LENGTH + CALF_LENGTH * np.cos(knee)
-    )
+    thigh = np.arctan2(-x, r) - np.arctan2(CALF_LENGTH * np.sin(knee), THIGH_LENGTH + CALF_LENGTH * np.cos(knee))
     return np.stack([abduction, thigh, knee], axis=1).reshape(-1)
 
 
@@ -179,9 +177,7 @@ class TrotGait:
         correction, bounded so that slipping on ice cannot wind it up without limit.
         """
         error = np.asarray(command) - measured
-        self.correction = np.clip(
-            self.correction + self.integral_gain * error * dt, -_MAX_CORRECTION, _MAX_CORRECTION
-        )
+        self.correction = np.clip(self.correction + self.integral_gain * error * dt, -_MAX_CORRECTION, _MAX_CORRECTION)
         sweep = self.foot_velocity(np.asarray(command) + self.correction)
 
         self.time += dt
