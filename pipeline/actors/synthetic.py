@@ -9,6 +9,7 @@ so round-trip tests compare real content. Everything is a function of the reset 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -31,6 +32,7 @@ class SyntheticConfig:
     split: Literal["train", "test"] = "train"
     difficulty: Literal["easy", "medium", "hard", "any"] = "any"
     reward: Literal["dense", "sparse"] = "dense"
+    step_seconds: float = 0.0  # sleep per step: stands in for render time (tests that must catch an actor mid-shard)
 
     def __post_init__(self) -> None:
         if self.resolution < 4:
@@ -107,6 +109,8 @@ class SyntheticImageNavEnv(gymnasium.Env):
         return {"rgb": self._view(self._pose), "goal": self._goal_view.copy()}, self._info()
 
     def step(self, action):
+        if self.config.step_seconds > 0:
+            time.sleep(self.config.step_seconds)
         action = int(action)
         before = float(np.linalg.norm(self._pose[:2] - self._goal[:2]))
         if action == FORWARD:
