@@ -1,0 +1,187 @@
+"""Policy checkpoints: written atomically by the learner, read by actors, ``navpipe eval`` and probes.
+
+A checkpoint is a folder ``<run>/checkpoints/ckpt_<version>/`` holding
+
+- ``model.safetensors``: the agent's weights (safetensors: loading runs no pickled code),
+- ``meta.json``: format, policy version, the agent class and the keyword arguments that rebuild it (encoder name
+  included, so probes can load just the encoder), frames seen, and the run config,
+- ``trainer.pt`` (optional): optimizer and RNG states for ``--resume``, loaded with ``weights_only=True``.
+
+It is written under a temporary name, fsynced and renamed, then ``<run>/checkpoints/latest`` is replaced
+atomically, so a reader never sees a half-written checkpoint and a crash leaves the previous one current.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from pipeline.errors import NavpipeError
+
+CHECKPOINT_FORMAT = "navpipe-checkpoint-v1"
+
+
+@dataclass
+class Checkpoint:
+    path: Path
+    meta: dict[str, Any]
+    state_dict: dict[str, torch.Tensor]
+
+    @property
+    def version(self) -> int:
+        return int(self.meta["version"])
+
+
+def _agent_classes() -> dict[str, type]:
+    from pipeline.models import IceMazeAgent, ImageNavAgent
+
+    return {"ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent}
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_bytes_synced(path: Path, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def save_checkpoint(
+    run_dir: str | Path,
+    version: int,
+    agent: torch.nn.Module,
+    *,
+    config: dict[str, Any] | None = None,
+    frames: int = 0,
+    trainer_state: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write checkpoint ``version`` of ``agent`` and make it the run's latest; returns its folder."""
+    root = Path(run_dir) / "checkpoints"
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"ckpt_{version:06d}"
+    tmp = root / f".tmp-ckpt_{version:06d}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    state = {k: v.detach().cpu().contiguous() for k, v in agent.state_dict().items()}
+    save_file(state, str(tmp / "model.safetensors"))
+    meta = {
+        "format": CHECKPOINT_FORMAT,
+        "version": int(version),
+        "agent": type(agent).__name__,
+        "agent_kwargs": getattr(agent, "kwargs", {}),
+        "frames": int(frames),
+        "config": config or {},
+        **(extra or {}),
+    }
+    _write_bytes_synced(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True).encode())
+    if trainer_state is not None:
+        torch.save(trainer_state, tmp / "trainer.pt")
+    with open(tmp / "model.safetensors", "rb+") as f:
+        os.fsync(f.fileno())
+    _fsync_dir(tmp)
+    if final.exists():  # re-publishing a version (resume after a crash between rename and `latest`)
+        shutil.rmtree(final)
+    os.rename(tmp, final)
+    latest_tmp = root / f".latest-{os.getpid()}"
+    _write_bytes_synced(latest_tmp, final.name.encode())
+    os.replace(latest_tmp, root / "latest")
+    _fsync_dir(root)
+    return final
+
+
+def latest_checkpoint(run_dir: str | Path) -> Path | None:
+    """The run's current checkpoint folder, or None before the first one."""
+    pointer = Path(run_dir) / "checkpoints" / "latest"
+    if not pointer.is_file():
+        return None
+    return pointer.parent / pointer.read_text().strip()
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """Accept a checkpoint folder, a run folder (its latest checkpoint) or a ``model.safetensors`` file."""
+    path = Path(path)
+    if path.is_file() and path.name == "model.safetensors":
+        path = path.parent
+    if (path / "checkpoints" / "latest").is_file():
+        path = latest_checkpoint(path)
+    if not (path / "meta.json").is_file() or not (path / "model.safetensors").is_file():
+        raise NavpipeError(
+            f"{path} is not a navpipe checkpoint (expected meta.json and model.safetensors); pass a folder "
+            "written by `navpipe train` (runs/<name>/checkpoints/ckpt_<version>) or the run folder itself"
+        )
+    return path
+
+
+def load_checkpoint(path: str | Path) -> Checkpoint:
+    path = resolve_checkpoint(path)
+    meta = json.loads((path / "meta.json").read_text())
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise NavpipeError(f"{path}: checkpoint format {meta.get('format')!r} is not {CHECKPOINT_FORMAT!r}")
+    return Checkpoint(path, meta, load_file(str(path / "model.safetensors")))
+
+
+def build_agent(meta: dict[str, Any]) -> torch.nn.Module:
+    classes = _agent_classes()
+    if meta.get("agent") not in classes:
+        raise NavpipeError(f"checkpoint agent {meta.get('agent')!r} is not one of {sorted(classes)}")
+    return classes[meta["agent"]](**meta.get("agent_kwargs", {}))
+
+
+def load_agent(path: str | Path) -> tuple[torch.nn.Module, Checkpoint]:
+    """Rebuild the agent a checkpoint was saved from and load its weights (strictly: no key may differ)."""
+    ckpt = load_checkpoint(path)
+    agent = build_agent(ckpt.meta)
+    try:
+        agent.load_state_dict(ckpt.state_dict, strict=True)
+    except RuntimeError as exc:
+        raise NavpipeError(f"{ckpt.path}: weights do not fit a {ckpt.meta['agent']}: {exc}") from None
+    agent.eval()
+    return agent, ckpt
+
+
+def load_trainer_state(path: str | Path) -> dict[str, Any] | None:
+    file = resolve_checkpoint(path) / "trainer.pt"
+    if not file.is_file():
+        return None
+    return torch.load(file, map_location="cpu", weights_only=True)
+
+
+def load_encoder(path: str | Path, expect: str | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """The visual encoder of a checkpoint, by the name recorded in it; probes freeze and read it.
+
+    Raises a NavpipeError naming the problem for a checkpoint without an encoder or with another architecture
+    than ``expect``.
+    """
+    from pipeline.models import build_encoder
+
+    ckpt = load_checkpoint(path)
+    kwargs = ckpt.meta.get("agent_kwargs", {})
+    name = kwargs.get("encoder")
+    prefix = "encoder."
+    weights = {k[len(prefix) :]: v for k, v in ckpt.state_dict.items() if k.startswith(prefix)}
+    if not name or not weights:
+        raise NavpipeError(f"{ckpt.path}: this checkpoint has no visual encoder (agent {ckpt.meta.get('agent')})")
+    if expect is not None and name != expect:
+        raise NavpipeError(f"{ckpt.path}: encoder is {name!r}, not {expect!r}; probe it with --encoder {name}")
+    spec = {"name": name, "image_size": kwargs.get("image_size", 64), **kwargs.get("encoder_kwargs", {})}
+    encoder = build_encoder(name, image_size=spec["image_size"], **kwargs.get("encoder_kwargs", {}))
+    try:
+        encoder.load_state_dict(weights, strict=True)
+    except RuntimeError as exc:
+        raise NavpipeError(f"{ckpt.path}: encoder weights do not fit {name!r}: {exc}") from None
+    return encoder, spec
