@@ -26,6 +26,7 @@ from pipeline.envs.icemaze import maze, robot  # noqa: E402
 from pipeline.envs.icemaze.rewards import REWARDS, episode_rewards  # noqa: E402
 
 RewardName = Literal["sparse", "progress", "min_distance"]
+GAIT_RATE = 100.0  # Hz at which the trot gait updates the servo targets
 START_YAW_JITTER = 0.25  # rad; the start heading varies this much around "facing down the maze"
 OCCUPIED, UNKNOWN, FREE = 255, 128, 0  # occupancy cell values: 255 * probability of being occupied
 OBSTACLE_Z = (0.10, 2.0)  # LiDAR returns between these heights (m) are obstacles; a 2.6 cm ramp is not
@@ -324,12 +325,19 @@ class IceMazeEnv(gym.Env):
         return np.array([c * vx + s * vy, -s * vx + c * vy, self.data.qvel[5]])
 
     def _simulate(self, command: np.ndarray) -> None:
-        """Hold ``command`` for one control step, updating the gait every physics step."""
+        """Hold ``command`` for one control step; the gait sets new joint targets at GAIT_RATE.
+
+        The gait is Python and costs ~4x a MuJoCo step of this robot (measured), so it does not run every step.
+        """
         start = time.perf_counter()
         dt = self.config.timestep
-        for _ in range(self.config.substeps):
-            self.data.ctrl[:] = self.gait.step(command, self._body_velocity(), dt)
-            mujoco.mj_step(self.model, self.data)
+        every = max(1, round(1.0 / (GAIT_RATE * dt)))
+        done = 0
+        while done < self.config.substeps:
+            n = min(every, self.config.substeps - done)
+            self.data.ctrl[:] = self.gait.step(command, self._body_velocity(), n * dt)
+            mujoco.mj_step(self.model, self.data, nstep=n)
+            done += n
         self.stage_seconds["physics"] += time.perf_counter() - start
 
     def _stuck(self) -> bool:

@@ -140,9 +140,11 @@ def maze_mjcf(
     Rendering settings follow a measurement here: MuJoCo's default shadows and multisampling make CPU rendering
     ~15x slower, so shadows, multisampling and reflections are off (see also the scene flags in the env).
     """
+    # Walls are smooth (friction 0.1, with priority over the robot's geoms): a robot walking into one should stall,
+    # as the seed's "stuck at a wall" says, not climb it with its trunk and flip over.
     walls = "\n".join(
         f'<geom name="wall{i}" type="box" pos="{b.x} {b.y} {layout.wall_height / 2}" '
-        f'size="{b.hx} {b.hy} {layout.wall_height / 2}" material="wall" group="0"/>'
+        f'size="{b.hx} {b.hy} {layout.wall_height / 2}" material="wall" friction="0.1" priority="1" group="0"/>'
         for i, b in enumerate(layout.walls())
     )
     ramps = "\n".join(_ramp_mjcf(layout, hallway, ground_friction) for hallway in HALLWAYS)

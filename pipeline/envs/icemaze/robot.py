@@ -1,9 +1,10 @@
 """Our own 12-joint quadruped (Go1-sized, collision primitives only) and the trot gait that drives it.
 
 The seed's Notspot "came with a preprogrammed trot gait" and the agent only sends velocity commands
-[vx, vy, yaw_rate]; :class:`TrotGait` plays that role here. It is an open-loop Raibert-style trot: diagonal leg
-pairs alternate, stance feet sweep backwards at the commanded body velocity, swing feet land half a stride
-ahead, and analytic inverse kinematics turns foot positions into joint targets for position servos.
+[vx, vy, yaw_rate]; :class:`TrotGait` plays that role here. It is a Raibert-style trot: diagonal leg pairs
+alternate, stance feet sweep backwards at the commanded body velocity (plus a small, bounded integral correction
+from the measured body velocity), swing feet land half a stride ahead, and analytic inverse kinematics turns foot
+positions into joint targets for position servos.
 
 Dimensions and masses follow the Unitree Go1 (trunk 0.376 x 0.094 m, thigh and calf 0.213 m, ~12.7 kg). Only the
 trunk box and the four foot spheres collide, and only with the world, which keeps physics cheap (DESIGN.md 8).
@@ -19,7 +20,7 @@ HIP_X, HIP_Y, THIGH_OFFSET = 0.1881, 0.04675, 0.08
 THIGH_LENGTH = CALF_LENGTH = 0.213
 FOOT_RADIUS = 0.022
 TRUNK_HALF = (0.1881, 0.04675, 0.057)
-STAND_HEIGHT = 0.27  # hip-to-foot height while standing: thigh 0.9 rad, knee -1.8 rad
+STAND_HEIGHT = 0.27  # hip-to-foot height the gait holds (thigh ~0.88 rad, knee ~-1.77 rad)
 _SIDE = {"FR": (1, -1), "FL": (1, 1), "RR": (-1, -1), "RL": (-1, 1)}  # (front/rear, left/right) signs
 
 # Joint ranges (rad) and torque limits (N m) of the Go1.
@@ -166,8 +167,7 @@ class TrotGait:
     def foot_velocity(self, command: np.ndarray) -> np.ndarray:
         """Body-frame ground velocity under each foot for command [vx, vy, yaw_rate], shape (4, 2)."""
         vx, vy, wz = command
-        px, py = FOOT_NOMINAL[:, 0], FOOT_NOMINAL[:, 1]
-        return np.stack([vx - wz * py, vy + wz * px], axis=1)
+        return np.column_stack((vx - wz * FOOT_NOMINAL[:, 1], vy + wz * FOOT_NOMINAL[:, 0]))
 
     def step(self, command: np.ndarray, measured: np.ndarray, dt: float) -> np.ndarray:
         """Advance the gait clock by ``dt`` and return the 12 joint targets.
@@ -176,30 +176,25 @@ class TrotGait:
         trot drifts (this one walks backwards ~0.1 m/s when stepping in place), so the stride gets an integral
         correction, bounded so that slipping on ice cannot wind it up without limit.
         """
-        error = np.asarray(command) - measured
-        self.correction = np.clip(self.correction + self.integral_gain * error * dt, -_MAX_CORRECTION, _MAX_CORRECTION)
-        sweep = self.foot_velocity(np.asarray(command) + self.correction)
+        command = np.asarray(command, dtype=np.float64)
+        self.correction = np.clip(
+            self.correction + self.integral_gain * (command - measured) * dt, -_MAX_CORRECTION, _MAX_CORRECTION
+        )
+        sweep = self.foot_velocity(command + self.correction)
 
         self.time += dt
         phase = (self.time / self.period + self.phase_offset) % 1.0
         swing = phase >= self.duty
-        stance_time = self.duty * self.period
-
-        lifted = swing & ~self.was_swing
-        self.swing_start[lifted] = self.offset[lifted]
+        self.swing_start = np.where((swing & ~self.was_swing)[:, None], self.offset, self.swing_start)
         self.was_swing = swing
 
         # Stance: the foot stays on the ground, so in the body frame it moves back at the body's velocity.
-        self.offset[~swing] -= sweep[~swing] * dt
+        stance_offset = self.offset - sweep * dt
         # Swing: a smooth move from lift-off to half a stride ahead of the hip (Raibert's neutral point).
-        s = (phase[swing] - self.duty) / (1.0 - self.duty)
+        s = np.clip((phase - self.duty) / (1.0 - self.duty), 0.0, 1.0)
         blend = (0.5 - 0.5 * np.cos(np.pi * s))[:, None]
-        landing = sweep[swing] * stance_time / 2
-        self.offset[swing] = (1 - blend) * self.swing_start[swing] + blend * landing
+        swing_offset = (1 - blend) * self.swing_start + blend * sweep * (self.duty * self.period / 2)
+        self.offset = np.where(swing[:, None], swing_offset, stance_offset)
 
-        lift = np.zeros(4)
-        lift[swing] = self.step_height * np.sin(np.pi * s)
-        feet = FOOT_NOMINAL.copy()
-        feet[:, :2] += self.offset
-        feet[:, 2] += lift
-        return leg_inverse_kinematics(feet)
+        lift = np.where(swing, self.step_height * np.sin(np.pi * s), 0.0)
+        return leg_inverse_kinematics(FOOT_NOMINAL + np.column_stack((self.offset, lift)))

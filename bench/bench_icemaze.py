@@ -1,0 +1,149 @@
+"""IceMaze benchmark: env steps per second at the default and at the seed's sensor resolution, split into
+physics (trot gait + MuJoCo), rendering (RGB + depth) and ray casting (LiDAR -> occupancy grid).
+
+    MUJOCO_GL=egl .venv/bin/python bench/bench_icemaze.py              # speed table
+    MUJOCO_GL=egl .venv/bin/python bench/bench_icemaze.py --policies 30  # reference policies + docs/img picture
+
+Timings on shared machines are noisy, so each configuration's stages are timed inside the same steps, and the
+table gives every stage as a share of that configuration's step as well as in milliseconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+from pipeline.envs.icemaze import IceMazeEnv  # noqa: E402
+from pipeline.envs.icemaze.policies import AdaptiveHallwayPolicy, FixedHallwayPolicy, run_episode  # noqa: E402
+
+RESOLUTIONS = {
+    "default (rgb 60x80, depth 45x80)": {},
+    "seed (rgb 480x640, depth 720x1280)": dict(rgb_height=480, rgb_width=640, depth_height=720, depth_width=1280),
+}
+PICTURE = Path(__file__).resolve().parents[1] / "docs" / "img" / "icemaze_paths.png"
+
+
+def time_steps(overrides: dict, steps: int, seed: int = 0) -> dict[str, float]:
+    """Seconds per env step, total and by stage, over ``steps`` steps of a fixed random command sequence."""
+    env = IceMazeEnv(**overrides)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    env.step(env.action_space.sample())  # first render makes the GL contexts; keep it out of the timing
+    for key in env.stage_seconds:
+        env.stage_seconds[key] = 0.0
+    start = time.perf_counter()
+    for _ in range(steps):
+        action = rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    total = time.perf_counter() - start
+    stages = {k: v / steps for k, v in env.stage_seconds.items()}
+    physics_steps_per_s = env.config.substeps * steps / env.stage_seconds["physics"]
+    env.close()
+    return {"step": total / steps, **stages, "other": total / steps - sum(stages.values()), "sim": physics_steps_per_s}
+
+
+def speed_table(steps: int) -> str:
+    rows = [
+        "| resolution | env steps/s | ms/step | physics | rendering | ray casting | other | physics steps/s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, overrides in RESOLUTIONS.items():
+        t = time_steps(overrides, steps)
+
+        def cell(stage: str, t: dict[str, float] = t) -> str:
+            return f"{1e3 * t[stage]:.1f} ms ({100 * t[stage] / t['step']:.0f}%)"
+
+        rows.append(
+            f"| {name} | {1 / t['step']:.1f} | {1e3 * t['step']:.1f} | {cell('physics')} | {cell('rendering')} "
+            f"| {cell('ray_casting')} | {cell('other')} | {t['sim']:.0f} |"
+        )
+    return "\n".join(rows)
+
+
+def evaluate_policies(episodes: int) -> str:
+    """Success rates of both reference policies; draws both policies' paths over the maze for the README."""
+    env = IceMazeEnv(render_mode="rgb_array")
+    adaptive = AdaptiveHallwayPolicy(env.layout)
+    fixed = FixedHallwayPolicy(env.layout, hallway="right")
+    runs = {
+        "adaptive (both layouts)": [
+            run_episode(env, adaptive, s, {"icy_hallway": icy})
+            for s in range(episodes // 2)
+            for icy in ("left", "right")
+        ],
+        "always right (random layouts)": [run_episode(env, fixed, s) for s in range(100, 100 + episodes)],
+    }
+    rows = ["| policy | episodes | success | mean steps (successes) | endings |", "|---|---:|---:|---:|---|"]
+    for name, results in runs.items():
+        wins = [r for r in results if r.success]
+        endings = ", ".join(
+            f"{e} {sum(r.termination == e for r in results)}" for e in sorted({r.termination for r in results})
+        )
+        mean_steps = np.mean([r.steps for r in wins]) if wins else float("nan")
+        rows.append(f"| {name} | {len(results)} | {len(wins) / len(results):.0%} | {mean_steps:.0f} | {endings} |")
+    draw_paths(env, runs)
+    env.close()
+    return "\n".join(rows)
+
+
+def draw_paths(env: IceMazeEnv, runs: dict) -> None:
+    """The maze from above with one episode of each policy per layout, ramps shaded, the icy one in blue."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    layout = env.layout
+    fig, axes = plt.subplots(1, 2, figsize=(9, 5.6), constrained_layout=True)
+    adaptive = runs["adaptive (both layouts)"]
+    fixed = runs["always right (random layouts)"]
+    for ax, icy in zip(axes, ("left", "right"), strict=True):
+        for wall in layout.walls():
+            ax.add_patch(Rectangle((wall.x - wall.hx, wall.y - wall.hy), 2 * wall.hx, 2 * wall.hy, color="0.35"))
+        low, high = layout.ramp_span()
+        for hallway, x in layout.hallway_x.items():
+            colour = "tab:blue" if hallway == icy else "tab:olive"
+            label = "icy ramp (mu 0.05)" if hallway == icy else "dry ramp"
+            ax.add_patch(
+                Rectangle((x - layout.hall / 2, low), layout.hall, high - low, color=colour, alpha=0.25, label=label)
+            )
+        ax.add_patch(plt.Circle(layout.goal, env.config.goal_radius, color="tab:red", alpha=0.6, label="goal"))
+        for results, colour, name in ((adaptive, "tab:green", "adaptive"), (fixed, "tab:orange", "always right")):
+            episode = next(r for r in results if r.icy_hallway == icy)
+            ax.plot(*episode.path.T, color=colour, lw=2, label=f"{name}: {episode.termination}, {episode.steps} steps")
+            ax.plot(*episode.path[-1], "o", color=colour)
+        ax.plot(*layout.start[:2], "k^", ms=9, label="start")
+        ax.set(xlim=(-0.3, layout.width + 0.3), ylim=(-0.3, layout.height + 0.3), aspect="equal")
+        ax.set_title(f"{icy} hallway icy")
+        ax.legend(loc="center", fontsize=7, framealpha=0.9)
+    fig.suptitle("IceMaze from above: scripted policies' paths (x, y in metres)")
+    PICTURE.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(PICTURE, dpi=110)
+    print(f"wrote {PICTURE}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=40, help="env steps timed per resolution")
+    parser.add_argument("--policies", type=int, default=0, help="also evaluate the reference policies on N episodes")
+    args = parser.parse_args()
+    print(f"# IceMaze benchmark, {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} CPUs, MUJOCO_GL={os.environ['MUJOCO_GL']}")  # fmt: skip
+    print(speed_table(args.steps))
+    if args.policies:
+        print()
+        print(evaluate_policies(args.policies))
+
+
+if __name__ == "__main__":
+    main()
