@@ -1,0 +1,421 @@
+"""The probe dataset: single eye-height views of ImageNav apartments, labelled with the room type they look into.
+
+The paper probes on the indoor classes of Places365 (section 5.5, appendices D and E); we have no photographs,
+but our generator knows every room's type, so we render our own scene-classification set. A sample is one square
+view at the agent's eye height, from a random navigable position inside a room and a random heading. It is kept
+only if there is enough of the room in view to tell: the camera stands inside a room (not in a doorway), the
+view's centre ray stays in that same room all the way to the wall it hits, and it travels at least
+``min_inside`` metres through it. So a view is never labelled with a room seen through a doorway, and never a
+close-up of a bare wall. The label follows ``_Scene.view_room_types``: the room whose wall the centre ray hits.
+
+Probe-train views come from ImageNav's training scenes, validation views from its held-out test scenes, so the
+probe measures generalisation to unseen apartments as the paper's does (Places365 images are not Gibson scenes).
+
+The set is stored as a dataset like any other (:mod:`pipeline.store`): a manifest and one LeRobot v3 shard per
+split (shard ``train`` and shard ``val``), one episode per scene, with per-frame fields ``observation.image``,
+``label``, ``scene_id``, ``split`` (0 train, 1 val) and ``observation.state`` (x, y, yaw, for analysis). The whole
+folder is built under a temporary name and renamed into place, so a reader never sees half a probe set.
+``probe.json`` next to the manifest records the config, the class names and the class balance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from pipeline.config import ConfigError, from_dict, to_dict
+from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig, apartment_mjcf
+from pipeline.envs.imagenav.env import ROOM_TYPES, ImageNavConfig, load_apartment
+from pipeline.envs.rendering import FAST_VISUAL_XML, MultiCameraRenderer
+from pipeline.errors import NavpipeError
+from pipeline.store import Episode, Feature, RolloutDataset, Schema, ShardInfo, StoreError
+
+PROBE_ENV_ID = "navpipe/ImageNavProbe-v0"  # what the manifest names as the source of the frames
+PROBE_FORMAT = "navpipe-probe-v1"
+PROBE_META = "probe.json"
+SPLITS = ("train", "val")
+SPLIT_CODES = {"train": 0, "val": 1}
+SCENE_SPLIT = {"train": "train", "val": "test"}  # probe split -> ImageNav scene split it is drawn from
+TRIES_PER_ROOM = 60  # pose draws before giving up on a room and drawing another
+
+
+@dataclass(frozen=True)
+class ProbeDataConfig:
+    """What defines a probe set. Defaults fit the 2-core CPU: ~4000 + 1000 views at 64 px render in ~15 s."""
+
+    name: str = "imagenav-probe"  # folder under ``root``; a path with a slash is used as is
+    root: str = "datasets"
+    seed: int = 0
+    resolution: int = 64  # ImageNav's CPU resolution (paper: 128)
+    train_images: int = 4000  # paper: 275k Places365 images (appendix E); sized for this machine
+    val_images: int = 1000  # paper: 5.5k
+    min_inside: float = 1.5  # metres the centre ray must travel inside the labelled room
+    eye_height: float = 1.25  # ImageNav's camera height
+    agent_radius: float = 0.18  # positions the ImageNav agent could stand at
+    scene_seed: int = 0  # the ImageNav scenes: same seed and counts as the env, so the same apartments
+    num_train_scenes: int = 72
+    num_test_scenes: int = 14
+    layout: LayoutConfig = field(default_factory=LayoutConfig)
+
+    def __post_init__(self) -> None:
+        checks = [
+            (8 <= self.resolution <= 512, f"data.resolution={self.resolution} must be in [8, 512] pixels"),
+            (self.train_images >= 1, f"data.train_images={self.train_images} must be at least 1"),
+            (self.val_images >= 1, f"data.val_images={self.val_images} must be at least 1"),
+            (0.2 <= self.min_inside <= 5.0, f"data.min_inside={self.min_inside} m must be in [0.2, 5]"),
+            (0.2 <= self.eye_height < self.layout.wall_height, f"data.eye_height={self.eye_height} m is off"),
+            (self.num_train_scenes >= 1, f"data.num_train_scenes={self.num_train_scenes} must be at least 1"),
+            (self.num_test_scenes >= 1, f"data.num_test_scenes={self.num_test_scenes} must be at least 1"),
+            (bool(self.name.strip()), "data.name must not be empty"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
+
+    def imagenav(self) -> ImageNavConfig:
+        """The ImageNav config whose scenes we draw from (its train/test scene ids are disjoint)."""
+        return ImageNavConfig(
+            resolution=self.resolution,
+            eye_height=self.eye_height,
+            agent_radius=self.agent_radius,
+            scene_seed=self.scene_seed,
+            num_train_scenes=self.num_train_scenes,
+            num_test_scenes=self.num_test_scenes,
+            layout=self.layout,
+        )
+
+    def scene_ids(self, split: str) -> list[int]:
+        return list(self.imagenav().scene_ids(SCENE_SPLIT[split]))
+
+    def images(self, split: str) -> int:
+        return self.train_images if split == "train" else self.val_images
+
+    def path(self) -> Path:
+        return Path(self.name) if ("/" in self.name or Path(self.name).is_absolute()) else Path(self.root) / self.name
+
+
+@dataclass
+class ProbeSplit:
+    """One split in memory: images (N, H, W, 3) uint8, labels (N,), scene ids (N,), poses (N, 3)."""
+
+    images: np.ndarray
+    labels: np.ndarray
+    scene_ids: np.ndarray
+    poses: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+
+@dataclass
+class ProbeDataset:
+    """Both splits plus the class names and the folder they were read from."""
+
+    root: Path
+    train: ProbeSplit
+    val: ProbeSplit
+    classes: tuple[str, ...]
+    meta: dict[str, Any]
+
+    def split(self, name: str) -> ProbeSplit:
+        return self.train if name == "train" else self.val
+
+
+# ---- labels -----------------------------------------------------------------------------------------------
+
+
+def centre_ray(apt: Apartment, x: float, y: float, yaw: float) -> tuple[int, float, bool]:
+    """March the view's centre ray to the first wall cell.
+
+    Returns the room it looks into (the last room cell before the wall, as ``_Scene.view_room_types`` has it;
+    -1 if none), the metres travelled inside that room, and whether every room cell on the way belongs to that
+    room (False when the ray crosses a doorway into another room).
+    """
+    step = apt.resolution / 2
+    steps = np.arange(0.0, math.hypot(apt.width, apt.height), step)
+    rows = np.clip(((y + math.sin(yaw) * steps) / apt.resolution).astype(int), 0, apt.shape[0] - 1)
+    cols = np.clip(((x + math.cos(yaw) * steps) / apt.resolution).astype(int), 0, apt.shape[1] - 1)
+    hit = apt.wall_grid[rows, cols]
+    first = int(hit.argmax()) if hit.any() else len(steps)
+    ids = apt.room_grid[rows[:first], cols[:first]]
+    inside = ids[ids >= 0]
+    if inside.size == 0:
+        return -1, 0.0, False
+    room = int(inside[-1])
+    return room, float((inside == room).sum() * step), bool((inside == room).all())
+
+
+def view_label(apt: Apartment, x: float, y: float, yaw: float, min_inside: float) -> int | None:
+    """Room type id of a view with enough of its room in view to tell, or None for an ambiguous view."""
+    camera_room = apt.room_at(x, y)
+    if camera_room < 0:  # in a doorway or a wall: the view straddles two rooms
+        return None
+    room, metres, single_room = centre_ray(apt, x, y, yaw)
+    if room != camera_room or not single_room or metres < min_inside:
+        return None
+    return apt.rooms[room].type_id
+
+
+# ---- rendering --------------------------------------------------------------------------------------------
+
+
+class ProbeScene:
+    """One apartment with a single eye-height camera: ``render(x, y, yaw) -> (H, W, 3)`` uint8."""
+
+    def __init__(self, scene_id: int, cfg: ProbeDataConfig) -> None:
+        self.id = scene_id
+        self.cfg = cfg
+        self.apartment = load_apartment(cfg.scene_seed, scene_id, cfg.layout)
+        self.navigable = self.apartment.navigable_grid(cfg.agent_radius)
+        xml = apartment_mjcf(self.apartment, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML)
+        self.model = mujoco.MjModel.from_xml_string(xml)
+        self.data = mujoco.MjData(self.model)
+        camera = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "view0")  # view 0 looks along yaw
+        self.renderer = MultiCameraRenderer(self.model, [camera], cfg.resolution, cfg.resolution)
+
+    def render(self, x: float, y: float, yaw: float) -> np.ndarray:
+        self.data.mocap_pos[0] = (x, y, self.cfg.eye_height)
+        self.data.mocap_quat[0] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+        return self.renderer.render(self.data)[0]
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def scene_rng(seed: int, split: str, scene_id: int) -> np.random.Generator:
+    """Each scene's draws depend only on (seed, split, scene): a scene's views do not change with the counts
+    of other scenes, and nothing is seeded from ``hash()``."""
+    return np.random.default_rng(np.random.SeedSequence([seed, SPLIT_CODES[split], scene_id]))
+
+
+def sample_poses(scene: ProbeScene, count: int, rng: np.random.Generator) -> list[tuple[float, float, float, int]]:
+    """``count`` accepted (x, y, yaw, type id) poses: a room type drawn uniformly among the scene's types (for
+    class balance), a room of that type, then navigable positions and headings until a view passes."""
+    apt = scene.apartment
+    by_type: dict[int, list[int]] = {}
+    for room in apt.rooms:
+        by_type.setdefault(room.type_id, []).append(room.id)
+    types = sorted(by_type)
+    cells = {room.id: np.argwhere(scene.navigable & (apt.room_grid == room.id)) for room in apt.rooms}
+    poses: list[tuple[float, float, float, int]] = []
+    failures = 0
+    while len(poses) < count:
+        type_id = types[int(rng.integers(len(types)))]
+        room_id = by_type[type_id][int(rng.integers(len(by_type[type_id])))]
+        pose = _pose_in_room(apt, cells[room_id], rng, scene.cfg.min_inside)
+        if pose is None:
+            failures += 1
+            if failures > 50 * max(count, 1):
+                raise NavpipeError(f"scene {scene.id}: no view passes min_inside={scene.cfg.min_inside} m; lower it")
+            continue
+        poses.append(pose)
+    return poses
+
+
+def _pose_in_room(
+    apt: Apartment, cells: np.ndarray, rng: np.random.Generator, min_inside: float
+) -> tuple[float, float, float, int] | None:
+    if len(cells) == 0:
+        return None
+    for _ in range(TRIES_PER_ROOM):
+        row, col = cells[int(rng.integers(len(cells)))]
+        x = (col + rng.uniform(0.05, 0.95)) * apt.resolution
+        y = (row + rng.uniform(0.05, 0.95)) * apt.resolution
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        label = view_label(apt, x, y, yaw, min_inside)
+        if label is not None:
+            return (float(x), float(y), yaw, label)
+    return None
+
+
+def per_scene_counts(total: int, scenes: int) -> list[int]:
+    """Split ``total`` images as evenly as possible over ``scenes`` (the first ones get the remainder)."""
+    base, extra = divmod(total, scenes)
+    return [base + (i < extra) for i in range(scenes)]
+
+
+def render_scene(scene: ProbeScene, count: int, rng: np.random.Generator) -> ProbeSplit:
+    poses = sample_poses(scene, count, rng)
+    res = scene.cfg.resolution
+    images = np.empty((count, res, res, 3), np.uint8)
+    for i, (x, y, yaw, _) in enumerate(poses):
+        images[i] = scene.render(x, y, yaw)
+    return ProbeSplit(
+        images=images,
+        labels=np.array([p[3] for p in poses], np.int64),
+        scene_ids=np.full(count, scene.id, np.int64),
+        poses=np.array([p[:3] for p in poses], np.float32).reshape(count, 3),
+    )
+
+
+def render_split(cfg: ProbeDataConfig, split: str, progress: bool = True) -> list[ProbeSplit]:
+    """The views of one split, one :class:`ProbeSplit` per scene (scenes with no images are skipped)."""
+    from tqdm import tqdm
+
+    scene_ids = cfg.scene_ids(split)
+    counts = per_scene_counts(cfg.images(split), len(scene_ids))
+    out = []
+    with tqdm(total=cfg.images(split), desc=f"probe {split}", unit="img", disable=not progress) as bar:
+        for scene_id, count in zip(scene_ids, counts, strict=True):
+            if count == 0:
+                continue
+            scene = ProbeScene(scene_id, cfg)
+            try:
+                out.append(render_scene(scene, count, scene_rng(cfg.seed, split, scene_id)))
+            finally:
+                scene.close()
+            bar.update(count)
+    return out
+
+
+# ---- storage ----------------------------------------------------------------------------------------------
+
+
+def probe_schema(resolution: int) -> Schema:
+    features = (
+        Feature("observation.image", "uint8", (resolution, resolution, 3), "image", "obs:image"),
+        Feature("label", "int64", (1,), "array", "info:label"),
+        Feature("scene_id", "int64", (1,), "array", "info:scene_id"),
+        Feature("split", "int64", (1,), "array", "info:split"),
+        Feature("observation.state", "float32", (3,), "array", "info:pose"),
+    )
+    return Schema(
+        env_id=PROBE_ENV_ID,
+        fps=1,  # LeRobot wants an integer rate; probe frames are independent views, not a time series
+        task="Name the type of the room this view looks into.",
+        features=features,
+        episode_info=("scene_id", "split"),
+        outcome_info=(),
+    )
+
+
+def _episode(part: ProbeSplit, split: str) -> Episode:
+    n = len(part)
+    scene_id = int(part.scene_ids[0])
+    data = {
+        "observation.image": part.images,
+        "label": part.labels.reshape(n, 1),
+        "scene_id": part.scene_ids.reshape(n, 1),
+        "split": np.full((n, 1), SPLIT_CODES[split], np.int64),
+        "observation.state": part.poses.astype(np.float32),
+    }
+    meta = {"episode_id": f"{split}-{scene_id:03d}", "scene_id": scene_id, "split": split, "steps": n}
+    return Episode(data=data, meta=meta)
+
+
+def class_balance(labels: np.ndarray) -> dict[str, int]:
+    """Images per room type, every type listed (zero if absent)."""
+    counts = np.bincount(np.asarray(labels, np.int64), minlength=len(ROOM_TYPES))
+    return {name: int(counts[i]) for i, name in enumerate(ROOM_TYPES)}
+
+
+def _write(root: Path, cfg: ProbeDataConfig, parts: dict[str, list[ProbeSplit]]) -> None:
+    config = to_dict(cfg)
+    ds = RolloutDataset.open_for_append(root, PROBE_ENV_ID, config, probe_schema(cfg.resolution))
+    for split in SPLITS:
+        info = ShardInfo(split, PROBE_ENV_ID, ds.manifest.compat_hash, split, "render", 0, cfg.seed, 0)
+        shard = ds.new_shard("lerobot", info)
+        try:
+            for part in parts[split]:
+                shard.add_episode(_episode(part, split))
+            shard.commit()
+        except BaseException:
+            shard.abort()
+            raise
+    meta = {
+        "format": PROBE_FORMAT,
+        "classes": list(ROOM_TYPES),
+        "splits": {
+            split: {
+                "images": int(sum(len(p) for p in parts[split])),
+                "scene_split": SCENE_SPLIT[split],
+                "scene_ids": [int(p.scene_ids[0]) for p in parts[split]],
+                "class_balance": class_balance(np.concatenate([p.labels for p in parts[split]])),
+            }
+            for split in SPLITS
+        },
+        "config": config,
+    }
+    (root / PROBE_META).write_text(json.dumps(meta, indent=1) + "\n")
+
+
+def build_probe_dataset(cfg: ProbeDataConfig, progress: bool = True) -> Path:
+    """Render both splits and store them at ``cfg.path()``, atomically; refuses to overwrite a folder."""
+    final = cfg.path()
+    if final.exists():
+        raise StoreError(f"{final} already exists; pick another data.name or delete it to rebuild")
+    parts = {split: render_split(cfg, split, progress) for split in SPLITS}
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = final.with_name(f".tmp.{os.getpid()}.{final.name}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        _write(tmp, cfg, parts)
+        os.rename(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return final
+
+
+def read_probe_meta(root: Path) -> dict[str, Any]:
+    path = Path(root) / PROBE_META
+    if not path.is_file():
+        raise StoreError(f"{root} is not a probe dataset (no {PROBE_META}); build one with `navpipe probe`")
+    meta = json.loads(path.read_text())
+    if meta.get("format") != PROBE_FORMAT:
+        raise StoreError(f"{path}: format {meta.get('format')!r} is not {PROBE_FORMAT!r}; rebuild the probe set")
+    return meta
+
+
+def load_probe_dataset(root: str | Path) -> ProbeDataset:
+    """Read both splits into memory through the store's reader (a default set is ~60 MB of pixels)."""
+    root = Path(root)
+    meta = read_probe_meta(root)
+    ds = RolloutDataset.open(root)
+    splits = {}
+    for split in SPLITS:
+        episodes = list(ds.episodes(split=split))
+        if not episodes:
+            raise StoreError(f"{root} has no {split} shard; rebuild the probe set")
+        splits[split] = ProbeSplit(
+            images=np.concatenate([e.data["observation.image"] for e in episodes]),
+            labels=np.concatenate([e.data["label"][:, 0] for e in episodes]),
+            scene_ids=np.concatenate([e.data["scene_id"][:, 0] for e in episodes]),
+            poses=np.concatenate([e.data["observation.state"] for e in episodes]),
+        )
+    return ProbeDataset(root, splits["train"], splits["val"], tuple(meta["classes"]), meta)
+
+
+def ensure_probe_dataset(cfg: ProbeDataConfig, must_match: bool = False, progress: bool = True) -> ProbeDataset:
+    """Load the probe set at ``cfg.path()``, building it first if it does not exist.
+
+    An existing set is used as it is, unless ``must_match`` (the caller asked for specific data settings) and it
+    was built with other settings: then the error names the differences and the fix.
+    """
+    root = cfg.path()
+    if not root.exists():
+        build_probe_dataset(cfg, progress=progress)
+    elif must_match:
+        stored = from_dict(ProbeDataConfig, read_probe_meta(root)["config"])
+        diff = [
+            f"{f.name}: stored {getattr(stored, f.name)!r}, asked {getattr(cfg, f.name)!r}"
+            for f in dataclasses.fields(cfg)
+            if f.name not in ("name", "root") and getattr(stored, f.name) != getattr(cfg, f.name)
+        ]
+        if diff:
+            raise ConfigError(
+                f"{root} was built with other data settings ({'; '.join(diff)}); pass --data NEW_NAME to build a "
+                "new probe set, or drop the data.* overrides to use this one"
+            )
+    return load_probe_dataset(root)
