@@ -16,7 +16,12 @@ COMMANDS = (
     "demo",
     "render",
     "episodes",
-    "collect", "validate", "export",
+    "collect",
+    "validate",
+    "export",
+    "train",
+    "eval",
+    "probe",
 )
 
 

@@ -1,0 +1,95 @@
+"""A trained checkpoint as a behaviour policy for the actors (``navpipe collect --policy <checkpoint>``).
+
+It acts exactly as the learner will later replay it: the weak augmentation of each frame comes from the
+episode's stored augmentation seed (``WeakAugment.params_for_step``), the goal panorama is encoded once per
+episode, the recurrent state starts from zero at every episode start, and actions are sampled with a
+``torch.Generator`` seeded by the episode's policy seed. So the learner, loading this checkpoint, recomputes
+the stored ``policy.log_prob`` of every step (``tests/test_learner.py`` checks it to 1e-5).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+
+from pipeline.actors.policies import PolicyOutput
+from pipeline.learn.augment import StrongAugment, WeakAugment, make_generator
+from pipeline.learn.checkpoint import load_agent
+
+
+def make_rl_augment(aug_cfg: dict[str, Any], image_size: int) -> WeakAugment | StrongAugment:
+    """The augmentation RL sees: weak (section 4.3), or strong for Figure 5's variant."""
+    cls = StrongAugment if aug_cfg.get("strong_in_rl", False) else WeakAugment
+    return cls(mode=aug_cfg.get("mode", "episodic"), image_size=image_size, num_views=4)
+
+
+def panorama_to_tensor(panorama: np.ndarray) -> torch.Tensor:
+    """(..., V, H, W, 3) uint8 as stored -> (..., V, 3, H, W) uint8, the layout the encoders take."""
+    return torch.from_numpy(np.ascontiguousarray(panorama)).movedim(-1, -3)
+
+
+class ImageNavCheckpointPolicy:
+    """Plays an ImageNavAgent checkpoint in N sub-envs at once."""
+
+    def __init__(self, path: Path, num_envs: int, deterministic: bool = False):
+        self.agent, ckpt = load_agent(path)
+        self.name = str(path)
+        self.version = ckpt.version
+        image_size = int(ckpt.meta["agent_kwargs"].get("image_size", 64))
+        self.augment = make_rl_augment(ckpt.meta.get("config", {}).get("augment", {}), image_size)
+        self.deterministic = deterministic
+        self.num_envs = num_envs
+        self.hidden = self.agent.initial_state(num_envs)
+        self.goal = torch.zeros(num_envs, self.agent.feature_dim)
+        self.needs_goal = np.ones(num_envs, bool)
+        self.start = torch.ones(num_envs, dtype=torch.bool)
+        self.steps = np.zeros(num_envs, np.int64)
+        self.aug_seeds = [0] * num_envs
+        self.generators = [make_generator(i) for i in range(num_envs)]
+
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
+        self.generators[env_index] = make_generator(int(seed))
+        self.aug_seeds[env_index] = int(augmentation_seed)
+        self.steps[env_index] = 0
+        self.needs_goal[env_index] = True
+        self.start[env_index] = True
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
+        rgb = panorama_to_tensor(obs["rgb"])  # (N, V, 3, H, W)
+        for i in np.flatnonzero(self.needs_goal):
+            goal = panorama_to_tensor(obs["goal"][i])
+            goal = self.augment.apply(goal, self.augment.params_for_goal(self.aug_seeds[i]))
+            self.goal[i] = self.agent.encode_goal(goal.unsqueeze(0))[0]
+            self.needs_goal[i] = False
+        params = self.augment.params_for_steps(self.aug_seeds, self.steps.tolist())
+        images = self.augment.apply(rgb, params)
+        actions, log_probs, values = [], [], []
+        # Each env samples from its own episode's generator, so an episode depends on its seeds alone.
+        for i in range(self.num_envs):
+            out = self.agent.act(
+                images[i : i + 1],
+                self.goal[i : i + 1],
+                self.hidden[:, i : i + 1],
+                self.start[i : i + 1],
+                generator=self.generators[i],
+                deterministic=self.deterministic,
+            )
+            self.hidden[:, i : i + 1] = out.hidden
+            actions.append(int(out.action))
+            log_probs.append(float(out.log_prob))
+            values.append(float(out.value))
+        self.start[:] = False
+        self.steps += 1
+        return PolicyOutput(np.asarray(actions), np.asarray(log_probs, np.float32), np.asarray(values, np.float32))
+
+
+def load_policy(
+    path: Path, observation_space: gymnasium.Space, action_space: gymnasium.Space, num_envs: int
+) -> ImageNavCheckpointPolicy:
+    """The actors' checkpoint hook (``pipeline.actors.policies.CHECKPOINT_LOADER_ENTRY``)."""
+    return ImageNavCheckpointPolicy(Path(path), num_envs)

@@ -1,0 +1,245 @@
+"""The learner's update: PPO (+ the section-4.4 SSL loss) on complete episodes read from the store.
+
+Reads top to bottom like CleanRL's ``ppo_atari_lstm.py``: episodes -> tensors (rewards recomputed from stored
+info) -> values and GAE -> epochs of minibatches of whole episodes, each replaying the actors' weak augmentation
+from the stored augmentation seeds, encoding the goal once per episode and recomputing the GRU state from
+episode start -> PPO loss + SSL loss -> clip, step, EMA.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from pipeline.config import ConfigError
+from pipeline.learn.augment import AUG_MODES, AugParams, StrongAugment
+from pipeline.learn.policy import make_rl_augment, panorama_to_tensor
+from pipeline.learn.ppo import (
+    PPOConfig,
+    compute_gae,
+    episode_minibatches,
+    explained_variance,
+    head_value_loss,
+    make_optimizer,
+    masked_mean,
+    normalize_advantages,
+    policy_loss,
+    total_loss,
+)
+from pipeline.learn.rewards import episode_rewards
+from pipeline.learn.ssl import MomentumContrast, SSLConfig, ssl_loss
+from pipeline.store import Episode
+from pipeline.store.batches import collate
+
+VIEWS = tuple(f"observation.images.rgb_{k}" for k in range(4))
+GOALS = tuple(f"observation.images.goal_{k}" for k in range(4))
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    encoder: str = "small_cnn"  # the CPU default; "resnet18_half" is the paper's (section 5.1)
+    hidden_size: int = 512
+    blind: bool = False  # no vision input: the no-vision baseline
+    value_head: str = "scalar"  # or "hl_gauss" (the IceMaze seed's proposed fix)
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    mode: Literal["episodic", "inconsistent", "none"] = "episodic"  # Table 1 rows 4 (inconsistent) vs 5-8
+    strong_in_rl: bool = False  # Figure 5: strong augmentation in the RL pipeline instead of weak
+
+    def __post_init__(self) -> None:
+        if self.mode not in AUG_MODES:
+            raise ConfigError(f"augment.mode={self.mode!r} is not one of {list(AUG_MODES)}")
+
+
+@dataclass
+class SSLTrainConfig(SSLConfig):
+    enabled: bool = False  # Table 1 rows 6 and 8
+    batch_size: int = 32  # panoramas per SSL step, drawn from the minibatch's frames
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.batch_size < 2:
+            raise ConfigError(f"ssl.batch_size={self.batch_size} must be >= 2: the other panoramas are negatives")
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    reward: str = "dense"
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    ssl: SSLTrainConfig = field(default_factory=SSLTrainConfig)
+    seed: int = 0
+
+
+@dataclass
+class Rollouts:
+    """A padded batch of episodes as tensors: obs (B, T, V, 3, H, W) uint8, goal (B, V, 3, H, W) uint8."""
+
+    obs: torch.Tensor
+    goal: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+    mask: torch.Tensor
+    old_log_prob: torch.Tensor
+    old_values: torch.Tensor
+    aug_seeds: list[int]
+    meta: list[dict[str, Any]]
+
+
+def to_rollouts(episodes: list[Episode], reward: str, env_config: dict[str, Any]) -> Rollouts:
+    """Collate stored episodes and recompute their rewards under this run's reward config."""
+    batch = collate(episodes)
+    obs = np.stack([batch.data[k] for k in VIEWS], axis=2)  # (B, T, V, H, W, 3)
+    goal = np.stack([batch.constants[k] if k in batch.constants else batch.data[k][:, 0] for k in GOALS], axis=1)
+    rewards = np.zeros(batch.mask.shape, np.float32)
+    for i, episode in enumerate(episodes):
+        rewards[i, : len(episode)] = episode_rewards("imagenav", episode, reward, env_config)
+    return Rollouts(
+        obs=panorama_to_tensor(obs),
+        goal=panorama_to_tensor(goal),
+        actions=torch.from_numpy(batch.data["action"].reshape(batch.mask.shape).astype(np.int64)),
+        rewards=torch.from_numpy(rewards),
+        terminated=torch.from_numpy(batch.data["next.terminated"].reshape(batch.mask.shape).astype(bool)),
+        truncated=torch.from_numpy(batch.data["next.truncated"].reshape(batch.mask.shape).astype(bool)),
+        mask=torch.from_numpy(batch.mask),
+        old_log_prob=torch.from_numpy(batch.data["policy.log_prob"].reshape(batch.mask.shape).astype(np.float32)),
+        old_values=torch.from_numpy(batch.data["policy.value"].reshape(batch.mask.shape).astype(np.float32)),
+        aug_seeds=[int(m["augmentation_seed"]) for m in batch.meta],
+        meta=batch.meta,
+    )
+
+
+class Learner:
+    """Holds the agent, its optimiser, the SSL branch and the learner's RNG; ``update`` runs one PPO update."""
+
+    def __init__(self, agent: torch.nn.Module, cfg: LearnerConfig, env_config: dict[str, Any]):
+        self.agent = agent
+        self.cfg = cfg
+        self.env_config = env_config
+        image_size = agent.kwargs["image_size"]
+        self.rl_augment = make_rl_augment(
+            {"mode": cfg.augment.mode, "strong_in_rl": cfg.augment.strong_in_rl}, image_size
+        )
+        self.ssl = MomentumContrast(agent.encoder, cfg.ssl) if cfg.ssl.enabled else None
+        self.ssl_augment = StrongAugment(mode="inconsistent", image_size=image_size) if self.ssl else None
+        params = list(agent.parameters()) + (list(self.ssl.projection.parameters()) if self.ssl else [])
+        self.optimizer = make_optimizer(params, cfg.ppo)
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+
+    # ------------------------------------------------------------------ state for checkpoints and resume
+    def trainer_state(self) -> dict[str, Any]:
+        state = {"optimizer": self.optimizer.state_dict(), "generator": self.generator.get_state()}
+        if self.ssl is not None:
+            state["ssl"] = self.ssl.state_dict()
+        return state
+
+    def load_trainer_state(self, state: dict[str, Any]) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.generator.set_state(state["generator"])
+        if self.ssl is not None and "ssl" in state:
+            self.ssl.load_state_dict(state["ssl"])
+
+    # ------------------------------------------------------------------------------------------ forward
+    def _augment(self, r: Rollouts) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every frame and goal as the actors saw it, replayed from the stored augmentation seeds.
+
+        Done once per update and reused by every epoch: augmentation costs about as much as the encoder's
+        forward and backward pass, and the draws do not change between epochs anyway.
+        """
+        aug = self.rl_augment
+        images = aug.apply(r.obs, aug.params_for_episodes(r.aug_seeds, r.mask.shape[1]), r.mask)
+        goal_params = [aug.params_for_goal(seed) for seed in r.aug_seeds]
+        goal = aug.apply(r.goal, None if goal_params[0] is None else AugParams.stack(goal_params))
+        return images, goal
+
+    def _evaluate(self, images: torch.Tensor, goal: torch.Tensor, r: Rollouts, idx: torch.Tensor):
+        """Log-probs, entropy and values of episodes ``idx`` under the current weights."""
+        goal_features = self.agent.encode_goal(goal[idx])  # once per episode (section 4.1)
+        return self.agent.evaluate_actions(images[idx], goal_features, r.actions[idx], r.mask[idx])
+
+    def recompute_log_probs(self, episodes: list[Episode]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(recomputed, stored, mask) log-probs: the learner/actor consistency check of DESIGN.md section 5."""
+        r = to_rollouts(episodes, self.cfg.reward, self.env_config)
+        with torch.no_grad():
+            out = self._evaluate(*self._augment(r), r, torch.arange(len(episodes)))
+        return out.log_prob, r.old_log_prob, r.mask
+
+    # --------------------------------------------------------------------------------------------- update
+    def update(self, episodes: list[Episode]) -> dict[str, float]:
+        cfg = self.cfg.ppo
+        r = to_rollouts(episodes, self.cfg.reward, self.env_config)
+        everyone = torch.arange(len(episodes))
+        images, goal = self._augment(r)
+        with torch.no_grad():
+            values = self._evaluate(images, goal, r, everyone).value
+        # The observation after a truncation is not stored; bootstrap from the last stored state's value.
+        last = (r.mask.sum(dim=1) - 1).clamp(min=0)
+        final_values = values[everyone, last]
+        advantages, returns = compute_gae(
+            r.rewards, values, r.terminated, r.truncated, r.mask, final_values, cfg.gamma, cfg.gae_lambda
+        )
+        if cfg.normalize_advantages:
+            advantages = normalize_advantages(advantages, r.mask)
+        stats: dict[str, list[float]] = {}
+        self.agent.train()
+        for _epoch in range(cfg.update_epochs):
+            for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
+                mask = r.mask[idx]
+                out = self._evaluate(images, goal, r, idx)
+                pg_loss, approx_kl, clip_fraction = policy_loss(
+                    out.log_prob, r.old_log_prob[idx], advantages[idx], mask, cfg.clip_coef
+                )
+                v_loss = head_value_loss(self.agent.value_head, out.value_out, values[idx], returns[idx], mask, cfg)
+                entropy = masked_mean(out.entropy, mask)
+                loss = total_loss(pg_loss, v_loss, entropy, cfg)
+                ssl_out = self._ssl_step(r, idx) if self.ssl is not None else None
+                if ssl_out is not None:
+                    loss = loss + self.cfg.ssl.weight * ssl_out.loss
+                    stats.setdefault("ssl_loss", []).append(ssl_out.loss.item())
+                    stats.setdefault("ssl_accuracy", []).append(float(ssl_out.accuracy))
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(self._params(), cfg.max_grad_norm)
+                self.optimizer.step()
+                if self.ssl is not None:
+                    self.ssl.update_target(self.agent.encoder)
+                for name, value in (
+                    ("policy_loss", pg_loss),
+                    ("value_loss", v_loss),
+                    ("entropy", entropy),
+                    ("approx_kl", approx_kl),
+                    ("clip_fraction", clip_fraction),
+                    ("grad_norm", grad_norm),
+                ):
+                    stats.setdefault(name, []).append(value.item())
+            if cfg.target_kl is not None and np.mean(stats["approx_kl"][-cfg.num_minibatches :]) > cfg.target_kl:
+                break
+        self.agent.eval()
+        out = {k: float(np.mean(v)) for k, v in stats.items()}
+        out["explained_variance"] = explained_variance(values, returns, r.mask)
+        out["mean_reward"] = float(masked_mean(r.rewards, r.mask))
+        out["frames"] = int(r.mask.sum())
+        return out
+
+    def _params(self):
+        yield from self.agent.parameters()
+        if self.ssl is not None:
+            yield from self.ssl.projection.parameters()
+
+    def _ssl_step(self, r: Rollouts, idx: torch.Tensor):
+        """Section 4.4 on panoramas drawn from the minibatch's real frames."""
+        frames = r.obs[idx][r.mask[idx]]  # (N, V, 3, H, W)
+        if frames.shape[0] < 2:  # no negatives in a minibatch of a single 1-step episode: skip SSL there
+            return None
+        pick = torch.randperm(frames.shape[0], generator=self.generator)[: self.cfg.ssl.batch_size]
+        return ssl_loss(
+            frames[pick], self.agent.encoder, self.ssl, self.ssl_augment, self.generator, self.cfg.ssl.temperature
+        )

@@ -1,0 +1,135 @@
+"""The learner through the store: log-prob replay, reward recomputation, PPO+SSL updates, resume after kill."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.config import ConfigError, load_config
+from pipeline.learn.checkpoint import load_agent
+from pipeline.learn.loop import Run, TrainConfig
+from pipeline.learn.rewards import imagenav_rewards
+from pipeline.learn.trainer import Learner
+from pipeline.store import RolloutDataset
+
+TINY = [
+    "episodes_per_iteration=4",
+    "actors=1",
+    "envs_per_actor=2",
+    "model.hidden_size=32",
+    "eval_episodes=0",
+    "env_config.max_steps=12",
+    "env_config.difficulty=easy",
+    "env_config.layout={max_rooms: 3}",
+]
+
+
+def tiny_run(root: Path, *overrides: str) -> Run:
+    return Run.create(root, load_config(TrainConfig, overrides=[*TINY, *overrides]))
+
+
+@pytest.fixture(scope="module", params=["episodic", "inconsistent"])
+def one_iteration(request, tmp_path_factory):
+    """A run that played checkpoint 0 for one iteration (and learned from it)."""
+    run = tiny_run(tmp_path_factory.mktemp(request.param) / "run", "iterations=1", f"augment.mode={request.param}")
+    run.train(show_progress=False)
+    return run
+
+
+def test_learner_recomputes_the_stored_log_probs(one_iteration):
+    """DESIGN.md section 5: the learner, loading the behaviour checkpoint, gets policy.log_prob to 1e-5."""
+    run = one_iteration
+    episodes = list(RolloutDataset.open(run.dataset_root).episodes(policy_version=0))
+    assert len(episodes) == 4 and sum(len(e) for e in episodes) > 4
+    agent, ckpt = load_agent(run.root / "checkpoints" / "ckpt_000000")
+    assert ckpt.version == 0
+    recomputed, stored, mask = Learner(agent, run.cfg, run.train_env_config).recompute_log_probs(episodes)
+    diff = (recomputed - stored).abs()[mask]
+    assert diff.max().item() < 1e-5, diff.max().item()
+
+
+def test_rewards_recomputed_from_info_match_the_env(one_iteration):
+    run = one_iteration
+    for episode in RolloutDataset.open(run.dataset_root).episodes():
+        dense = imagenav_rewards(episode, "dense", run.train_env_config)
+        np.testing.assert_allclose(dense, episode.data["next.reward"].reshape(-1), atol=1e-5)
+        sparse = imagenav_rewards(episode, "sparse", run.train_env_config)
+        success = episode.next_info("success").reshape(-1)
+        np.testing.assert_allclose(sparse, np.where(success, 2.49, -0.01), atol=1e-6)
+
+
+def test_one_iteration_wrote_checkpoint_and_log(one_iteration):
+    run = one_iteration
+    lines = [json.loads(line) for line in (run.root / "logs.jsonl").read_text().splitlines()]
+    assert [r["version"] for r in lines] == [1]
+    record = lines[0]
+    for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "explained_variance"):
+        assert key in record and np.isfinite(record[key]) or key == "explained_variance"
+    assert record["entropy"] == pytest.approx(np.log(4), abs=0.05)  # a fresh policy is near uniform
+    assert (run.root / "checkpoints" / "ckpt_000001" / "model.safetensors").is_file()
+
+
+def test_ssl_and_blind_updates(tmp_path, one_iteration):
+    episodes = list(RolloutDataset.open(one_iteration.dataset_root).episodes())
+    for overrides, check in (
+        (["ssl.enabled=true", "ssl.batch_size=8"], lambda s: 0.0 <= s["ssl_accuracy"] <= 1.0 and s["ssl_loss"] > 0),
+        (["model.blind=true"], lambda s: np.isfinite(s["policy_loss"])),
+    ):
+        cfg = load_config(TrainConfig, overrides=[*TINY, *overrides])
+        run = Run(tmp_path, cfg)
+        from pipeline.learn.loop import build_agent
+
+        agent = build_agent(cfg, run.image_size)
+        before = [p.detach().clone() for p in agent.parameters()]
+        stats = Learner(agent, cfg, run.train_env_config).update(episodes)
+        assert check(stats), stats
+        assert any(not torch.equal(a, b) for a, b in zip(before, agent.parameters(), strict=True))
+
+
+@pytest.mark.parametrize(
+    "overrides, field",
+    [
+        (["episodes_per_iteration=1"], "num_minibatches"),
+        (["ppo.clip_coef=-1"], "clip_coef"),
+        (["augment.mode=sometimes"], "augment.mode"),
+        (["no_such=1"], "no_such"),
+    ],
+)
+def test_bad_train_config(overrides, field):
+    with pytest.raises(ConfigError, match=field):
+        load_config(TrainConfig, overrides=overrides)
+
+
+def test_resume_after_kill(tmp_path):
+    """SIGKILL the trainer after its first update; --resume finishes with nothing lost or duplicated."""
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "pipeline.cli", "train", "--quiet", "--run", str(run_dir), "iterations=3", *TINY]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 240
+    while not (run_dir / "checkpoints" / "ckpt_000001").exists():
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.time() < deadline, "first checkpoint never appeared"
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    result = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "train", "--quiet", "--resume", str(run_dir)],
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
+    assert result.returncode == 0, result.stderr
+    versions = [json.loads(line)["version"] for line in (run_dir / "logs.jsonl").read_text().splitlines()]
+    assert versions == [1, 2, 3]
+    ds = RolloutDataset.open(run_dir / "dataset")
+    for version in range(3):
+        assert ds.counts(policy_version=version)["episodes"] == 4, version
+    ids = [(e.meta["seed"], e.meta["seed_index"]) for e in ds.episodes(fields=["action"])]
+    assert len(ids) == len(set(ids)) == 12
