@@ -35,7 +35,7 @@ class Policy(Protocol):
     name: str  # "random", "oracle", or the checkpoint path
     version: int  # stored as policy.version; the learner's iteration for checkpoints, 0 otherwise
 
-    def reset(self, env_index: int, seed: int) -> None: ...
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None: ...
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput: ...
 
 
@@ -59,7 +59,7 @@ class RandomPolicy:
         self.log_prob = np.float32(uniform_log_prob(action_space))
         self._rngs = [np.random.default_rng(i) for i in range(num_envs)]
 
-    def reset(self, env_index: int, seed: int) -> None:
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
         self._rngs[env_index] = np.random.default_rng(seed)
 
     def _sample(self, rng: np.random.Generator) -> Any:
@@ -84,7 +84,7 @@ class OraclePolicy:
         self._envs = [env.unwrapped for env in sub_envs]
         self._oracles = [oracle_factory(env) for env in self._envs]
 
-    def reset(self, env_index: int, seed: int) -> None:
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
         oracle = self._oracles[env_index]
         if hasattr(oracle, "reset"):
             oracle.reset()
@@ -98,7 +98,7 @@ class OraclePolicy:
 
 # A checkpoint loader turns a path into a Policy: (path, observation_space, action_space, num_envs) -> Policy.
 CheckpointLoader = Callable[[Path, gymnasium.Space, gymnasium.Space, int], Policy]
-CHECKPOINT_LOADER_ENTRY = "pipeline.learn.checkpoint:load_policy"
+CHECKPOINT_LOADER_ENTRY = "pipeline.learn.policy:load_policy"
 _loader: CheckpointLoader | None = None
 
 
@@ -142,8 +142,8 @@ class CheckpointPolicy:
     def version(self) -> int:
         return int(self.policy.version)
 
-    def reset(self, env_index: int, seed: int) -> None:
-        self.policy.reset(env_index, seed)
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
+        self.policy.reset(env_index, seed, augmentation_seed)
 
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
         return self.policy.act(obs, infos)
