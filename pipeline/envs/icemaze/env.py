@@ -170,6 +170,10 @@ class IceMazeEnv(gym.Env):
       - ``imu``: float32 (7,), linear acceleration (3, m/s^2) and angular velocity (3, rad/s) in the body
         frame, saturating at +-16 g and +-2000 deg/s, then the heading (world yaw, rad).
 
+    Layout: at each reset the icy hallway swaps with ``swap_probability`` (the seed's 0.5) from the previous
+    episode's; a reset with a seed starts from the base layout (right hallway icy) before that draw, so the same
+    seed always gives the same layout. ``info["icy_hallway"]`` says which one it is.
+
     ``reset(options=...)`` accepts ``icy_hallway`` ("left" or "right") to force the layout and ``start_pose``
     (x, y, yaw) to place the robot; the random draws happen either way, so the stream stays the same.
 
@@ -177,7 +181,7 @@ class IceMazeEnv(gym.Env):
     give ``AsyncVectorEnv`` ``context="forkserver"`` or ``"spawn"`` unless the parent never rendered.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}  # a step is 0.75 s: videos play 3x real time
 
     def __init__(
         self,

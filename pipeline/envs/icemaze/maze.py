@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 from pipeline.envs.icemaze import robot
+from pipeline.envs.rendering import FAST_VISUAL_XML
 
 HALLWAYS = ("left", "right")
 
@@ -158,7 +159,7 @@ def maze_mjcf(
   <option timestep="{timestep}" integrator="implicitfast"/>
   <statistic extent="5" center="{cx} {cy} 0.5"/>
   <visual>
-    <quality offsamples="0" shadowsize="0"/>
+    {FAST_VISUAL_XML}
     <global offwidth="{off_w}" offheight="{off_h}"/>
     <map znear="0.002" zfar="20"/>
     <!-- The headlight only adds ambient light: a light along the view direction would shade the ramps. -->
