@@ -319,3 +319,15 @@ def test_export_converts_mcap_only_datasets(tmp_path):
 
 def test_datasets_folder_is_not_a_package():
     assert not (ROOT / "datasets" / "__init__.py").exists()
+
+
+def test_store_off_plays_the_same_episodes_without_writing(tmp_path):
+    """The benchmark baseline: formats=() plays every assigned episode and writes no shard."""
+    entry = env_entry("synthetic")
+    env_config = resolve_env_config(entry, ENV_CONFIG, None)
+    ds = RolloutDataset.open_for_append(tmp_path / "off", entry.gym_id, env_config, _probe_schema(entry, env_config))
+    task = ActorTask(0, "synthetic", env_config, config_hash_of(env_config), "random", str(ds.root), (), 0, 0, 4, 2, 2)
+    timings: dict[str, float] = {}
+    frames = play(task, timings=timings)
+    assert frames == make_dataset(tmp_path / "on", episodes=4, formats=("mcap",)).counts()["frames"]
+    assert timings["play_s"] > 0 and not ds.refresh().shards(format="mcap")

@@ -9,6 +9,7 @@ episodes are all assigned keep stepping (a vector env steps all) but nothing of 
 
 from __future__ import annotations
 
+import time
 import traceback
 from dataclasses import dataclass
 from typing import Any
@@ -108,8 +109,12 @@ class _ShardSet:
         self.open = []
 
 
-def play(task: ActorTask, progress: Any = None) -> int:
-    """Play and store the actor's episodes; returns the number of frames played (= stored, with formats)."""
+def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None = None) -> int:
+    """Play and store the actor's episodes; returns the number of frames played (= stored, with formats).
+
+    ``timings["play_s"]``, if given a dict, gets the seconds from the first reset to the last commit: the
+    part the store can slow down (benchmarks compare it with the store on and off).
+    """
     entry = env_entry(task.env)
     ds = RolloutDataset.open(task.root)
     envs = make_vector_env(entry, task.env_config, task.num_envs)
@@ -128,15 +133,17 @@ def play(task: ActorTask, progress: Any = None) -> int:
             slots[i], recorders[i] = None, None
             return 0
         env_seed, policy_seed, aug_seed = episode_seeds(task.seed, next_index)
-        slots[i] = next_index
-        policy.reset(i, policy_seed)
+        slots[i] = index = next_index
+        next_index += 1
+        policy.reset(i, policy_seed, aug_seed)
         if not task.formats:  # store off (the benchmark baseline): play only
+            recorders[i] = None
             return env_seed
         recorders[i] = EpisodeRecorder(
             ds.schema,
             {
                 "seed": task.seed,
-                "seed_index": next_index,
+                "seed_index": index,
                 "env_seed": env_seed,
                 "policy_seed": policy_seed,
                 "augmentation_seed": aug_seed,
@@ -145,7 +152,6 @@ def play(task: ActorTask, progress: Any = None) -> int:
                 "actor": task.actor,
             },
         )
-        next_index += 1
         return env_seed
 
     def start_meta(i: int, info: dict[str, Any]) -> None:
@@ -154,6 +160,7 @@ def play(task: ActorTask, progress: Any = None) -> int:
 
     frames = 0
     ep_steps = [0] * n
+    started = time.perf_counter()
     try:
         obs, batched = envs.reset(seed=[assign(i) for i in range(n)])
         infos = unbatch_info(batched, n)
@@ -196,6 +203,8 @@ def play(task: ActorTask, progress: Any = None) -> int:
                     start_meta(i, reset_infos[i])
             obs, infos = next_obs, step_infos
         shards.commit()
+        if timings is not None:
+            timings["play_s"] = time.perf_counter() - started
     except BaseException:
         shards.abort()
         raise

@@ -17,8 +17,10 @@ Per-episode metadata lerobot has no column for (scene, difficulty, poses, seeds,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -29,6 +31,32 @@ from pipeline.store.schema import Schema
 
 EPISODES_JSONL = "meta/navpipe_episodes.jsonl"
 PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+
+
+def _embed_images_batched(dataset):
+    """What lerobot's ``io_utils.embed_images`` does (PNG bytes into the table), in one batch, not per row.
+
+    lerobot maps ``embed_table_storage`` row by row (~10 ms a row here, most of ``save_episode``); ``datasets``
+    itself embeds in batches when it pushes to the hub. Same function, same bytes, one call per episode.
+    """
+    from datasets.table import embed_table_storage
+
+    fmt = dataset.format
+    embedded = dataset.with_format("arrow").map(embed_table_storage, batched=True, batch_size=None)
+    return embedded.with_format(**fmt)
+
+
+@contextlib.contextmanager
+def _batched_embedding() -> Iterator[None]:
+    """Swap in the batched embed for one ``save_episode`` call (actors are single-threaded)."""
+    from lerobot.datasets import dataset_writer
+
+    original = dataset_writer.embed_images
+    dataset_writer.embed_images = _embed_images_batched
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = original
 
 
 def write_png(path: Path, rgb: np.ndarray) -> str:
@@ -98,7 +126,8 @@ class LeRobotShardWriter:
         for feature in self.schema.features:
             if feature.kind != "image":
                 buffer[feature.name] = np.ascontiguousarray(episode.data[feature.name])
-        self._dataset.save_episode(episode_data=buffer)
+        with _batched_embedding():
+            self._dataset.save_episode(episode_data=buffer)
         shutil.rmtree(self._staging)
         self._episodes_meta.append({"episode_index": index, **episode.meta})
         self.episodes += 1
