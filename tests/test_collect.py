@@ -151,3 +151,50 @@ def test_sigkill_mid_shard_leaves_a_valid_dataset_and_appends_cleanly(tmp_path):
     seeds = [ep.meta["seed_index"] for ep in ds.episodes(fields=["action"])]
     assert len(seeds) == len(set(seeds)) == ds.counts()["episodes"]
     assert json.loads((out / "manifest.json").read_text())["shards"]
+
+
+def _collect_in_process(root: Path, env: str, policy: str, episodes: int, **env_config) -> RolloutDataset:
+    from pipeline.actors.actor import ActorTask, play
+    from pipeline.actors.collect import _probe_schema, config_hash_of
+    from pipeline.actors.envs import env_entry, resolve_env_config
+
+    entry = env_entry(env)
+    config = resolve_env_config(entry, env_config, None)
+    ds = RolloutDataset.open_for_append(root, entry.gym_id, config, _probe_schema(entry, config))
+    task = ActorTask(
+        0, env, config, config_hash_of(config), policy, str(root), ("lerobot", "mcap"), 0, 0, episodes, 1, 4
+    )
+    play(task)
+    return ds.refresh()
+
+
+def _assert_formats_agree(ds: RolloutDataset) -> None:
+    import numpy as np
+
+    a, b = list(ds.episodes(format="lerobot")), list(ds.episodes(format="mcap"))
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b, strict=True):
+        assert x.meta == y.meta
+        for name in x.data:
+            assert np.array_equal(x.data[name], y.data[name]), name
+
+
+def test_real_imagenav_oracle_round_trip(tmp_path):
+    ds = _collect_in_process(tmp_path / "imagenav", "imagenav", "oracle", 2, resolution=16, max_steps=40)
+    _assert_formats_agree(ds)
+    ep = next(ds.episodes())
+    assert ep.data["observation.images.goal_0"].shape[1:] == (16, 16, 3)
+    assert {"scene_id", "difficulty", "geodesic_start_distance", "episode_seed"} <= set(ep.meta)
+    assert (ep.data["policy.log_prob"] == 0).all()  # the oracle is deterministic
+    report = validate_dataset(ds.root)
+    assert report.ok and report.summary["by_difficulty"]["all"]["episodes"] == 2, report.render()
+
+
+@pytest.mark.slow
+def test_real_icemaze_round_trip(tmp_path):
+    ds = _collect_in_process(tmp_path / "icemaze", "icemaze", "oracle", 2, max_steps=6)
+    _assert_formats_agree(ds)
+    ep = next(ds.episodes())
+    assert ep.data["observation.occupancy"].shape[1:] == (100, 100)
+    assert ep.data["observation.depth"].dtype.name == "float32" and "icy_hallway" in ep.meta
+    assert validate_dataset(ds.root).ok
