@@ -36,10 +36,15 @@ GOAL_FIELDS = tuple(f"observation.images.goal_{k}" for k in range(4))
 
 
 def _pyplot():
-    """matplotlib's pyplot on the Agg backend: reports are written on machines without a display."""
+    """pyplot on the Agg backend (the CLI runs without a display), unless the host already chose a backend: a
+    notebook kernel sets MPLBACKEND to its inline backend, and switching that off would hide every figure."""
+    import os
+    import sys
+
     import matplotlib
 
-    matplotlib.use("Agg")
+    if "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND"):
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

@@ -1,0 +1,173 @@
+"""``navpipe report`` (issue 7): the report of a real tiny training run, its tables against the run's own files,
+its figures, the fallbacks (no evaluations, no probes) and clean errors for folders that are not runs.
+
+One tiny run (one iteration of four 12-step episodes, stored as LeRobot and MCAP, two evaluation episodes) and one
+tiny probe job on it are built once per session by :func:`tiny_data`; tests/test_notebooks.py reuses them.
+Building them takes about a minute and a half on 2 busy cores, the report itself about 15 s.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+from pipeline.errors import NavpipeError
+from pipeline.report import learning_curves, load_run, read_logs
+
+TRAIN = [
+    "iterations=1",
+    "episodes_per_iteration=4",
+    "actors=1",
+    "envs_per_actor=2",
+    "model.hidden_size=32",
+    "eval_episodes=2",
+    "env_config.max_steps=12",
+    "env_config.difficulty=easy",
+    "env_config.layout={max_rooms: 3}",
+    "formats=[lerobot, mcap]",  # notebook 01 opens the run's dataset with LeRobot as well as MCAP
+]
+PROBE = [
+    "--random-init",
+    "--epochs",
+    "2",
+    "--no-progress",
+    "data.train_images=120",
+    "data.val_images=60",
+    "data.num_train_scenes=4",
+    "data.num_test_scenes=2",
+]
+
+
+def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A trained run with an evaluation and probe results in ``<run>/probe``, built once per test session."""
+    run = tmp_path_factory.getbasetemp() / "tiny-report-data" / "tiny"
+    if not (run / "probe" / "results.json").is_file():
+        shutil.rmtree(run.parent, ignore_errors=True)
+        assert main(["train", "--quiet", "--run", str(run), *TRAIN]) == 0
+        probe_data = str(run.parent / "probe-data")
+        assert main(["probe", "--checkpoint", str(run), "--data", probe_data, "--out", str(run / "probe"), *PROBE]) == 0
+    return run
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    return tiny_data(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def report_dir(run_dir, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("report")
+    assert main(["report", str(run_dir), "--icemaze", "--out", str(out)]) == 0
+    return out
+
+
+def _assert_picture(path: Path, min_side: int = 200) -> None:
+    """A PNG that was really drawn: big enough, and not one flat colour."""
+    image = matplotlib.image.imread(path)
+    assert min(image.shape[:2]) >= min_side, f"{path.name} is only {image.shape[:2]}"
+    assert float(np.std(image[..., :3])) > 0.02, f"{path.name} is blank"
+
+
+def _section(text: str, title: str) -> str:
+    start = text.index(title)
+    end = text.find("\n## ", start + 1)
+    return text[start : end if end > 0 else None]
+
+
+def test_report_tables_hold_the_runs_numbers(run_dir, report_dir):
+    text = (report_dir / "report.md").read_text()
+    logs = read_logs(run_dir / "logs.jsonl")
+    evals = sorted((run_dir / "eval").glob("v*/results.json"))
+    summary = json.loads(evals[-1].read_text())["summary"]
+
+    table1 = _section(text, "## Navigation performance")
+    row = next(line for line in table1.splitlines() if line.startswith(f"| {run_dir.name} | "))
+    cells = [c.strip() for c in row.strip("|").split("|")][1:]
+    expected = []
+    for d in ("easy", "medium", "hard", "overall"):
+        for metric in ("sr", "spl"):
+            value = summary.get(f"{metric}/{d}")
+            expected.append("-" if value is None else f"{value:.2f}")
+    assert cells == expected
+    assert f"| {logs[-1]['frames_total']:,} |" in table1, "the runs table gives the frames the log reached"
+    assert f"v{logs[-1]['version']}, 2 test episodes" in table1
+
+    probes = json.loads((run_dir / "probe" / "results.json").read_text())
+    table2 = _section(text, "## Visual representations")
+    for probe_row in probes["rows"]:
+        r = probe_row["result"]
+        assert f"| {probe_row['name']} | small_cnn | {100 * r['top5']:.1f} | {100 * r['top1']:.1f} |" in table2
+    assert "baseline |" in table2
+
+    assert "Sources: tiny: evaluations" in text
+    assert "## IceMaze: both hallway layouts" in text and "| adaptive (turns back when stuck) | right | goal |" in text
+
+
+def test_report_figures_exist_and_are_drawn(report_dir):
+    text = (report_dir / "report.md").read_text()
+    linked = [line.split("](", 1)[1].rstrip(")") for line in text.splitlines() if line.startswith("![")]
+    pngs = sorted(p.relative_to(report_dir).as_posix() for p in report_dir.rglob("*.png"))
+    assert sorted(linked) == pngs, "every figure is linked from the markdown, and every link has its figure"
+    names = " ".join(pngs)
+    assert "learning_curves.png" in names and "icemaze_paths.png" in names
+    assert len([p for p in pngs if p.startswith("episode_")]) == 2, "both evaluation episodes are drawn"
+    assert len([p for p in pngs if p.startswith("probes/")]) == 2, "a confusion matrix per probe row"
+    for png in pngs:
+        _assert_picture(report_dir / png)
+
+
+def test_run_without_evaluations_or_probes_falls_back(run_dir, tmp_path):
+    """A run still training: no eval folder, no probes, eval keys not yet logged, a half-written last log line."""
+    copy = tmp_path / "early"
+    shutil.copytree(run_dir, copy, ignore=shutil.ignore_patterns("eval", "probe", "tb"))
+    lines = [
+        {k: v for k, v in json.loads(x).items() if not k.startswith("eval/")} for x in (copy / "logs.jsonl").open()
+    ]
+    (copy / "logs.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines) + '{"iteration": 1, "vers')
+
+    run = load_run(copy)
+    assert len(run.logs) == len(lines) and run.latest_eval is None
+    assert {c.source for c in learning_curves(run).values()} == {"train"}
+    out = tmp_path / "report"
+    assert main(["report", str(copy), "--episodes", "1", "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    assert "No probe results in this run" in text
+    assert "No run has an evaluation yet" in text
+    assert "early: training episodes" in text
+    assert "training episodes (the run has no evaluation dataset)" in text
+    assert len(list(out.glob("episode_*.png"))) == 1
+
+
+@pytest.mark.parametrize(
+    "target, message",
+    [
+        ("missing", "does not exist"),
+        ("empty", "is not a training run"),
+        ("run/dataset", "is a dataset, not a training run"),
+        ("run/checkpoints/ckpt_000001", "is a checkpoint, not a training run"),
+        ("run/probe", "holds evaluation or probe results"),
+        ("run/config.yaml", "is a file, not a run folder"),
+    ],
+)
+def test_folders_that_are_not_runs_get_clear_errors(run_dir, tmp_path, capsys, target, message):
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "run").symlink_to(run_dir)
+    assert main(["report", str(tmp_path / target), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "navpipe report: error:" in err and message in err and "Traceback" not in err
+
+
+def test_bad_probes_folder_and_empty_log(run_dir, tmp_path, capsys):
+    assert main(["report", str(run_dir), "--probes", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+    assert "--probes" in capsys.readouterr().err
+    (tmp_path / "fresh").mkdir()
+    shutil.copy(run_dir / "config.yaml", tmp_path / "fresh" / "config.yaml")
+    (tmp_path / "fresh" / "logs.jsonl").write_text("")
+    with pytest.raises(NavpipeError, match="has not logged an iteration yet"):
+        load_run(tmp_path / "fresh")
