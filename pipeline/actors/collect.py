@@ -19,7 +19,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from pipeline.actors.actor import ActorTask, actor_main
+from pipeline.actors.actor import ActorTask, actor_main, play
 from pipeline.actors.envs import check_policy_spec, env_entry, make_env, resolve_env_config
 from pipeline.config import ConfigError, save_config
 from pipeline.errors import NavpipeError
@@ -46,6 +46,9 @@ class CollectConfig:
     seed: int = 0
     episodes_per_shard: int = 16
     env_config: dict[str, Any] = field(default_factory=dict)  # fields of the env's config dataclass
+    # Play the single actor in this process (no spawn, warm imports, GL context and scene caches): what the
+    # trainer's loop uses, where spawning an actor per iteration cost more than the iteration's rendering.
+    in_process: bool = False
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.formats if f not in FORMATS]
@@ -54,6 +57,8 @@ class CollectConfig:
         for name in ("episodes", "actors", "envs_per_actor", "episodes_per_shard"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be >= 1")
+        if self.in_process and self.actors != 1:
+            raise ConfigError(f"in_process=true runs one actor in this process; set actors=1 (got {self.actors})")
         if self.split not in (None, "train", "test"):
             raise ConfigError(f"split={self.split!r} must be train or test")
 
@@ -174,7 +179,11 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
             for k, (offset, count) in enumerate(_split_work(cfg.episodes, cfg.actors))
         ]
         start = time.perf_counter()
-        episodes, frames, failures = _run_actors(tasks, cfg.episodes, show_progress)
+        if cfg.in_process:
+            frames = play(tasks[0])  # errors propagate as they are; play() aborts its pending shards first
+            episodes, failures = tasks[0].episodes, {}
+        else:
+            episodes, frames, failures = _run_actors(tasks, cfg.episodes, show_progress)
         seconds = time.perf_counter() - start
     if failures:
         lines = "\n".join(f"  actor {k}: {msg.strip()}" for k, msg in sorted(failures.items()))

@@ -31,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise NavpipeError(f"--episodes={args.episodes} must be at least 1")
     checkpoint = resolve_checkpoint(args.checkpoint)
-    env_config = load_checkpoint(checkpoint).meta.get("config", {}).get("env_config", {})
+    run_config = load_checkpoint(checkpoint).meta.get("config", {})
+    env_config = run_config.get("env_config", {})
     out = Path(args.out) if args.out else checkpoint / f"eval-{args.split}"
     if (out / "dataset").exists():
         raise NavpipeError(f"{out} already holds an evaluation; pass another --out")
@@ -39,10 +40,11 @@ def run(args: argparse.Namespace) -> int:
         checkpoint,
         out,
         episodes=args.episodes,
+        env=run_config.get("env", "imagenav"),
         actors=args.actors,
         env_config=env_config,
         seed=args.seed,
-        split=args.split,
+        split=args.split if run_config.get("env", "imagenav") == "imagenav" else None,
         show_progress=True,
     )
     print((out / "table.md").read_text())

@@ -33,10 +33,11 @@ def evaluate_checkpoint(
     out: str | Path,
     *,
     episodes: int,
+    env: str = "imagenav",
     actors: int = 2,
     env_config: dict[str, Any] | None = None,
     seed: int = 0,
-    split: str = "test",
+    split: str | None = "test",
     show_progress: bool = False,
 ) -> dict[str, Any]:
     """Play ``episodes`` episodes of ``split`` with the checkpoint; the same seed gives the same episodes."""
@@ -47,7 +48,7 @@ def evaluate_checkpoint(
     dataset = out / "dataset"
     collect(
         CollectConfig(
-            env="imagenav",
+            env=env,
             policy=str(checkpoint),
             episodes=episodes,
             actors=max(1, min(actors, episodes)),

@@ -40,11 +40,11 @@ from pipeline.store import RolloutDataset
 class TrainConfig(LearnerConfig):
     """A training run. Defaults are a small CPU-scale ImageNav run; configs/train/ holds the paper's rows."""
 
-    env: Literal["imagenav"] = "imagenav"
+    env: Literal["imagenav", "icemaze"] = "imagenav"
     env_config: dict[str, Any] = field(default_factory=dict)  # fields of ImageNavConfig (split is set per use)
     iterations: int = 10
     episodes_per_iteration: int = 16
-    actors: int = 2  # actor processes (one per core here)
+    actors: int = 2  # actor processes (one per core here); 1 plays in the learner's own process
     envs_per_actor: int = 2
     formats: tuple[str, ...] = ("mcap",)
     max_policy_lag: int = 0  # 0: synchronous on-policy; >0 also learns from shards up to this many versions old
@@ -66,22 +66,26 @@ class TrainConfig(LearnerConfig):
 
 
 def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
-    from pipeline.models import ImageNavAgent
+    from pipeline.models import IceMazeAgent, ImageNavAgent
 
     torch.manual_seed(cfg.seed)  # initial weights are part of "same seed, same run"
     m = cfg.model
+    if cfg.env == "icemaze":
+        return IceMazeAgent(hidden_size=m.hidden_size, critic=m.critic, value_head=m.value_head)
     return ImageNavAgent(
         encoder=m.encoder, image_size=image_size, hidden_size=m.hidden_size, blind=m.blind, value_head=m.value_head
     )
 
 
 def episode_summary(episodes: list) -> dict[str, float]:
-    """SR / SPL overall and by difficulty, plus episode length, from episode metadata."""
+    """SR / SPL overall and by difficulty (ImageNav) or icy hallway (IceMaze), plus episode length."""
     by: dict[str, list[tuple[float, float]]] = defaultdict(list)
     steps = []
     for ep in episodes:
-        row = (float(ep.meta.get("success", False)), float(ep.meta.get("spl", 0.0)))
-        by[str(ep.meta.get("difficulty", "all"))].append(row)
+        success = ep.meta.get("success", ep.meta.get("termination") == "goal")
+        row = (float(success), float(ep.meta.get("spl", 0.0)))
+        group = ep.meta.get("difficulty", f"icy_{ep.meta['icy_hallway']}" if "icy_hallway" in ep.meta else "all")
+        by[str(group)].append(row)
         by["overall"].append(row)
         steps.append(len(ep))
     out: dict[str, float] = {"episode_length": float(np.mean(steps)) if steps else 0.0}
@@ -98,7 +102,10 @@ class Run:
         self.root = root
         self.cfg = cfg
         entry = env_entry(cfg.env)
-        self.train_env_config = resolve_env_config(entry, cfg.env_config, "train")
+        # ImageNav trains on training scenes and evaluates on held-out ones; IceMaze has one maze, no split.
+        self.train_split = "train" if cfg.env == "imagenav" else None
+        self.eval_split = "test" if cfg.env == "imagenav" else None
+        self.train_env_config = resolve_env_config(entry, cfg.env_config, self.train_split)
         self.image_size = int(self.train_env_config.get("resolution", 64))
         self.dataset_root = root / "dataset"
 
@@ -133,16 +140,26 @@ class Run:
         need = self.cfg.episodes_per_iteration - have
         if need <= 0:
             return
+        learner_threads = torch.get_num_threads()
+        if self.cfg.actors == 1:
+            torch.set_num_threads(1)  # acting beside the renderer: one thread, see pipeline/learn/policy.py
+        try:
+            self._collect(version, checkpoint, need)
+        finally:
+            torch.set_num_threads(learner_threads)
+
+    def _collect(self, version: int, checkpoint: Path, need: int) -> None:
         collect(
             CollectConfig(
                 env=self.cfg.env,
                 policy=str(checkpoint),
                 episodes=need,
-                actors=min(self.cfg.actors, need),
+                actors=1 if self.cfg.actors == 1 else min(self.cfg.actors, need),
+                in_process=self.cfg.actors == 1,
                 envs_per_actor=self.cfg.envs_per_actor,
                 formats=self.cfg.formats,
                 out=str(self.dataset_root),
-                split="train",
+                split=self.train_split,
                 seed=self.cfg.seed,  # one seed for the run: indices continue, so no episode repeats
                 episodes_per_shard=self.cfg.episodes_per_iteration,
                 env_config=self.cfg.env_config,
@@ -161,6 +178,8 @@ class Run:
         result = evaluate_checkpoint(
             checkpoint,
             self.root / "eval" / f"v{version:06d}",
+            env=self.cfg.env,
+            split=self.eval_split,
             episodes=self.cfg.eval_episodes,
             actors=self.cfg.actors,
             env_config=self.cfg.env_config,
@@ -185,14 +204,14 @@ class Run:
         checkpoint = latest_checkpoint(self.root)
         if checkpoint is None:
             agent = build_agent(cfg, self.image_size)
-            learner = Learner(agent, cfg, self.train_env_config)
+            learner = Learner(agent, cfg, self.train_env_config, cfg.env)
             checkpoint = save_checkpoint(
                 self.root, 0, agent, config=to_dict(cfg), trainer_state=learner.trainer_state()
             )
             frames_total = 0
         else:
             agent, ckpt = load_agent(checkpoint)
-            learner = Learner(agent, cfg, self.train_env_config)
+            learner = Learner(agent, cfg, self.train_env_config, cfg.env)
             state = load_trainer_state(checkpoint)
             if state is not None:
                 learner.load_trainer_state(state)

@@ -9,6 +9,7 @@ the stored ``policy.log_prob`` of every step (``tests/test_learner.py`` checks i
 
 from __future__ import annotations
 
+import multiprocessing
 from pathlib import Path
 from typing import Any
 
@@ -17,26 +18,17 @@ import numpy as np
 import torch
 
 from pipeline.actors.policies import PolicyOutput
-from pipeline.learn.augment import StrongAugment, WeakAugment, make_generator
+from pipeline.errors import NavpipeError
+from pipeline.learn.augment import make_generator
 from pipeline.learn.checkpoint import load_agent
-
-
-def make_rl_augment(aug_cfg: dict[str, Any], image_size: int) -> WeakAugment | StrongAugment:
-    """The augmentation RL sees: weak (section 4.3), or strong for Figure 5's variant."""
-    cls = StrongAugment if aug_cfg.get("strong_in_rl", False) else WeakAugment
-    return cls(mode=aug_cfg.get("mode", "episodic"), image_size=image_size, num_views=4)
-
-
-def panorama_to_tensor(panorama: np.ndarray) -> torch.Tensor:
-    """(..., V, H, W, 3) uint8 as stored -> (..., V, 3, H, W) uint8, the layout the encoders take."""
-    return torch.from_numpy(np.ascontiguousarray(panorama)).movedim(-1, -3)
+from pipeline.learn.tasks import images_to_tensor, make_rl_augment
 
 
 class ImageNavCheckpointPolicy:
     """Plays an ImageNavAgent checkpoint in N sub-envs at once."""
 
-    def __init__(self, path: Path, num_envs: int, deterministic: bool = False):
-        self.agent, ckpt = load_agent(path)
+    def __init__(self, agent, ckpt, path: Path, num_envs: int, deterministic: bool = False):
+        self.agent = agent
         self.name = str(path)
         self.version = ckpt.version
         image_size = int(ckpt.meta["agent_kwargs"].get("image_size", 64))
@@ -60,9 +52,9 @@ class ImageNavCheckpointPolicy:
 
     @torch.no_grad()
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
-        rgb = panorama_to_tensor(obs["rgb"])  # (N, V, 3, H, W)
+        rgb = images_to_tensor(obs["rgb"])  # (N, V, 3, H, W)
         for i in np.flatnonzero(self.needs_goal):
-            goal = panorama_to_tensor(obs["goal"][i])
+            goal = images_to_tensor(obs["goal"][i])
             goal = self.augment.apply(goal, self.augment.params_for_goal(self.aug_seeds[i]))
             self.goal[i] = self.agent.encode_goal(goal.unsqueeze(0))[0]
             self.needs_goal[i] = False
@@ -88,8 +80,63 @@ class ImageNavCheckpointPolicy:
         return PolicyOutput(np.asarray(actions), np.asarray(log_probs, np.float32), np.asarray(values, np.float32))
 
 
-def load_policy(
-    path: Path, observation_space: gymnasium.Space, action_space: gymnasium.Space, num_envs: int
-) -> ImageNavCheckpointPolicy:
+class IceMazeCheckpointPolicy:
+    """Plays an IceMazeAgent checkpoint: per-env LSTM state and sampling generator, no augmentation (seed)."""
+
+    def __init__(self, agent, ckpt, path: Path, num_envs: int, deterministic: bool = False):
+        self.agent = agent
+        self.name = str(path)
+        self.version = ckpt.version
+        self.deterministic = deterministic
+        self.num_envs = num_envs
+        self.hidden = agent.initial_state(num_envs)
+        self.start = torch.ones(num_envs, dtype=torch.bool)
+        self.generators = [make_generator(i) for i in range(num_envs)]
+
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
+        self.generators[env_index] = make_generator(int(seed))
+        self.start[env_index] = True
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
+        inputs = {
+            "rgb": images_to_tensor(obs["rgb"]),
+            "depth": torch.from_numpy(obs["depth"]).float().unsqueeze(-3),
+            "occupancy": torch.from_numpy(obs["occupancy"]),
+            "goal_delta": torch.from_numpy(obs["goal_delta"]).float(),
+            "imu": torch.from_numpy(obs["imu"]).float(),
+        }
+        actions, log_probs, values = [], [], []
+        for i in range(self.num_envs):
+            hidden = (self.hidden[0][:, i : i + 1], self.hidden[1][:, i : i + 1])
+            out = self.agent.act(
+                {k: v[i : i + 1] for k, v in inputs.items()},
+                hidden,
+                self.start[i : i + 1],
+                generator=self.generators[i],
+                deterministic=self.deterministic,
+            )
+            self.hidden[0][:, i : i + 1], self.hidden[1][:, i : i + 1] = out.hidden
+            actions.append(out.action[0].numpy())  # unclipped: the env clips, the learner needs the sample
+            log_probs.append(float(out.log_prob))
+            values.append(float(out.value))
+        self.start[:] = False
+        return PolicyOutput(
+            np.stack(actions).astype(np.float32), np.asarray(log_probs, np.float32), np.asarray(values, np.float32)
+        )
+
+
+POLICIES = {"ImageNavAgent": ImageNavCheckpointPolicy, "IceMazeAgent": IceMazeCheckpointPolicy}
+
+
+def load_policy(path: Path, observation_space: gymnasium.Space, action_space: gymnasium.Space, num_envs: int):
     """The actors' checkpoint hook (``pipeline.actors.policies.CHECKPOINT_LOADER_ENTRY``)."""
-    return ImageNavCheckpointPolicy(Path(path), num_envs)
+    if multiprocessing.parent_process() is not None:
+        # A spawned actor shares the cores with other actors and the renderer: with more than one intra-op
+        # thread, torch's OpenMP workers spin-wait for descheduled peers (measured: 6x slower acting).
+        torch.set_num_threads(1)
+    agent, ckpt = load_agent(path)
+    cls = POLICIES.get(ckpt.meta["agent"])
+    if cls is None:
+        raise NavpipeError(f"{path}: no actor policy for agent {ckpt.meta['agent']!r}")
+    return cls(agent, ckpt, Path(path), num_envs)

@@ -15,8 +15,7 @@ import numpy as np
 import torch
 
 from pipeline.config import ConfigError
-from pipeline.learn.augment import AUG_MODES, AugParams, StrongAugment
-from pipeline.learn.policy import make_rl_augment, panorama_to_tensor
+from pipeline.learn.augment import AUG_MODES, StrongAugment
 from pipeline.learn.ppo import (
     PPOConfig,
     compute_gae,
@@ -31,11 +30,9 @@ from pipeline.learn.ppo import (
 )
 from pipeline.learn.rewards import episode_rewards
 from pipeline.learn.ssl import MomentumContrast, SSLConfig, ssl_loss
+from pipeline.learn.tasks import ImageNavTask, make_task
 from pipeline.store import Episode
 from pipeline.store.batches import collate
-
-VIEWS = tuple(f"observation.images.rgb_{k}" for k in range(4))
-GOALS = tuple(f"observation.images.goal_{k}" for k in range(4))
 
 
 @dataclass(frozen=True)
@@ -44,6 +41,7 @@ class ModelConfig:
     hidden_size: int = 512
     blind: bool = False  # no vision input: the no-vision baseline
     value_head: str = "scalar"  # or "hl_gauss" (the IceMaze seed's proposed fix)
+    critic: str = "state_value"  # IceMaze only: or "seed" (goal heuristic, heading and action only)
 
 
 @dataclass(frozen=True)
@@ -79,10 +77,9 @@ class LearnerConfig:
 
 @dataclass
 class Rollouts:
-    """A padded batch of episodes as tensors: obs (B, T, V, 3, H, W) uint8, goal (B, V, 3, H, W) uint8."""
+    """A padded batch of B episodes of T steps as tensors; ``inputs`` are the task's network inputs."""
 
-    obs: torch.Tensor
-    goal: torch.Tensor
+    inputs: dict[str, torch.Tensor]
     actions: torch.Tensor
     rewards: torch.Tensor
     terminated: torch.Tensor
@@ -94,25 +91,29 @@ class Rollouts:
     meta: list[dict[str, Any]]
 
 
-def to_rollouts(episodes: list[Episode], reward: str, env_config: dict[str, Any]) -> Rollouts:
+def to_rollouts(task, episodes: list[Episode], reward: str, env_config: dict[str, Any]) -> Rollouts:
     """Collate stored episodes and recompute their rewards under this run's reward config."""
     batch = collate(episodes)
-    obs = np.stack([batch.data[k] for k in VIEWS], axis=2)  # (B, T, V, H, W, 3)
-    goal = np.stack([batch.constants[k] if k in batch.constants else batch.data[k][:, 0] for k in GOALS], axis=1)
-    rewards = np.zeros(batch.mask.shape, np.float32)
+    shape = batch.mask.shape
+    rewards = np.zeros(shape, np.float32)
     for i, episode in enumerate(episodes):
-        rewards[i, : len(episode)] = episode_rewards("imagenav", episode, reward, env_config)
+        rewards[i, : len(episode)] = episode_rewards(task.env, episode, reward, env_config)
+    action = batch.data["action"]
+    action = action.reshape(shape).astype(np.int64) if action.shape[-1] == 1 else action.astype(np.float32)
+
+    def per_step(name: str, dtype) -> torch.Tensor:
+        return torch.from_numpy(batch.data[name].reshape(shape).astype(dtype))
+
     return Rollouts(
-        obs=panorama_to_tensor(obs),
-        goal=panorama_to_tensor(goal),
-        actions=torch.from_numpy(batch.data["action"].reshape(batch.mask.shape).astype(np.int64)),
+        inputs=task.inputs(batch),
+        actions=torch.from_numpy(action),
         rewards=torch.from_numpy(rewards),
-        terminated=torch.from_numpy(batch.data["next.terminated"].reshape(batch.mask.shape).astype(bool)),
-        truncated=torch.from_numpy(batch.data["next.truncated"].reshape(batch.mask.shape).astype(bool)),
+        terminated=per_step("next.terminated", bool),
+        truncated=per_step("next.truncated", bool),
         mask=torch.from_numpy(batch.mask),
-        old_log_prob=torch.from_numpy(batch.data["policy.log_prob"].reshape(batch.mask.shape).astype(np.float32)),
-        old_values=torch.from_numpy(batch.data["policy.value"].reshape(batch.mask.shape).astype(np.float32)),
-        aug_seeds=[int(m["augmentation_seed"]) for m in batch.meta],
+        old_log_prob=per_step("policy.log_prob", np.float32),
+        old_values=per_step("policy.value", np.float32),
+        aug_seeds=[int(m.get("augmentation_seed", 0)) for m in batch.meta],
         meta=batch.meta,
     )
 
@@ -120,14 +121,15 @@ def to_rollouts(episodes: list[Episode], reward: str, env_config: dict[str, Any]
 class Learner:
     """Holds the agent, its optimiser, the SSL branch and the learner's RNG; ``update`` runs one PPO update."""
 
-    def __init__(self, agent: torch.nn.Module, cfg: LearnerConfig, env_config: dict[str, Any]):
+    def __init__(self, agent: torch.nn.Module, cfg: LearnerConfig, env_config: dict[str, Any], env: str = "imagenav"):
         self.agent = agent
         self.cfg = cfg
         self.env_config = env_config
-        image_size = agent.kwargs["image_size"]
-        self.rl_augment = make_rl_augment(
-            {"mode": cfg.augment.mode, "strong_in_rl": cfg.augment.strong_in_rl}, image_size
-        )
+        image_size = agent.kwargs.get("image_size", 64)
+        augment = {"mode": cfg.augment.mode, "strong_in_rl": cfg.augment.strong_in_rl}
+        self.task = make_task(env, augment, image_size)
+        if cfg.ssl.enabled and not isinstance(self.task, ImageNavTask):
+            raise ConfigError("ssl.enabled=true needs panoramas: SSL is defined for ImageNav only (section 4.4)")
         self.ssl = MomentumContrast(agent.encoder, cfg.ssl) if cfg.ssl.enabled else None
         self.ssl_augment = StrongAugment(mode="inconsistent", image_size=image_size) if self.ssl else None
         params = list(agent.parameters()) + (list(self.ssl.projection.parameters()) if self.ssl else [])
@@ -148,38 +150,28 @@ class Learner:
             self.ssl.load_state_dict(state["ssl"])
 
     # ------------------------------------------------------------------------------------------ forward
-    def _augment(self, r: Rollouts) -> tuple[torch.Tensor, torch.Tensor]:
-        """Every frame and goal as the actors saw it, replayed from the stored augmentation seeds.
+    def _prepare(self, r: Rollouts) -> dict[str, torch.Tensor]:
+        return self.task.prepare(r.inputs, r.mask, r.aug_seeds)
 
-        Done once per update and reused by every epoch: augmentation costs about as much as the encoder's
-        forward and backward pass, and the draws do not change between epochs anyway.
-        """
-        aug = self.rl_augment
-        images = aug.apply(r.obs, aug.params_for_episodes(r.aug_seeds, r.mask.shape[1]), r.mask)
-        goal_params = [aug.params_for_goal(seed) for seed in r.aug_seeds]
-        goal = aug.apply(r.goal, None if goal_params[0] is None else AugParams.stack(goal_params))
-        return images, goal
-
-    def _evaluate(self, images: torch.Tensor, goal: torch.Tensor, r: Rollouts, idx: torch.Tensor):
+    def _evaluate(self, prepared: dict[str, torch.Tensor], r: Rollouts, idx: torch.Tensor):
         """Log-probs, entropy and values of episodes ``idx`` under the current weights."""
-        goal_features = self.agent.encode_goal(goal[idx])  # once per episode (section 4.1)
-        return self.agent.evaluate_actions(images[idx], goal_features, r.actions[idx], r.mask[idx])
+        return self.task.evaluate(self.agent, prepared, r.actions, r.mask, idx)
 
     def recompute_log_probs(self, episodes: list[Episode]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(recomputed, stored, mask) log-probs: the learner/actor consistency check of DESIGN.md section 5."""
-        r = to_rollouts(episodes, self.cfg.reward, self.env_config)
+        r = to_rollouts(self.task, episodes, self.cfg.reward, self.env_config)
         with torch.no_grad():
-            out = self._evaluate(*self._augment(r), r, torch.arange(len(episodes)))
+            out = self._evaluate(self._prepare(r), r, torch.arange(len(episodes)))
         return out.log_prob, r.old_log_prob, r.mask
 
     # --------------------------------------------------------------------------------------------- update
     def update(self, episodes: list[Episode]) -> dict[str, float]:
         cfg = self.cfg.ppo
-        r = to_rollouts(episodes, self.cfg.reward, self.env_config)
+        r = to_rollouts(self.task, episodes, self.cfg.reward, self.env_config)
         everyone = torch.arange(len(episodes))
-        images, goal = self._augment(r)
+        prepared = self._prepare(r)  # once per update: the epochs reuse it
         with torch.no_grad():
-            values = self._evaluate(images, goal, r, everyone).value
+            values = self._evaluate(prepared, r, everyone).value
         # The observation after a truncation is not stored; bootstrap from the last stored state's value.
         last = (r.mask.sum(dim=1) - 1).clamp(min=0)
         final_values = values[everyone, last]
@@ -193,14 +185,14 @@ class Learner:
         for _epoch in range(cfg.update_epochs):
             for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
                 mask = r.mask[idx]
-                out = self._evaluate(images, goal, r, idx)
+                out = self._evaluate(prepared, r, idx)
                 pg_loss, approx_kl, clip_fraction = policy_loss(
                     out.log_prob, r.old_log_prob[idx], advantages[idx], mask, cfg.clip_coef
                 )
                 v_loss = head_value_loss(self.agent.value_head, out.value_out, values[idx], returns[idx], mask, cfg)
                 entropy = masked_mean(out.entropy, mask)
                 loss = total_loss(pg_loss, v_loss, entropy, cfg)
-                ssl_out = self._ssl_step(r, idx) if self.ssl is not None else None
+                ssl_out = self._ssl_step(r.inputs["rgb"], r.mask, idx) if self.ssl is not None else None
                 if ssl_out is not None:
                     loss = loss + self.cfg.ssl.weight * ssl_out.loss
                     stats.setdefault("ssl_loss", []).append(ssl_out.loss.item())
@@ -234,9 +226,9 @@ class Learner:
         if self.ssl is not None:
             yield from self.ssl.projection.parameters()
 
-    def _ssl_step(self, r: Rollouts, idx: torch.Tensor):
-        """Section 4.4 on panoramas drawn from the minibatch's real frames."""
-        frames = r.obs[idx][r.mask[idx]]  # (N, V, 3, H, W)
+    def _ssl_step(self, panoramas: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+        """Section 4.4 on un-augmented panoramas drawn from the minibatch's real frames."""
+        frames = panoramas[idx][mask[idx]]  # (N, V, 3, H, W)
         if frames.shape[0] < 2:  # no negatives in a minibatch of a single 1-step episode: skip SSL there
             return None
         pick = torch.randperm(frames.shape[0], generator=self.generator)[: self.cfg.ssl.batch_size]

@@ -1,0 +1,85 @@
+"""What differs between the two tasks for the learner: how stored fields become network inputs.
+
+Each task turns collated episodes into tensors (``inputs``), prepares them once per update (ImageNav replays
+the actors' weak augmentation from the stored seeds), and evaluates the agent on a minibatch of whole episodes.
+The PPO update itself (pipeline/learn/trainer.py) is the same for both.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.learn.augment import AugParams, StrongAugment, WeakAugment
+from pipeline.store.batches import EpisodeBatch
+
+IMAGENAV_VIEWS = tuple(f"observation.images.rgb_{k}" for k in range(4))
+IMAGENAV_GOALS = tuple(f"observation.images.goal_{k}" for k in range(4))
+
+
+def make_rl_augment(aug_cfg: dict[str, Any], image_size: int) -> WeakAugment | StrongAugment:
+    """The augmentation RL sees: weak (section 4.3), or strong for Figure 5's variant."""
+    cls = StrongAugment if aug_cfg.get("strong_in_rl", False) else WeakAugment
+    return cls(mode=aug_cfg.get("mode", "episodic"), image_size=image_size, num_views=4)
+
+
+def images_to_tensor(images: np.ndarray) -> torch.Tensor:
+    """(..., H, W, 3) uint8 as stored -> (..., 3, H, W) uint8, the layout the encoders take."""
+    return torch.from_numpy(np.ascontiguousarray(images)).movedim(-1, -3)
+
+
+class ImageNavTask:
+    """Panoramas and goal panoramas, weakly augmented exactly as the actor did; the goal encoded once."""
+
+    env = "imagenav"
+    has_panoramas = True  # SSL draws its panoramas from the frames
+
+    def __init__(self, augment_cfg: dict[str, Any], image_size: int):
+        self.augment = make_rl_augment(augment_cfg, image_size)
+
+    def inputs(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
+        obs = np.stack([batch.data[k] for k in IMAGENAV_VIEWS], axis=2)  # (B, T, V, H, W, 3)
+        goal = np.stack(
+            [batch.constants[k] if k in batch.constants else batch.data[k][:, 0] for k in IMAGENAV_GOALS], 1
+        )
+        return {"rgb": images_to_tensor(obs), "goal": images_to_tensor(goal)}
+
+    def prepare(self, inputs: dict[str, torch.Tensor], mask: torch.Tensor, aug_seeds: list[int]) -> dict:
+        """Augment every frame and goal once per update; epochs reuse the result (the draws do not change)."""
+        aug = self.augment
+        rgb = aug.apply(inputs["rgb"], aug.params_for_episodes(aug_seeds, mask.shape[1]), mask)
+        goal_params = [aug.params_for_goal(seed) for seed in aug_seeds]
+        goal = aug.apply(inputs["goal"], None if goal_params[0] is None else AugParams.stack(goal_params))
+        return {"rgb": rgb, "goal": goal}
+
+    def evaluate(self, agent, prepared: dict, actions: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+        goal_features = agent.encode_goal(prepared["goal"][idx])  # once per episode (section 4.1)
+        return agent.evaluate_actions(prepared["rgb"][idx], goal_features, actions[idx], mask[idx])
+
+
+class IceMazeTask:
+    """Front camera, depth, occupancy grid, goal delta and IMU, as the seed's policy network takes them."""
+
+    env = "icemaze"
+    has_panoramas = False
+
+    def inputs(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
+        return {
+            "rgb": images_to_tensor(batch.data["observation.images.rgb"]),
+            "depth": torch.from_numpy(batch.data["observation.depth"]).float().unsqueeze(-3),
+            "occupancy": torch.from_numpy(batch.data["observation.occupancy"]),
+            "goal_delta": torch.from_numpy(batch.data["observation.goal_delta"]).float(),
+            "imu": torch.from_numpy(batch.data["observation.imu"]).float(),
+        }
+
+    def prepare(self, inputs: dict[str, torch.Tensor], mask: torch.Tensor, aug_seeds: list[int]) -> dict:
+        return inputs  # the seed trains without augmentation
+
+    def evaluate(self, agent, prepared: dict, actions: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+        return agent.evaluate_actions({k: v[idx] for k, v in prepared.items()}, actions[idx], mask[idx])
+
+
+def make_task(env: str, augment_cfg: dict[str, Any], image_size: int) -> ImageNavTask | IceMazeTask:
+    return ImageNavTask(augment_cfg, image_size) if env == "imagenav" else IceMazeTask()
