@@ -292,8 +292,6 @@ def _method(config: dict[str, Any]) -> tuple[str, str, str]:
     if augment.get("strong_in_rl"):
         aug += " + strong in RL"
     aux = "SSL" if (config.get("ssl") or {}).get("enabled") else ""
-    if (config.get("model") or {}).get("blind"):
-        aux = (aux + " blind").strip()
     shaping = "Δ_dtg" if config.get("reward", "dense") == "dense" else ""
     return aug, aux, shaping
 
@@ -318,7 +316,8 @@ def runs_markdown(runs: list[RunData]) -> str:
                 gains[i] = "-" if a is None or b is None else f"{a - b:+.2f}"
         elif ev and base:
             gains = ["baseline", "baseline"]
-        encoder = (run.config.get("model") or {}).get("encoder", "?")
+        model = run.config.get("model") or {}
+        encoder = "blind (no images)" if model.get("blind") else model.get("encoder", "?")
         lines.append(
             f"| {run.name} | {aug} | {aux} | {shaping} | {encoder} | {len(run.logs)} | {run.frames:,} | {where} | "
             f"{gains[0]} | {gains[1]} |"
@@ -417,12 +416,13 @@ def table2_markdown(results: ProbeResults) -> str:
 # ------------------------------------------------------------------------------------------------- Figure 6
 
 
-def pick_sample_episodes(dataset: str | Path, count: int = 2) -> list[str]:
+def pick_sample_episodes(dataset: str | Path, count: int = 2, **filters: Any) -> list[str]:
     """Episode ids to show: the longest success and the longest failure when both exist (the paper's Figure 6
-    shows one of each), else the longest episodes. Only metadata and poses are decoded for the choice."""
+    shows one of each), else the longest episodes. Only metadata and poses are decoded for the choice;
+    ``filters`` are those of ``RolloutDataset.shards`` (e.g. ``policy_version``)."""
     from pipeline.store import RolloutDataset
 
-    metas = [ep.meta for ep in RolloutDataset.open(dataset).episodes(fields=["observation.state"])]
+    metas = [ep.meta for ep in RolloutDataset.open(dataset).episodes(fields=["observation.state"], **filters)]
     by_length = sorted(metas, key=lambda m: -int(m.get("steps", 0)))
     wins = [m for m in by_length if m.get("success")]
     losses = [m for m in by_length if not m.get("success")]
@@ -435,7 +435,7 @@ def pick_sample_episodes(dataset: str | Path, count: int = 2) -> list[str]:
     return [str(m["episode_id"]) for m in chosen[:count]]
 
 
-def load_episodes(dataset: str | Path, episode_ids: list[str]) -> list:
+def load_episodes(dataset: str | Path, episode_ids: list[str], **filters: Any) -> list:
     """The named episodes with poses and panoramas, in the order asked for."""
     from pipeline.store import RolloutDataset
 
@@ -443,7 +443,7 @@ def load_episodes(dataset: str | Path, episode_ids: list[str]) -> list:
     wanted = set(episode_ids)
     found = {
         str(ep.meta["episode_id"]): ep
-        for ep in RolloutDataset.open(dataset).episodes(fields=fields)
+        for ep in RolloutDataset.open(dataset).episodes(fields=fields, **filters)
         if str(ep.meta["episode_id"]) in wanted
     }
     return [found[e] for e in episode_ids if e in found]
@@ -503,13 +503,20 @@ def plot_episode_figure6(episode, env_config: dict[str, Any], path: str | Path |
     return fig
 
 
-def sample_episode_source(run: RunData) -> tuple[Path, str] | None:
-    """Where Figure 6's episodes come from: the latest evaluation dataset, else the run's newest training shards."""
+def sample_episode_source(run: RunData) -> tuple[Path, str, dict[str, Any]] | None:
+    """Where Figure 6's episodes come from: the latest evaluation dataset, else the run's newest training shards
+    (only the newest policy version: a long run's whole training set is too much to scan for two episodes)."""
+    from pipeline.store import RolloutDataset
+
     ev = run.latest_eval
     if ev is not None and (ev.dataset / "manifest.json").is_file():
-        return ev.dataset, f"evaluation of checkpoint v{ev.version} ({ev.split} split)"
+        return ev.dataset, f"evaluation of checkpoint v{ev.version} ({ev.split} split)", {}
     if (run.root / "dataset" / "manifest.json").is_file():
-        return run.root / "dataset", "training episodes (the run has no evaluation dataset)"
+        shards = RolloutDataset.open(run.root / "dataset").manifest.shards
+        if shards:
+            version = max(s.policy_version for s in shards)
+            what = f"training episodes of policy v{version} (the run has no evaluation dataset)"
+            return run.root / "dataset", what, {"policy_version": version}
     return None
 
 
@@ -654,12 +661,13 @@ def _table1_section(runs: list[RunData]) -> list[str]:
     return lines
 
 
-def _table2_section(probe_sets: list[ProbeResults], out: Path) -> list[str]:
+def _table2_section(probe_sets: list[ProbeResults], runs: list[RunData], out: Path) -> list[str]:
     lines = ["## Visual representations: linear probes (paper Table 2 layout)", ""]
     if not probe_sets:
         return lines + [
-            "No probe results in this run. Make them with `navpipe probe --checkpoint RUN --random-init --out "
-            "RUN/probe`, or pass a probe folder with `--probes DIR`.",
+            f"No probe results in {'this run' if len(runs) == 1 else 'these runs'}. Make them with "
+            "`navpipe probe --checkpoint RUN --random-init --out RUN/probe`, or pass a probe folder with "
+            "`--probes DIR`.",
             "",
         ]
     for k, results in enumerate(probe_sets):
@@ -676,6 +684,10 @@ def _table2_section(probe_sets: list[ProbeResults], out: Path) -> list[str]:
 
 
 def _figure6_section(runs: list[RunData], out: Path, per_run: int) -> list[str]:
+    from pipeline.store import RolloutDataset
+
+    if per_run == 0:
+        return []
     lines = ["## Sample episodes (paper Figure 6 layout)", ""]
     for run in runs:
         if "imagenav" not in run.env:
@@ -684,18 +696,17 @@ def _figure6_section(runs: list[RunData], out: Path, per_run: int) -> list[str]:
         if source is None:
             lines += [f"{run.name}: no stored episodes to show.", ""]
             continue
-        dataset, what = source
-        from pipeline.store import RolloutDataset
-
+        dataset, what, filters = source
         env_config = RolloutDataset.open(dataset).manifest.env_config
-        episodes = load_episodes(dataset, pick_sample_episodes(dataset, per_run))
+        episodes = load_episodes(dataset, pick_sample_episodes(dataset, per_run, **filters), **filters)
         lines += [f"### {run.name}: {what}", ""]
         for ep in episodes:
             name = f"episode_{_slug(run.name)}_{_slug(str(ep.meta['episode_id']))}.png"
             figure = plot_episode_figure6(ep, env_config, out / name)
             _pyplot().close(figure)
             outcome = "success" if ep.meta.get("success") else "failure"
-            lines += [f"{outcome}, SPL {ep.meta.get('spl', 0):.2f}:", "", f"![{outcome}]({name})", ""]
+            caption = f"{outcome}, SPL {ep.meta.get('spl', 0):.2f}, {len(ep)} steps, {ep.meta.get('difficulty', '?')}"
+            lines += [f"{caption}:", "", f"![{outcome}]({name})", ""]
     return lines
 
 
@@ -752,7 +763,7 @@ def write_report(
     ]
     lines += _curves_section(runs, out)
     lines += _table1_section(runs)
-    lines += _table2_section(probe_sets, out)
+    lines += _table2_section(probe_sets, runs, out)
     lines += _figure6_section(runs, out, episodes_per_run)
     if icemaze or any("icemaze" in r.env for r in runs):
         lines += _icemaze_section(runs, out)

@@ -140,7 +140,7 @@ def test_run_without_evaluations_or_probes_falls_back(run_dir, tmp_path):
     assert "No probe results in this run" in text
     assert "No run has an evaluation yet" in text
     assert "early: training episodes" in text
-    assert "training episodes (the run has no evaluation dataset)" in text
+    assert "training episodes of policy v0 (the run has no evaluation dataset)" in text
     assert len(list(out.glob("episode_*.png"))) == 1
 
 
