@@ -31,6 +31,8 @@ from pipeline.errors import NavpipeError
 from pipeline.learn.evaluate import DIFFICULTY_ORDER, table1_markdown
 
 METRICS = ("sr", "spl")
+# IceMaze runs log SR per layout (which hallway was icy) where ImageNav logs it per difficulty; SPL is not defined.
+ICEMAZE_GROUPS = ("icy_left", "icy_right", "overall")
 PANORAMA_FIELDS = tuple(f"observation.images.rgb_{k}" for k in range(4))
 GOAL_FIELDS = tuple(f"observation.images.goal_{k}" for k in range(4))
 
@@ -145,7 +147,7 @@ def find_evals(root: Path) -> list[EvalResult]:
             EvalResult(
                 version=_checkpoint_version(str(data.get("checkpoint", ""))),
                 folder=path.parent,
-                split=str(data.get("split", "test")),
+                split=str(data.get("split") or ""),  # IceMaze has one maze and no split
                 episodes=int(data.get("episodes", 0)),
                 summary={k: float(v) for k, v in data["summary"].items()},
             )
@@ -196,7 +198,9 @@ class Curve:
     source: str  # "eval" or "train"
 
 
-def learning_curves(run: RunData) -> dict[str, Curve]:
+def learning_curves(
+    run: RunData, metrics: tuple[str, ...] = METRICS, groups: tuple[str, ...] = DIFFICULTY_ORDER
+) -> dict[str, Curve]:
     """``{"spl/easy": Curve, ...}``: evaluation points where the run has any, else its training episodes'.
 
     One source per run, so a line never mixes held-out and training episodes (they are not comparable).
@@ -204,8 +208,8 @@ def learning_curves(run: RunData) -> dict[str, Curve]:
     has_eval = any(k.startswith("eval/sr/") for r in run.logs for k in r)
     prefix, source = ("eval/", "eval") if has_eval else ("", "train")
     curves = {}
-    for metric in METRICS:
-        for difficulty in DIFFICULTY_ORDER:
+    for metric in metrics:
+        for difficulty in groups:
             key = f"{prefix}{metric}/{difficulty}"
             points = [(r["frames_total"], r[key]) for r in run.logs if key in r and "frames_total" in r]
             if points:
@@ -229,23 +233,34 @@ def frames_tick(x: float, _pos: int | None = None) -> str:
     return f"{x:g}"
 
 
-def plot_learning_curves(runs: list[RunData], path: str | Path | None = None):
+def plot_learning_curves(
+    runs: list[RunData],
+    path: str | Path | None = None,
+    metrics: tuple[str, ...] = METRICS,
+    groups: tuple[str, ...] = DIFFICULTY_ORDER,
+):
     """Figure 4 layout: SR (top) and SPL (bottom) against frames, one column per difficulty, one line per run.
 
-    Returns the figure (for notebooks) after saving it to ``path`` if one is given.
+    IceMaze runs pass ``metrics=("sr",), groups=ICEMAZE_GROUPS``. Returns the figure (for notebooks) after saving
+    it to ``path`` if one is given.
     """
     from matplotlib.ticker import FuncFormatter
 
     plt = _pyplot()
     fig, axes = plt.subplots(
-        2, len(DIFFICULTY_ORDER), figsize=(3.4 * len(DIFFICULTY_ORDER), 5.8), squeeze=False, sharex=True, sharey=True
+        len(metrics),
+        len(groups),
+        figsize=(3.4 * len(groups), 0.6 + 2.6 * len(metrics)),
+        squeeze=False,
+        sharex=True,
+        sharey=True,
     )
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     handles: dict[str, Any] = {}
     for i, run in enumerate(runs):
-        curves = learning_curves(run)
-        for row, metric in enumerate(METRICS):
-            for col, difficulty in enumerate(DIFFICULTY_ORDER):
+        curves = learning_curves(run, metrics, groups)
+        for row, metric in enumerate(metrics):
+            for col, difficulty in enumerate(groups):
                 curve = curves.get(f"{metric}/{difficulty}")
                 if curve is None:
                     continue
@@ -255,23 +270,25 @@ def plot_learning_curves(runs: list[RunData], path: str | Path | None = None):
                     curve.frames, curve.values, style, color=colours[i % len(colours)], ms=4, label=label
                 )
                 handles.setdefault(label, line)
-    for row, metric in enumerate(METRICS):
-        for col, difficulty in enumerate(DIFFICULTY_ORDER):
+    for row, metric in enumerate(metrics):
+        for col, difficulty in enumerate(groups):
             ax = axes[row, col]
             if not ax.lines:
-                ax.text(0.5, 0.5, f"no {difficulty} episodes", ha="center", va="center", transform=ax.transAxes)
+                text = f"no {difficulty.replace('_', ' ')} episodes"
+                ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes)
             ax.set_ylim(-0.03, 1.03)
             ax.xaxis.set_major_formatter(FuncFormatter(frames_tick))
             ax.grid(alpha=0.3)
             if row == 0:
-                ax.set_title(difficulty.upper())
+                ax.set_title(difficulty.replace("_", " ").upper())
             if col == 0:
                 ax.set_ylabel(metric.upper())
-            if row == len(METRICS) - 1:
+            if row == len(metrics) - 1:
                 ax.set_xlabel("frames of experience")
     ncol = min(3, max(1, len(handles)))
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.03 + 0.035 * math.ceil(len(handles) / ncol), 1, 1))
+    legend_inches = 0.3 + 0.2 * math.ceil(len(handles) / ncol)
+    fig.tight_layout(rect=(0, legend_inches / fig.get_figheight(), 1, 1))
     if path is not None:
         fig.savefig(path, dpi=110)
     return fig
@@ -296,6 +313,33 @@ def _method(config: dict[str, Any]) -> tuple[str, str, str]:
     return aug, aux, shaping
 
 
+def _evaluated(ev: EvalResult | None) -> str:
+    if ev is None:
+        return "not evaluated"
+    return f"v{ev.version}, {ev.episodes} {ev.split + ' ' if ev.split else ''}episodes"
+
+
+def icemaze_markdown(runs: list[RunData]) -> str:
+    """IceMaze runs' latest evaluation: success (reaching the goal) per layout, the reward trained on, and how
+    long episodes were (a policy that switches hallways takes about twice as long when the near one is icy)."""
+    lines = [
+        "| run | reward | value head | icy left SR | icy right SR | overall SR | mean episode length | frames "
+        "| evaluated |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|",
+    ]
+    for run in runs:
+        ev = run.latest_eval
+        s = ev.summary if ev else {}
+        cells = ["-" if s.get(f"sr/{g}") is None else f"{s[f'sr/{g}']:.2f}" for g in ICEMAZE_GROUPS]
+        length = "-" if "episode_length" not in s else f"{s['episode_length']:.1f}"
+        head = (run.config.get("model") or {}).get("value_head", "scalar")
+        lines.append(
+            f"| {run.name} | {run.config.get('reward', '?')} | {head} | {' | '.join(cells)} | {length} | "
+            f"{run.frames:,} | {_evaluated(ev)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def runs_markdown(runs: list[RunData]) -> str:
     """The runs compared: Table 1's method columns, how far each trained, which evaluation Table 1 shows, and the
     overall gain over the first run (the paper puts gains over its baseline, Row 4, in parentheses)."""
@@ -308,7 +352,7 @@ def runs_markdown(runs: list[RunData]) -> str:
     for run in runs:
         aug, aux, shaping = _method(run.config)
         ev = run.latest_eval
-        where = f"v{ev.version}, {ev.episodes} {ev.split} episodes" if ev else "not evaluated"
+        where = _evaluated(ev)
         gains = ["", ""]
         if ev and base and run is not runs[0]:
             for i, metric in enumerate(METRICS):
@@ -561,12 +605,13 @@ def scripted_icemaze_paths(seed: int = 0) -> list[IceMazePath]:
     return out
 
 
-def stored_icemaze_paths(dataset: str | Path, label: str) -> list[IceMazePath]:
-    """The first stored episode of each layout in an IceMaze dataset (a trained agent's, from its poses)."""
+def stored_icemaze_paths(dataset: str | Path, label: str, **filters: Any) -> list[IceMazePath]:
+    """The first stored episode of each layout in an IceMaze dataset (a trained agent's, from its poses);
+    ``filters`` are those of ``RolloutDataset.shards``."""
     from pipeline.store import RolloutDataset
 
     out: dict[str, IceMazePath] = {}
-    for ep in RolloutDataset.open(dataset).episodes(fields=["observation.state"]):
+    for ep in RolloutDataset.open(dataset).episodes(fields=["observation.state"], **filters):
         icy = str(ep.meta.get("icy_hallway"))
         if icy in out:
             continue
@@ -628,17 +673,20 @@ def _rel(path: Path, out: Path) -> str:
     return path.relative_to(out).as_posix()
 
 
+def _sources(runs: list[RunData]) -> str:
+    words = {"eval": "evaluations", "train": "training episodes", "none": "no SR logged"}
+    return "; ".join(f"{r.name}: {words[_source(r)]}" for r in runs)
+
+
 def _curves_section(runs: list[RunData], out: Path) -> list[str]:
     figure = plot_learning_curves(runs, out / "learning_curves.png")
     _pyplot().close(figure)
-    words = {"eval": "evaluations", "train": "training episodes", "none": "no SR/SPL logged"}
-    sources = [f"{r.name}: {words[_source(r)]}" for r in runs]
     return [
         "## Learning curves (paper Figure 4 layout)",
         "",
         "SR and SPL by difficulty against frames of experience. Solid lines with dots are evaluations on held-out "
         "test episodes; dashed lines, for runs without evaluations, are the iteration's own training episodes. "
-        f"Sources: {'; '.join(sources)}.",
+        f"Sources: {_sources(runs)}.",
         "",
         "![learning curves](learning_curves.png)",
         "",
@@ -646,7 +694,7 @@ def _curves_section(runs: list[RunData], out: Path) -> list[str]:
 
 
 def _source(run: RunData) -> str:
-    curves = learning_curves(run)
+    curves = learning_curves(run, groups=("overall",))
     return next(iter(curves.values())).source if curves else "none"
 
 
@@ -686,12 +734,10 @@ def _table2_section(probe_sets: list[ProbeResults], runs: list[RunData], out: Pa
 def _figure6_section(runs: list[RunData], out: Path, per_run: int) -> list[str]:
     from pipeline.store import RolloutDataset
 
-    if per_run == 0:
+    if per_run == 0 or not runs:
         return []
     lines = ["## Sample episodes (paper Figure 6 layout)", ""]
     for run in runs:
-        if "imagenav" not in run.env:
-            continue
         source = sample_episode_source(run)
         if source is None:
             lines += [f"{run.name}: no stored episodes to show.", ""]
@@ -711,29 +757,34 @@ def _figure6_section(runs: list[RunData], out: Path, per_run: int) -> list[str]:
 
 
 def _icemaze_section(runs: list[RunData], out: Path) -> list[str]:
+    """IceMaze runs' curves and table, and the paths on both layouts: the runs' stored episodes (the latest
+    evaluation's, else the newest training ones), or the scripted policies' when no IceMaze run is given."""
+    lines = ["## IceMaze: both hallway layouts", ""]
     paths: list[IceMazePath] = []
+    if runs:
+        figure = plot_learning_curves(runs, out / "icemaze_curves.png", metrics=("sr",), groups=ICEMAZE_GROUPS)
+        _pyplot().close(figure)
+        lines += [
+            "Success (reaching the goal) by which hallway was icy, against frames of experience. "
+            f"Sources: {_sources(runs)}.",
+            "",
+            "![IceMaze learning curves](icemaze_curves.png)",
+            "",
+            icemaze_markdown(runs),
+        ]
     for run in runs:
-        if "icemaze" not in run.env:
-            continue
         source = sample_episode_source(run)
         if source is not None:
-            paths += stored_icemaze_paths(source[0], run.name)
-    what = "trained runs' stored episodes"
+            dataset, what, filters = source
+            paths += stored_icemaze_paths(dataset, f"{run.name} ({what.split(' (')[0]})", **filters)
+    what = "the runs' stored episodes (one per layout where the episodes had both)"
     if not paths:
         paths, what = scripted_icemaze_paths(), "the scripted reference policies (no trained IceMaze run given)"
     figure = plot_icemaze_paths(paths, out / "icemaze_paths.png")
     _pyplot().close(figure)
     rows = ["| who | icy hallway | ending | steps |", "|---|---|---|---:|"]
     rows += [f"| {p.label} | {p.icy_hallway} | {p.termination} | {p.steps} |" for p in paths]
-    return [
-        "## IceMaze: both hallway layouts",
-        "",
-        f"Paths of {what}.",
-        "",
-        "![IceMaze paths](icemaze_paths.png)",
-        "",
-        "\n".join(rows) + "\n",
-    ]
+    return lines + [f"Paths of {what}.", "", "![IceMaze paths](icemaze_paths.png)", "", "\n".join(rows) + "\n"]
 
 
 def write_report(
@@ -761,12 +812,16 @@ def write_report(
         "Runs: " + ", ".join(f"`{r.name}` ({r.root})" for r in runs) + ".",
         "",
     ]
-    lines += _curves_section(runs, out)
-    lines += _table1_section(runs)
-    lines += _table2_section(probe_sets, runs, out)
-    lines += _figure6_section(runs, out, episodes_per_run)
-    if icemaze or any("icemaze" in r.env for r in runs):
-        lines += _icemaze_section(runs, out)
+    imagenav = [r for r in runs if r.env != "icemaze"]
+    icemaze_runs = [r for r in runs if r.env == "icemaze"]
+    if imagenav:
+        lines += _curves_section(imagenav, out)
+        lines += _table1_section(imagenav)
+    if imagenav or probe_sets:
+        lines += _table2_section(probe_sets, imagenav, out)
+    lines += _figure6_section(imagenav, out, episodes_per_run)
+    if icemaze or icemaze_runs:
+        lines += _icemaze_section(icemaze_runs, out)
     report = out / "report.md"
     report.write_text("\n".join(lines).rstrip() + "\n")
     return report

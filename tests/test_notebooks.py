@@ -2,8 +2,8 @@
 committed notebook is clean (no outputs that the code might no longer produce).
 
 The notebooks read their data from NAVPIPE_DATA (a dataset: the run's own, stored as LeRobot and MCAP),
-NAVPIPE_RUNS (run folders) and NAVPIPE_PROBES (a probe --out folder); NAVPIPE_ICEMAZE_RUN is left unset, so 04
-plays the scripted IceMaze policies. About a minute and a half for the four, after the shared data is built.
+NAVPIPE_RUNS (run folders), NAVPIPE_PROBES (a probe --out folder) and NAVPIPE_ICEMAZE_RUN (the tiny IceMaze run;
+04 plays the scripted policies as well). About a minute and a half for the four, after the shared data is built.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import nbformat
 import pytest
 from nbclient import NotebookClient
-from test_report import tiny_data
+from test_report import tiny_data, tiny_icemaze_run
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 
@@ -38,7 +38,7 @@ def notebook_env(tmp_path_factory, monkeypatch_module):
     monkeypatch_module.setenv("NAVPIPE_DATA", str(run / "dataset"))
     monkeypatch_module.setenv("NAVPIPE_RUNS", str(run))
     monkeypatch_module.setenv("NAVPIPE_PROBES", str(run / "probe"))
-    monkeypatch_module.delenv("NAVPIPE_ICEMAZE_RUN", raising=False)
+    monkeypatch_module.setenv("NAVPIPE_ICEMAZE_RUN", str(tiny_icemaze_run(tmp_path_factory)))
     monkeypatch_module.setenv("MUJOCO_GL", "egl")
     return run
 
@@ -60,8 +60,10 @@ def test_notebook_runs_top_to_bottom(path, notebook_env):
     assert not errors
     images = [o for c in code for o in c.outputs if "image/png" in o.get("data", {})]
     assert images, f"{path.name} drew no figure"
+    text = "".join(o.get("text", "") for c in code for o in c.outputs)
+    if path.stem == "04_icemaze":
+        assert "equal the ones recomputed from the stored fields: True" in text
     if path.stem == "01_explore_dataset":
-        text = "".join(o.get("text", "") for c in code for o in c.outputs)
         assert "LeRobot and MCAP agree on images and actions in" in text
         agreed = text.split("agree on images and actions in ")[1].split(" episodes")[0]
         assert agreed.split("/")[0] == agreed.split("/")[1] != "0"

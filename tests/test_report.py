@@ -1,9 +1,10 @@
 """``navpipe report`` (issue 7): the report of a real tiny training run, its tables against the run's own files,
 its figures, the fallbacks (no evaluations, no probes) and clean errors for folders that are not runs.
 
-One tiny run (one iteration of four 12-step episodes, stored as LeRobot and MCAP, two evaluation episodes) and one
-tiny probe job on it are built once per session by :func:`tiny_data`; tests/test_notebooks.py reuses them.
-Building them takes about a minute and a half on 2 busy cores, the report itself about 15 s.
+One tiny ImageNav run (one iteration of four 12-step episodes, stored as LeRobot and MCAP, two evaluation
+episodes) with a tiny probe job on it, and one tiny IceMaze run, are built once per session by :func:`tiny_data`
+and :func:`tiny_icemaze_run`; tests/test_notebooks.py reuses them. Building them takes about two minutes on 2 busy
+cores, the reports about 20 s.
 """
 
 from __future__ import annotations
@@ -32,6 +33,17 @@ TRAIN = [
     "env_config.layout={max_rooms: 3}",
     "formats=[lerobot, mcap]",  # notebook 01 opens the run's dataset with LeRobot as well as MCAP
 ]
+ICEMAZE_TRAIN = [
+    "env=icemaze",
+    "reward=min_distance",
+    "iterations=1",
+    "episodes_per_iteration=4",
+    "actors=1",
+    "envs_per_actor=2",
+    "model.hidden_size=32",
+    "eval_episodes=2",
+    "env_config.max_steps=10",
+]
 PROBE = [
     "--random-init",
     "--epochs",
@@ -52,6 +64,15 @@ def tiny_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
         assert main(["train", "--quiet", "--run", str(run), *TRAIN]) == 0
         probe_data = str(run.parent / "probe-data")
         assert main(["probe", "--checkpoint", str(run), "--data", probe_data, "--out", str(run / "probe"), *PROBE]) == 0
+    return run
+
+
+def tiny_icemaze_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A one-iteration IceMaze run of 10-step episodes with a 2-episode evaluation (~30 s), once per session."""
+    run = tmp_path_factory.getbasetemp() / "tiny-report-data" / "ice"
+    if not (run / "eval").is_dir():
+        shutil.rmtree(run, ignore_errors=True)
+        assert main(["train", "--quiet", "--run", str(run), *ICEMAZE_TRAIN]) == 0
     return run
 
 
@@ -171,3 +192,20 @@ def test_bad_probes_folder_and_empty_log(run_dir, tmp_path, capsys):
     (tmp_path / "fresh" / "logs.jsonl").write_text("")
     with pytest.raises(NavpipeError, match="has not logged an iteration yet"):
         load_run(tmp_path / "fresh")
+
+
+def test_icemaze_run_gets_its_own_section(run_dir, tmp_path_factory, tmp_path):
+    """An IceMaze run is kept out of Table 1 and Figure 6; its SR by layout and its stored paths are shown."""
+    ice = tiny_icemaze_run(tmp_path_factory)
+    summary = json.loads(next((ice / "eval").glob("v*/results.json")).read_text())["summary"]
+    out = tmp_path / "report"
+    assert main(["report", str(run_dir), str(ice), "--episodes", "1", "--out", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    assert "| ice |" not in _section(text, "## Navigation performance")
+    icemaze = _section(text, "## IceMaze")
+    row = next(line for line in icemaze.splitlines() if line.startswith("| ice | min_distance |"))
+    overall = f"{summary['sr/overall']:.2f}"
+    assert f"| {overall} | {summary['episode_length']:.1f} |" in row
+    assert "| ice (evaluation of checkpoint v1) |" in icemaze and "scripted" not in icemaze
+    for png in ("icemaze_curves.png", "icemaze_paths.png"):
+        _assert_picture(out / png)
