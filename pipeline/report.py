@@ -9,10 +9,12 @@ What it holds, in the paper's layouts (seeds/ssl-sparse-rewards-imagenav.txt):
   run folder or passed with ``--probes``; the probe job's confusion-matrix PNGs are copied alongside;
 - top-down maps of sample episodes from a run's evaluation dataset (Figure 6): the path with start, goal and a few
   observation panoramas along it, one success and one failure when both exist;
-- for IceMaze, the paths on both hallway layouts (a trained run's stored episodes, else the scripted policies').
+- for IceMaze runs, SR by icy layout against frames and a table; for them or with ``--icemaze``, the paths on both
+  hallway layouts (a trained run's stored episodes, else the scripted reference policies').
 
-Everything is read from files the other stages write; nothing here imports the learner or the probes package
-(``probes`` imports ``pipeline``, never the reverse), so a report can be made of runs copied from anywhere.
+Everything is read from files the other stages write (the learner is imported only for Table 1's formatter), so a
+report can be made of runs copied from anywhere. Probe results are read as JSON rather than through the probes
+package, because ``probes`` imports ``pipeline`` and never the reverse.
 Notebooks call the same functions (``load_run``, ``plot_learning_curves``, ``table1_rows`` ...).
 """
 
@@ -402,8 +404,14 @@ def find_probe_results(folders: list[Path], explicit: bool = False) -> list[Prob
         folder = Path(folder)
         if explicit and not folder.exists():
             raise NavpipeError(f"--probes {folder} does not exist; pass the --out folder of a navpipe probe run")
-        candidates = [folder] if folder.is_file() else [*folder.glob("results.json"), *folder.glob("*/results.json")]
-        candidates += [] if folder.is_file() else list(folder.glob("*/*/results.json"))
+        if folder.is_file():
+            candidates = [folder]
+        else:
+            candidates = [
+                *folder.glob("results.json"),
+                *folder.glob("*/results.json"),
+                *folder.glob("*/*/results.json"),
+            ]
         hits = []
         for path in sorted(candidates):
             try:
