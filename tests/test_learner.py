@@ -133,3 +133,33 @@ def test_resume_after_kill(tmp_path):
         assert ds.counts(policy_version=version)["episodes"] == 4, version
     ids = [(e.meta["seed"], e.meta["seed_index"]) for e in ds.episodes(fields=["action"])]
     assert len(ids) == len(set(ids)) == 12
+
+
+def test_icemaze_learner_recomputes_the_stored_log_probs(tmp_path):
+    """The same replay check for the IceMaze agent (LSTM, Gaussian actions stored unclipped)."""
+    run = Run.create(
+        tmp_path / "ice",
+        load_config(
+            TrainConfig,
+            overrides=[
+                "env=icemaze",
+                "reward=progress",
+                "iterations=1",
+                "episodes_per_iteration=2",
+                "actors=1",
+                "envs_per_actor=2",
+                "model.hidden_size=32",
+                "eval_episodes=0",
+                "env_config.max_steps=6",
+            ],
+        ),
+    )
+    run.train(show_progress=False)
+    episodes = list(RolloutDataset.open(run.dataset_root).episodes(policy_version=0))
+    agent, _ = load_agent(run.root / "checkpoints" / "ckpt_000000")
+    recomputed, stored, mask = Learner(agent, run.cfg, run.train_env_config, "icemaze").recompute_log_probs(episodes)
+    assert mask.sum() == 12
+    assert (recomputed - stored).abs()[mask].max().item() < 1e-5
+    record = json.loads((run.root / "logs.jsonl").read_text().splitlines()[0])
+    assert -2.0 <= record["mean_reward"] <= 1.0  # progress reward: +1 or -2 per step (the seed's reward 2)
+    assert "sr/overall" in record and "sr/icy_left" in record or "sr/icy_right" in record
