@@ -96,38 +96,20 @@ def evaluate_policies(episodes: int) -> str:
 
 
 def draw_paths(env: IceMazeEnv, runs: dict) -> None:
-    """The maze from above with one episode of each policy per layout, ramps shaded, the icy one in blue."""
-    import matplotlib
+    """The README picture: one episode of each policy per layout, drawn by the report's maze plot."""
+    from pipeline.report import IceMazePath, plot_icemaze_paths
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
-
-    layout = env.layout
-    fig, axes = plt.subplots(1, 2, figsize=(9, 5.6), constrained_layout=True)
-    adaptive = runs["adaptive (both layouts)"]
-    fixed = runs["always right (random layouts)"]
-    for ax, icy in zip(axes, ("left", "right"), strict=True):
-        for wall in layout.walls():
-            ax.add_patch(Rectangle((wall.x - wall.hx, wall.y - wall.hy), 2 * wall.hx, 2 * wall.hy, color="0.35"))
-        low, high = layout.ramp_span()
-        for hallway, x in layout.hallway_x.items():
-            colour = "tab:blue" if hallway == icy else "tab:olive"
-            label = "icy ramp (mu 0.05)" if hallway == icy else "dry ramp"
-            ax.add_patch(
-                Rectangle((x - layout.hall / 2, low), layout.hall, high - low, color=colour, alpha=0.25, label=label)
-            )
-        ax.add_patch(plt.Circle(layout.goal, env.config.goal_radius, color="tab:red", alpha=0.6, label="goal"))
-        for results, colour, name in ((adaptive, "tab:green", "adaptive"), (fixed, "tab:orange", "always right")):
+    paths = []
+    for name, results in (
+        ("adaptive", runs["adaptive (both layouts)"]),
+        ("always right", runs["always right (random layouts)"]),
+    ):
+        for icy in ("left", "right"):
             episode = next(r for r in results if r.icy_hallway == icy)
-            ax.plot(*episode.path.T, color=colour, lw=2, label=f"{name}: {episode.termination}, {episode.steps} steps")
-            ax.plot(*episode.path[-1], "o", color=colour)
-        ax.plot(*layout.start[:2], "k^", ms=9, label="start")
-        ax.set(xlim=(-0.3, layout.width + 0.3), ylim=(-0.3, layout.height + 0.3), aspect="equal")
-        ax.set_title(f"{icy} hallway icy")
-        ax.legend(loc="center", fontsize=7, framealpha=0.9)
-    fig.suptitle("IceMaze from above: scripted policies' paths (x, y in metres)")
+            paths.append(IceMazePath(name, icy, episode.path, episode.termination, episode.steps))
     PICTURE.parent.mkdir(parents=True, exist_ok=True)
+    fig = plot_icemaze_paths(paths, PICTURE)
+    fig.suptitle("IceMaze from above: scripted policies' paths (x, y in metres)")
     fig.savefig(PICTURE, dpi=110)
     print(f"wrote {PICTURE}")
 

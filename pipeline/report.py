@@ -633,7 +633,7 @@ def stored_icemaze_paths(dataset: str | Path, label: str, **filters: Any) -> lis
 def plot_icemaze_paths(paths: list[IceMazePath], path: str | Path | None = None):
     """The maze from above, one panel per layout: walls, both ramps (the icy one blue), start, goal and paths.
 
-    Drawn like bench/bench_icemaze.py's README picture (which lives outside the package, so it is not imported).
+    Also draws the README picture (bench/bench_icemaze.py).
     """
     from matplotlib.patches import Circle, Rectangle
 

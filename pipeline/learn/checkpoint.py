@@ -24,6 +24,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from pipeline.errors import NavpipeError
+from pipeline.store.manifest import fsync_path
 
 CHECKPOINT_FORMAT = "navpipe-checkpoint-v1"
 
@@ -43,14 +44,6 @@ def _agent_classes() -> dict[str, type]:
     from pipeline.models import IceMazeAgent, ImageNavAgent
 
     return {"ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent}
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _write_bytes_synced(path: Path, data: bytes) -> None:
@@ -93,14 +86,14 @@ def save_checkpoint(
         torch.save(trainer_state, tmp / "trainer.pt")
     with open(tmp / "model.safetensors", "rb+") as f:
         os.fsync(f.fileno())
-    _fsync_dir(tmp)
+    fsync_path(tmp)
     if final.exists():  # re-publishing a version (resume after a crash between rename and `latest`)
         shutil.rmtree(final)
     os.rename(tmp, final)
     latest_tmp = root / f".latest-{os.getpid()}"
     _write_bytes_synced(latest_tmp, final.name.encode())
     os.replace(latest_tmp, root / "latest")
-    _fsync_dir(root)
+    fsync_path(root)
     return final
 
 
