@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import argparse
 import platform
-import time
 from collections.abc import Callable
 
 import torch
+from timing import fastest
 
 from pipeline.learn.augment import StrongAugment, WeakAugment
 from pipeline.models.encoders import build_encoder
@@ -41,19 +41,6 @@ def augment_step(aug: WeakAugment | StrongAugment, frames: torch.Tensor, seeds: 
     """Draw parameters from the episodes' seeds and apply them to a (B, T, V, 3, H, W) batch (learner)."""
     num_frames = frames.shape[1]
     return lambda: aug.apply(frames, aug.params_for_episodes(seeds, num_frames))
-
-
-def fastest(cases: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
-    """Seconds per case: one warm-up round, then the fastest of ``repeats`` interleaved rounds."""
-    for fn in cases.values():
-        fn()
-    best = {label: float("inf") for label in cases}
-    for _ in range(repeats):
-        for label, fn in cases.items():
-            start = time.perf_counter()
-            fn()
-            best[label] = min(best[label], time.perf_counter() - start)
-    return best
 
 
 def main() -> None:

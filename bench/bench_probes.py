@@ -26,6 +26,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import torch  # noqa: E402
+from timing import fastest
 from torch.nn import functional as F  # noqa: E402
 
 from pipeline.models import build_encoder  # noqa: E402
@@ -34,19 +35,6 @@ from probes.linear import FrozenEncoderClassifier, RandomResizedCropFlip  # noqa
 from probes.supervised import EncoderClassifier  # noqa: E402
 
 BATCH = {"small_cnn": 256, "resnet18_half": 64}
-
-
-def fastest(cases: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
-    """Seconds per case: one warm-up round, then the fastest of ``repeats`` interleaved rounds."""
-    for fn in cases.values():
-        fn()
-    best = {label: float("inf") for label in cases}
-    for _ in range(repeats):
-        for label, fn in cases.items():
-            start = time.perf_counter()
-            fn()
-            best[label] = min(best[label], time.perf_counter() - start)
-    return best
 
 
 def render_cases(views: int, resolution: int) -> tuple[dict[str, Callable[[], object]], ProbeScene]:
