@@ -3,6 +3,7 @@
 PY ?= .venv/bin/python
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
+export OMP_WAIT_POLICY ?= PASSIVE
 
 .PHONY: setup demo test test-all lint bench
 
