@@ -23,13 +23,13 @@ import numpy as np
 
 import pipeline  # noqa: F401
 from pipeline.envs import IMAGENAV_ID
-from pipeline.envs.imagenav.env import _Scene
+from pipeline.envs.imagenav.env import Scene
 
 NO_STOP = (0.0, 1 / 3, 1 / 3, 1 / 3)  # random walks that never end early: steps, not resets, are measured
 UNIFORM = (0.25, 0.25, 0.25, 0.25)
 
 
-def random_poses(scene: _Scene, n: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
+def random_poses(scene: Scene, n: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
     rows, cols = np.nonzero(scene.navigable)
     picks = rng.integers(len(rows), size=n)
     xs, ys = scene.apartment.to_world(rows[picks], cols[picks])
@@ -52,7 +52,7 @@ def bench_env_and_bare(resolution: int, seconds: float, probs: tuple[float, ...]
         a = time.perf_counter()
         _, _, terminated, truncated, info = env.step(int(rng.choice(4, p=probs)))
         b = time.perf_counter()
-        env._scene.render(*info["pose"], env.config.eye_height)
+        env.scene.render(*info["pose"], env.config.eye_height)
         t_env, t_bare, n = t_env + b - a, t_bare + time.perf_counter() - b, n + 1
         if terminated or truncated:
             a = time.perf_counter()

@@ -6,7 +6,7 @@ view at the agent's eye height, from a random navigable position inside a room a
 only if there is enough of the room in view to tell: the camera stands inside a room (not in a doorway), the
 view's centre ray stays in that same room all the way to the wall it hits, and it travels at least
 ``min_inside`` metres through it. So a view is never labelled with a room seen through a doorway, and never a
-close-up of a bare wall. The label follows ``_Scene.view_room_types``: the room whose wall the centre ray hits.
+close-up of a bare wall. The label follows ``Scene.view_room_types``: the room whose wall the centre ray hits.
 
 Probe-train views come from ImageNav's training scenes, validation views from its held-out test scenes, so the
 probe measures generalisation to unseen apartments as the paper's does (Places365 images are not Gibson scenes).
@@ -136,7 +136,7 @@ class ProbeDataset:
 def centre_ray(apt: Apartment, x: float, y: float, yaw: float) -> tuple[int, float, bool]:
     """March the view's centre ray to the first wall cell.
 
-    Returns the room it looks into (the last room cell before the wall, as ``_Scene.view_room_types`` has it;
+    Returns the room it looks into (the last room cell before the wall, as ``Scene.view_room_types`` has it;
     -1 if none), the metres travelled inside that room, and whether every room cell on the way belongs to that
     room (False when the ray crosses a doorway into another room).
     """

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import pipeline  # noqa: F401
-from pipeline.envs.imagenav.env import ImageNavConfig, ImageNavEnv, _Scene, load_apartment
+from pipeline.envs.imagenav.env import ImageNavConfig, ImageNavEnv, Scene, load_apartment
 from pipeline.envs.imagenav.policies import OraclePolicy
 from pipeline.envs.imagenav.rooms import ROOM_TYPES
 from pipeline.envs.imagenav.topdown import plot_topdown
@@ -29,7 +29,7 @@ def room_gallery(resolution: int = 128) -> None:
     found: dict[str, np.ndarray] = {}
     for scene_id in range(20):
         apt = load_apartment(cfg.scene_seed, scene_id, cfg.layout)
-        scene = _Scene(scene_id, apt, cfg)
+        scene = Scene(scene_id, apt, cfg)
         for room in apt.rooms:
             if room.type in found:
                 continue

@@ -194,7 +194,7 @@ def test_room_label_is_the_room_the_view_looks_into(env):
         env.reset(options={"episode": _episode(env.episode.scene_id, (x, y, yaw), env.episode.goal, 2.0)})
         _, _, _, _, info = env.step(TURN_LEFT)
         env.reset(options={"episode": _episode(env.episode.scene_id, (x, y, yaw), env.episode.goal, 2.0)})
-        labels = env._scene.view_room_types(x, y, yaw)
+        labels = env.scene.view_room_types(x, y, yaw)
         assert ROOM_TYPES[labels[0]] == b.type  # through the doorway
         assert apt.room_at(x, y) == a.id
         return

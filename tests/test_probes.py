@@ -18,7 +18,7 @@ from torchvision.transforms import RandomResizedCrop
 
 from pipeline.cli import main
 from pipeline.config import ConfigError
-from pipeline.envs.imagenav.env import ROOM_TYPES, _Scene
+from pipeline.envs.imagenav.env import ROOM_TYPES, Scene
 from pipeline.errors import NavpipeError
 from pipeline.learn.checkpoint import load_encoder, save_checkpoint
 from pipeline.models import ImageNavAgent, build_encoder
@@ -84,7 +84,7 @@ def test_view_facing_the_stove_is_labelled_kitchen(small_cfg):
     assert apt.room_at(x, y) == stove.room, "the camera stands in the stove's kitchen"
     assert view_label(apt, x, y, yaw, min_inside=1.5) == KITCHEN
     # The env's own per-view label (view 0 looks along the heading) agrees, and so do the pixels of view 0.
-    env_scene = _Scene(scene.id, apt, small_cfg.imagenav())
+    env_scene = Scene(scene.id, apt, small_cfg.imagenav())
     try:
         assert env_scene.view_room_types(x, y, yaw)[0] == KITCHEN
         panorama = env_scene.render(x, y, yaw, small_cfg.eye_height)

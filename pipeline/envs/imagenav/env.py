@@ -148,7 +148,7 @@ def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-class _Scene:
+class Scene:
     """One apartment made ready to play: its grids, MuJoCo model and renderer."""
 
     def __init__(self, scene_id: int, apt: Apartment, cfg: ImageNavConfig):
@@ -208,8 +208,8 @@ class ImageNavEnv(gym.Env):
         self.observation_space = gym.spaces.Dict({"rgb": panorama, "goal": panorama})
         self.action_space = gym.spaces.Discrete(4)
         self.room_types = list(ROOM_TYPES)
-        self._scenes: OrderedDict[int, _Scene] = OrderedDict()
-        self._scene: _Scene | None = None
+        self._scenes: OrderedDict[int, Scene] = OrderedDict()
+        self._scene: Scene | None = None
         self._episode_set: list[Episode] | None = None
         self._episode_cursor = 0
         if self.config.episode_set:
@@ -239,17 +239,28 @@ class ImageNavEnv(gym.Env):
                 )
 
     # ---- scenes -------------------------------------------------------------------------------------------
-    def _load_scene(self, scene_id: int) -> _Scene:
+    def _load_scene(self, scene_id: int) -> Scene:
         if scene_id in self._scenes:
             self._scenes.move_to_end(scene_id)
             return self._scenes[scene_id]
         apt = load_apartment(self.config.scene_seed, scene_id, self.config.layout)
-        scene = _Scene(scene_id, apt, self.config)
+        scene = Scene(scene_id, apt, self.config)
         self._scenes[scene_id] = scene
         while len(self._scenes) > 4:  # a few scenes stay compiled; each holds a GL context
             _, old = self._scenes.popitem(last=False)
             old.close()
         return scene
+
+    @property
+    def scene(self) -> Scene:
+        """The current episode's compiled scene (renderer, grids), for analysis tools and benchmarks."""
+        assert self._scene is not None, "call reset() first"
+        return self._scene
+
+    @property
+    def pose(self) -> np.ndarray:
+        """The agent's (x, y, yaw): privileged state, for reference policies and analysis only."""
+        return self._pose.copy()
 
     @property
     def apartment(self) -> Apartment:

@@ -32,7 +32,7 @@ class OraclePolicy:
 
     def act(self, obs=None, info=None) -> int:
         env = self.env
-        x, y, yaw = env._pose
+        x, y, yaw = env.pose
         here = env.geodesic(x, y)
         if here <= self.stop_distance:
             return STOP
