@@ -5,8 +5,8 @@
 3. probe the trained encoder and a randomly initialised one on rendered room types (a small probe set);
 4. write the report (learning curves, Table 1, Table 2, sample episode maps, IceMaze paths).
 
-About 1.5 minutes on an idle 2-core CPU (8 under heavy load). Everything lands under --out (default outputs/demo); the datasets it
-collects go to datasets/demo-oracle and datasets/demo-random.
+About 1.5 minutes on an idle 2-core CPU (8 under heavy load). Everything lands under --out (default
+outputs/demo); the datasets it collects go to datasets/demo-oracle and datasets/demo-random.
 """
 
 from __future__ import annotations
