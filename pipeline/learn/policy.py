@@ -21,7 +21,7 @@ from pipeline.actors.policies import PolicyOutput
 from pipeline.errors import NavpipeError
 from pipeline.learn.augment import make_generator
 from pipeline.learn.checkpoint import load_agent
-from pipeline.learn.tasks import images_to_tensor, make_rl_augment
+from pipeline.learn.tasks import icemaze_inputs, images_to_tensor, make_rl_augment
 
 
 class ImageNavCheckpointPolicy:
@@ -99,13 +99,7 @@ class IceMazeCheckpointPolicy:
 
     @torch.no_grad()
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
-        inputs = {
-            "rgb": images_to_tensor(obs["rgb"]),
-            "depth": torch.from_numpy(obs["depth"]).float().unsqueeze(-3),
-            "occupancy": torch.from_numpy(obs["occupancy"]),
-            "goal_delta": torch.from_numpy(obs["goal_delta"]).float(),
-            "imu": torch.from_numpy(obs["imu"]).float(),
-        }
+        inputs = icemaze_inputs(obs)
         actions, log_probs, values = [], [], []
         for i in range(self.num_envs):
             hidden = (self.hidden[0][:, i : i + 1], self.hidden[1][:, i : i + 1])

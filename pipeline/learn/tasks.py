@@ -59,6 +59,27 @@ class ImageNavTask:
         return agent.evaluate_actions(prepared["rgb"][idx], goal_features, actions[idx], mask[idx])
 
 
+ICEMAZE_FIELDS = {
+    "rgb": "observation.images.rgb",
+    "depth": "observation.depth",
+    "occupancy": "observation.occupancy",
+    "goal_delta": "observation.goal_delta",
+    "imu": "observation.imu",
+}
+
+
+def icemaze_inputs(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """IceMaze observations (any leading dims) as the agent takes them: one conversion for actor and learner,
+    so both feed the network exactly the same tensors (the log-prob replay depends on it)."""
+    return {
+        "rgb": images_to_tensor(obs["rgb"]),
+        "depth": torch.from_numpy(np.ascontiguousarray(obs["depth"])).float().unsqueeze(-3),
+        "occupancy": torch.from_numpy(np.ascontiguousarray(obs["occupancy"])),
+        "goal_delta": torch.from_numpy(np.ascontiguousarray(obs["goal_delta"])).float(),
+        "imu": torch.from_numpy(np.ascontiguousarray(obs["imu"])).float(),
+    }
+
+
 class IceMazeTask:
     """Front camera, depth, occupancy grid, goal delta and IMU, as the seed's policy network takes them."""
 
@@ -66,13 +87,7 @@ class IceMazeTask:
     has_panoramas = False
 
     def inputs(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
-        return {
-            "rgb": images_to_tensor(batch.data["observation.images.rgb"]),
-            "depth": torch.from_numpy(batch.data["observation.depth"]).float().unsqueeze(-3),
-            "occupancy": torch.from_numpy(batch.data["observation.occupancy"]),
-            "goal_delta": torch.from_numpy(batch.data["observation.goal_delta"]).float(),
-            "imu": torch.from_numpy(batch.data["observation.imu"]).float(),
-        }
+        return icemaze_inputs({key: batch.data[name] for key, name in ICEMAZE_FIELDS.items()})
 
     def prepare(self, inputs: dict[str, torch.Tensor], mask: torch.Tensor, aug_seeds: list[int]) -> dict:
         return inputs  # the seed trains without augmentation
