@@ -201,6 +201,25 @@ def test_room_label_is_the_room_the_view_looks_into(env):
     pytest.skip("scene 0 has no doorway between rooms of different types")
 
 
+def test_start_distance_band_replaces_the_difficulty_and_labels_by_bin():
+    e = ImageNavEnv({**SMALL, "difficulty": "easy", "start_distance": [0.5, 2.0], "layout": {"max_rooms": 3}})
+    labels = set()
+    for seed in range(12):
+        _, info = e.reset(seed=seed)
+        d = info["geodesic_start_distance"]
+        assert 0.5 - 1e-3 <= d <= 2.0 + 1e-3
+        assert info["difficulty"] == ("near" if d < DIFFICULTIES["easy"][0] else "easy")
+        labels.add(info["difficulty"])
+    e.close()
+    assert labels == {"near", "easy"}  # both sides of 1.5 m were drawn
+
+
+@pytest.mark.parametrize("band", [[2.0, 1.0], [1.0], [-1.0, 2.0]])
+def test_bad_start_distance_band_is_refused(band):
+    with pytest.raises(ConfigError, match="start_distance"):
+        ImageNavConfig(start_distance=band)
+
+
 @pytest.mark.parametrize(
     "overrides, field",
     [

@@ -76,6 +76,23 @@ def test_one_iteration_wrote_checkpoint_and_log(one_iteration):
     assert (run.root / "checkpoints" / "ckpt_000001" / "model.safetensors").is_file()
 
 
+def test_train_env_overrides_reach_the_actors_but_not_the_evaluation(tmp_path):
+    run = tiny_run(
+        tmp_path / "run",
+        "iterations=1",
+        "eval_episodes=2",
+        "model.stop_logit_bias=-2",
+        "train_env_overrides={start_distance: [0.5, 1.4]}",
+    )
+    run.train(show_progress=False)
+    trained = list(RolloutDataset.open(run.dataset_root).episodes())
+    assert trained and {ep.meta["difficulty"] for ep in trained} == {"near"}
+    assert all(0.5 - 1e-3 <= ep.meta["geodesic_start_distance"] <= 1.4 + 1e-3 for ep in trained)
+    evaluated = list(RolloutDataset.open(run.root / "eval" / "v000001" / "dataset").episodes())
+    assert len(evaluated) == 2 and {ep.meta["difficulty"] for ep in evaluated} == {"easy"}
+    assert load_agent(run.root)[0].kwargs["stop_logit_bias"] == -2
+
+
 def test_ssl_and_blind_updates(tmp_path, one_iteration):
     episodes = list(RolloutDataset.open(one_iteration.dataset_root).episodes())
     for overrides, check in (

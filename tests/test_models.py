@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -161,6 +163,20 @@ def test_imagenav_blind_agent_ignores_the_images():
     b = agent.act(x2, agent.encode_goal(x2), h, starts, deterministic=True)
     torch.testing.assert_close(a.log_prob, b.log_prob)
     assert agent.encoder.images_seen == 0
+
+
+def test_imagenav_stop_logit_bias_sets_the_initial_stop_probability():
+    torch.manual_seed(0)
+    x = torch.randint(0, 256, (8, V, 3, SIZE, SIZE), dtype=torch.uint8, generator=_gen(1))
+    probs = {}
+    for bias in (0.0, -2.0):
+        agent = ImageNavAgent(encoder="small_cnn", hidden_size=32, stop_logit_bias=bias)
+        out = agent.evaluate_actions(x.unsqueeze(1), agent.encode_goal(x), torch.zeros(8, 1), torch.ones(8, 1))
+        probs[bias] = torch.softmax(out.logits, -1)[..., 0].mean().item()
+        assert ImageNavAgent(**agent.kwargs).actor.bias[0].item() == bias  # rebuilt from a checkpoint's kwargs
+    # the head starts near uniform (weights std 0.01), so the odds are set by the bias alone
+    assert probs[0.0] == pytest.approx(0.25, abs=0.01)
+    assert probs[-2.0] == pytest.approx(math.exp(-2) / (math.exp(-2) + 3), abs=0.01)
 
 
 def test_imagenav_resnet_shapes_and_rebuild_from_kwargs():

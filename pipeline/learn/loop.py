@@ -42,6 +42,9 @@ class TrainConfig(LearnerConfig):
 
     env: Literal["imagenav", "icemaze"] = "imagenav"
     env_config: dict[str, Any] = field(default_factory=dict)  # fields of ImageNavConfig (split is set per use)
+    # Env fields only the training actors use, over env_config: e.g. {start_distance: [1.0, 3.0]} trains on a
+    # wider band of goal distances while evaluation keeps env_config's (the held-out task stays the same).
+    train_env_overrides: dict[str, Any] = field(default_factory=dict)
     iterations: int = 10
     episodes_per_iteration: int = 16
     actors: int = 2  # actor processes (one per core here); 1 plays in the learner's own process
@@ -73,7 +76,12 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
     if cfg.env == "icemaze":
         return IceMazeAgent(hidden_size=m.hidden_size, critic=m.critic, value_head=m.value_head)
     return ImageNavAgent(
-        encoder=m.encoder, image_size=image_size, hidden_size=m.hidden_size, blind=m.blind, value_head=m.value_head
+        encoder=m.encoder,
+        image_size=image_size,
+        hidden_size=m.hidden_size,
+        blind=m.blind,
+        value_head=m.value_head,
+        stop_logit_bias=m.stop_logit_bias,
     )
 
 
@@ -105,7 +113,9 @@ class Run:
         # ImageNav trains on training scenes and evaluates on held-out ones; IceMaze has one maze, no split.
         self.train_split = "train" if cfg.env == "imagenav" else None
         self.eval_split = "test" if cfg.env == "imagenav" else None
-        self.train_env_config = resolve_env_config(entry, cfg.env_config, self.train_split)
+        self.train_env_config = resolve_env_config(
+            entry, {**cfg.env_config, **cfg.train_env_overrides}, self.train_split
+        )
         self.image_size = int(self.train_env_config.get("resolution", 64))
         self.dataset_root = root / "dataset"
 
@@ -162,7 +172,7 @@ class Run:
                 split=self.train_split,
                 seed=self.cfg.seed,  # one seed for the run: indices continue, so no episode repeats
                 episodes_per_shard=self.cfg.episodes_per_iteration,
-                env_config=self.cfg.env_config,
+                env_config={**self.cfg.env_config, **self.cfg.train_env_overrides},
             ),
             show_progress=False,
         )

@@ -42,6 +42,7 @@ class ModelConfig:
     blind: bool = False  # no vision input: the no-vision baseline
     value_head: str = "scalar"  # or "hl_gauss" (the IceMaze seed's proposed fix)
     critic: str = "state_value"  # IceMaze only: or "seed" (goal heuristic, heading and action only)
+    stop_logit_bias: float = 0.0  # ImageNav only: initial STOP logit; < 0 makes the first random walks longer
 
 
 @dataclass(frozen=True)

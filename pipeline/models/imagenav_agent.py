@@ -25,6 +25,7 @@ from pipeline.models.encoders import build_encoder, layer_init
 from pipeline.models.value_heads import build_value_head
 
 NUM_ACTIONS = 4  # STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT (section 3)
+STOP = 0  # action indices as in pipeline.envs.imagenav.env
 
 
 class ActOutput(NamedTuple):
@@ -56,7 +57,10 @@ class ImageNavAgent(nn.Module):
         value_head: str = "scalar",
         value_head_kwargs: dict[str, Any] | None = None,
         encoder_kwargs: dict[str, Any] | None = None,
+        stop_logit_bias: float = 0.0,
     ) -> None:
+        """``stop_logit_bias`` < 0 starts the policy with a rarer STOP: uniform odds end a random episode after
+        about 4 steps, too few to ever reach a goal, so short runs see no success to learn from."""
         super().__init__()
         if num_views < 1:
             raise ConfigError(f"num_views={num_views} must be >= 1; the paper's panorama has 4 views")
@@ -73,6 +77,7 @@ class ImageNavAgent(nn.Module):
             "value_head": value_head,
             "value_head_kwargs": dict(value_head_kwargs or {}),
             "encoder_kwargs": dict(encoder_kwargs or {}),
+            "stop_logit_bias": stop_logit_bias,
         }
         self.num_views = num_views
         self.hidden_size = hidden_size
@@ -87,6 +92,8 @@ class ImageNavAgent(nn.Module):
             else:
                 nn.init.constant_(param, 0.0)
         self.actor = layer_init(nn.Linear(hidden_size, num_actions), std=0.01)  # CleanRL: near-uniform start
+        with torch.no_grad():
+            self.actor.bias[STOP] = stop_logit_bias
         self.value_head = build_value_head(value_head, hidden_size, **(value_head_kwargs or {}))
 
     # ----------------------------------------------------------------------------------------------- encoding

@@ -49,6 +49,9 @@ class ImageNavConfig:
     reward: Literal["dense", "sparse"] = "dense"
     split: Literal["train", "test"] = "train"
     difficulty: Literal["easy", "medium", "hard", "any"] = "any"
+    # Start-distance band in metres replacing the difficulty's (e.g. (1.0, 3.0) to also train on goals nearer
+    # than EASY); episodes are labelled with the paper's bin of their distance. None: the difficulty's band.
+    start_distance: tuple[float, float] | None = None
     max_steps: int = 500
     success_distance: float = 1.0
     forward_step: float = 0.25
@@ -98,6 +101,14 @@ class ImageNavConfig:
             raise ConfigError(f"split={self.split!r} is not one of ['train', 'test']")
         if self.difficulty not in (*DIFFICULTIES, "any"):
             raise ConfigError(f"difficulty={self.difficulty!r} is not one of {[*DIFFICULTIES, 'any']}")
+        if self.start_distance is not None:
+            band = tuple(self.start_distance)
+            if len(band) != 2 or not 0 <= band[0] < band[1]:
+                raise ConfigError(
+                    f"start_distance={self.start_distance!r} must be [low, high] metres with 0 <= low < high,"
+                    " e.g. [1.0, 3.0]; leave it unset to use the difficulty's band"
+                )
+            object.__setattr__(self, "start_distance", (float(band[0]), float(band[1])))
 
     def scene_ids(self, split: str | None = None) -> range:
         """Train and test scenes are disjoint ranges of ids, both derived from ``scene_seed``."""
@@ -304,6 +315,7 @@ class ImageNavEnv(gym.Env):
                     scene_id=scene_id,
                     split=self.config.split,
                     seed=seed,
+                    band=self.config.start_distance,
                 )
             except NoEpisodeError:
                 if "scene_id" in options:

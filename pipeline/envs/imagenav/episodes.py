@@ -40,6 +40,14 @@ class Episode:
         return cls(**{**data, "start": tuple(data["start"]), "goal": tuple(data["goal"])})
 
 
+def difficulty_of(distance: float) -> str:
+    """The paper's bin of a geodesic start distance; ``"near"`` below EASY's 1.5 m."""
+    for name, (lo, hi) in DIFFICULTIES.items():
+        if lo <= distance <= hi:
+            return name
+    return "near" if distance < DIFFICULTIES["easy"][0] else "hard"
+
+
 class NoEpisodeError(RuntimeError):
     """A scene has no start/goal pair in the requested bin (e.g. HARD in a tiny apartment)."""
 
@@ -55,9 +63,15 @@ def sample_episode(
     split: str,
     seed: int,
     max_tries: int = 40,
+    band: tuple[float, float] | None = None,
 ) -> tuple[Episode, GeodesicField]:
-    """Draw a goal, march its field once, then draw a start in the difficulty's distance band."""
-    lo, hi = DIFFICULTIES[difficulty]
+    """Draw a goal, march its field once, then draw a start in the difficulty's distance band.
+
+    ``band`` replaces the difficulty's band (a training distribution of start distances); such episodes are
+    labelled with the difficulty bin their distance falls in, or ``"near"`` below EASY, so SR by difficulty
+    still means what the paper's bins mean.
+    """
+    lo, hi = band if band is not None else DIFFICULTIES[difficulty]
     rows, cols = np.nonzero(navigable)
     if rows.size == 0:
         raise NoEpisodeError(f"scene {scene_id} has no navigable cells")
@@ -80,14 +94,15 @@ def sample_episode(
             round(float(goal_xy[1]), 4),
             round(float(rng.uniform(-math.pi, math.pi)), 6),
         )
+        distance = round(field(start[0], start[1]), 4)
         episode = Episode(
             episode_id=episode_id,
             scene_id=scene_id,
             split=split,
-            difficulty=difficulty,
+            difficulty=difficulty if band is None else difficulty_of(distance),
             start=start,
             goal=goal,
-            geodesic_distance=round(field(start[0], start[1]), 4),
+            geodesic_distance=distance,
             seed=seed,
         )
         return episode, field
