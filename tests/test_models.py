@@ -241,7 +241,20 @@ def test_icemaze_seed_critic_sees_only_heuristic_heading_and_action():
     assert not torch.allclose(agent._critic(h, obs, action + 1.0), base)
 
 
+def test_icemaze_init_log_std_sets_the_starting_command_noise():
+    torch.manual_seed(0)
+    obs = _icemaze_obs(3, 2)
+    mask = torch.ones(3, 2, dtype=torch.bool)
+    for init in (0.0, -1.6):
+        agent = IceMazeAgent(hidden_size=32, init_log_std=init)
+        ev = agent.evaluate_actions(obs, torch.zeros(3, 2, 3), mask)
+        torch.testing.assert_close(ev.log_std, torch.full_like(ev.log_std, init), atol=0.05, rtol=0)
+        assert IceMazeAgent(**agent.kwargs).actor.bias[3:].tolist() == pytest.approx([init] * 3)
+
+
 def test_icemaze_config_errors():
+    with pytest.raises(ConfigError, match="init_log_std"):
+        IceMazeAgent(init_log_std=5.0)
     with pytest.raises(ConfigError, match="critic"):
         IceMazeAgent(critic="q")
     with pytest.raises(ConfigError, match="heading_index"):

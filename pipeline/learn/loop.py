@@ -74,7 +74,9 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
     torch.manual_seed(cfg.seed)  # initial weights are part of "same seed, same run"
     m = cfg.model
     if cfg.env == "icemaze":
-        return IceMazeAgent(hidden_size=m.hidden_size, critic=m.critic, value_head=m.value_head)
+        return IceMazeAgent(
+            hidden_size=m.hidden_size, critic=m.critic, value_head=m.value_head, init_log_std=m.init_log_std
+        )
     return ImageNavAgent(
         encoder=m.encoder,
         image_size=image_size,

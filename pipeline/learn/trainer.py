@@ -43,6 +43,7 @@ class ModelConfig:
     value_head: str = "scalar"  # or "hl_gauss" (the IceMaze seed's proposed fix)
     critic: str = "state_value"  # IceMaze only: or "seed" (goal heuristic, heading and action only)
     stop_logit_bias: float = 0.0  # ImageNav only: initial STOP logit; < 0 makes the first random walks longer
+    init_log_std: float = 0.0  # IceMaze only: initial log std of the Gaussian command head
 
 
 @dataclass(frozen=True)

@@ -91,8 +91,13 @@ class IceMazeAgent(nn.Module):
         critic_hidden: int = 64,
         value_head: str = "scalar",
         value_head_kwargs: dict[str, Any] | None = None,
+        init_log_std: float = 0.0,
     ) -> None:
+        """``init_log_std`` sets the starting command noise: at 0 (std 1) most sampled commands fall outside the
+        command box (vx +-0.6, vy +-0.3, yaw +-1) and are clipped, so the gait is jerked to a limit every step."""
         super().__init__()
+        if not LOG_STD_MIN <= init_log_std <= LOG_STD_MAX:
+            raise ConfigError(f"init_log_std={init_log_std} must be in [{LOG_STD_MIN}, {LOG_STD_MAX}]")
         if critic not in ("state_value", "seed"):
             raise ConfigError(f"critic={critic!r} is not known; use 'state_value' (default) or 'seed'")
         if not -imu_dim <= heading_index < imu_dim:
@@ -111,6 +116,7 @@ class IceMazeAgent(nn.Module):
             "critic_hidden": critic_hidden,
             "value_head": value_head,
             "value_head_kwargs": dict(value_head_kwargs or {}),
+            "init_log_std": init_log_std,
         }
         self.heading_index = heading_index
         self.max_depth = max_depth
@@ -129,6 +135,8 @@ class IceMazeAgent(nn.Module):
             else:
                 nn.init.constant_(param, 0.0)
         self.actor = layer_init(nn.Linear(hidden_size, 2 * ACTION_DIM), std=0.01)  # mean and log std
+        with torch.no_grad():
+            self.actor.bias[ACTION_DIM:] = init_log_std
         if critic == "state_value":
             self.critic_body: nn.Module = nn.Identity()
             critic_out = hidden_size
