@@ -93,27 +93,6 @@ def test_train_env_overrides_reach_the_actors_but_not_the_evaluation(tmp_path):
     assert load_agent(run.root)[0].kwargs["stop_logit_bias"] == -2
 
 
-def test_persistent_actor_envs_play_the_same_episodes_as_fresh_ones(tmp_path):
-    """The in-process actor keeps its vector env across iterations; that must not change a single frame."""
-    kept = tiny_run(tmp_path / "kept", "iterations=2")
-    handed_out = []
-    kept_make = kept._actor_envs
-    kept._actor_envs = lambda: handed_out.append(kept_make()) or handed_out[-1]
-    kept.train(show_progress=False)
-    assert len(handed_out) == 2 and handed_out[0] is handed_out[1]  # one env for both iterations
-    assert kept._envs is None  # closed when training ends
-    fresh = tiny_run(tmp_path / "fresh", "iterations=2")
-    fresh._actor_envs = lambda: None  # every collect builds and closes its own env
-    fresh.train(show_progress=False)
-    a = list(RolloutDataset.open(kept.dataset_root).episodes())
-    b = list(RolloutDataset.open(fresh.dataset_root).episodes())
-    assert len(a) == len(b) == 8
-    for x, y in zip(a, b, strict=True):
-        assert x.meta["episode_id"] == y.meta["episode_id"]
-        np.testing.assert_array_equal(x.data["action"], y.data["action"])
-        np.testing.assert_array_equal(x.data["observation.images.rgb_0"], y.data["observation.images.rgb_0"])
-
-
 def test_ssl_and_blind_updates(tmp_path, one_iteration):
     episodes = list(RolloutDataset.open(one_iteration.dataset_root).episodes())
     for overrides, check in (

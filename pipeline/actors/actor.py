@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 import traceback
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -21,9 +21,6 @@ from pipeline.errors import NavpipeError
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.episode import EpisodeRecorder, to_jsonable
 from pipeline.store.shards import PendingShard, ShardInfo
-
-if TYPE_CHECKING:
-    from gymnasium.vector import SyncVectorEnv
 
 
 @dataclass(frozen=True)
@@ -112,27 +109,15 @@ class _ShardSet:
         self.open = []
 
 
-def play(
-    task: ActorTask,
-    progress: Any = None,
-    timings: dict[str, float] | None = None,
-    envs: SyncVectorEnv | None = None,
-) -> int:
+def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None = None) -> int:
     """Play and store the actor's episodes; returns the number of frames played (= stored, with formats).
 
     ``timings["play_s"]``, if given a dict, gets the seconds from the first reset to the last commit: the
     part the store can slow down (benchmarks compare it with the store on and off).
-    ``envs``: a vector env built from ``task.env_config`` with ``task.num_envs`` copies, kept open between calls
-    by the caller (a training loop), so its scene caches survive; every episode is reset with its own seed, so
-    the episodes are the same as with fresh envs. Without it, play builds its own and closes it.
     """
     entry = env_entry(task.env)
     ds = RolloutDataset.open(task.root)
-    own_envs = envs is None
-    if envs is None:
-        envs = make_vector_env(entry, task.env_config, task.num_envs)
-    elif envs.num_envs != task.num_envs:
-        raise ValueError(f"the given vector env has {envs.num_envs} copies; the task asks for {task.num_envs}")
+    envs = make_vector_env(entry, task.env_config, task.num_envs)
     policy = make_policy(task.policy, entry, envs)
     shards = _ShardSet(ds, task, policy.name, policy.version)
     n = envs.num_envs
@@ -224,8 +209,7 @@ def play(
         shards.abort()
         raise
     finally:
-        if own_envs:
-            envs.close()
+        envs.close()
     return frames
 
 

@@ -82,17 +82,14 @@ def dataset_root(out: str) -> Path:
     return STORE_ROOT / path if len(path.parts) == 1 and not path.is_absolute() else path
 
 
-def _probe_schema(entry, env_config: dict[str, Any], env=None):
-    """Build the schema from one real env (``env`` if given, else a fresh one): its spaces and one reset's info."""
-    own = env is None
-    if own:
-        env = make_env(entry, env_config)
+def _probe_schema(entry, env_config: dict[str, Any]):
+    """Build the schema from one real env: its spaces and the info of one reset."""
+    env = make_env(entry, env_config)
     try:
         _, info = env.reset(seed=0)
         return build_schema(entry.gym_id, env.observation_space, env.action_space, info)
     finally:
-        if own:
-            env.close()
+        env.close()
 
 
 def _split_work(total: int, actors: int) -> list[tuple[int, int]]:
@@ -151,19 +148,13 @@ def _run_actors(tasks: list[ActorTask], total: int, show_progress: bool) -> tupl
     return episodes, frames, failures
 
 
-def collect(cfg: CollectConfig, show_progress: bool = True, envs=None) -> CollectResult:
-    """Run a collection into ``cfg.out``; raises NavpipeError with one clear message on bad input or failure.
-
-    ``envs`` (in-process collection only): a vector env of ``cfg.envs_per_actor`` copies built from this
-    config's resolved env config, which the caller keeps open across collections (see :func:`actor.play`).
-    """
+def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
+    """Run a collection into ``cfg.out``; raises NavpipeError with one clear message on bad input or failure."""
     entry = env_entry(cfg.env)
     check_policy_spec(cfg.policy)
-    if envs is not None and not cfg.in_process:
-        raise ValueError("a persistent vector env can only be used by in-process collection (in_process=true)")
     env_config = resolve_env_config(entry, cfg.env_config, cfg.split)
     root = dataset_root(cfg.out)
-    schema = _probe_schema(entry, env_config, envs.envs[0] if envs is not None else None)
+    schema = _probe_schema(entry, env_config)
     ds = RolloutDataset.open_for_append(root, entry.gym_id, env_config, schema)
     with locked(root, "collect.lock", blocking=False):
         remove_untrusted(root)
@@ -189,7 +180,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True, envs=None) -> Collec
         ]
         start = time.perf_counter()
         if cfg.in_process:
-            frames = play(tasks[0], envs=envs)  # errors propagate as they are; play() aborts its pending shards first
+            frames = play(tasks[0])  # errors propagate as they are; play() aborts its pending shards first
             episodes, failures = tasks[0].episodes, {}
         else:
             episodes, frames, failures = _run_actors(tasks, cfg.episodes, show_progress)

@@ -8,7 +8,6 @@ framebuffer and read back with one ``mjr_readPixels``.
 
 from __future__ import annotations
 
-import contextlib
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -120,5 +119,8 @@ class MultiCameraRenderer:
             self._con = None
 
     def __del__(self) -> None:
-        with contextlib.suppress(Exception):  # interpreter shutdown: GL may already be gone
+        # At interpreter shutdown GL, and even module globals such as contextlib, may already be gone.
+        try:  # noqa: SIM105
             self.close()
+        except Exception:  # noqa: BLE001
+            pass

@@ -120,7 +120,6 @@ class Run:
         )
         self.image_size = int(self.train_env_config.get("resolution", 64))
         self.dataset_root = root / "dataset"
-        self._envs = None  # the in-process actor's persistent vector env (actors=1)
 
     @classmethod
     def create(cls, root: str | Path, cfg: TrainConfig) -> Run:
@@ -161,20 +160,6 @@ class Run:
         finally:
             torch.set_num_threads(learner_threads)
 
-    def _actor_envs(self):
-        """The in-process actor's vector env, built once per process and kept: an iteration then pays no env
-        construction and scene loading, which took a good part of a short iteration."""
-        if self._envs is None:
-            from pipeline.actors.envs import make_vector_env
-
-            self._envs = make_vector_env(env_entry(self.cfg.env), self.train_env_config, self.cfg.envs_per_actor)
-        return self._envs
-
-    def close(self) -> None:
-        if self._envs is not None:
-            self._envs.close()
-            self._envs = None
-
     def _collect(self, version: int, checkpoint: Path, need: int) -> None:
         collect(
             CollectConfig(
@@ -192,7 +177,6 @@ class Run:
                 env_config={**self.cfg.env_config, **self.cfg.train_env_overrides},
             ),
             show_progress=False,
-            envs=self._actor_envs() if self.cfg.actors == 1 else None,
         )
 
     def episodes_for(self, version: int) -> list:
@@ -227,13 +211,6 @@ class Run:
 
     # ---------------------------------------------------------------------------------------------- loop
     def train(self, show_progress: bool = True) -> Path:
-        """Run iterations up to ``cfg.iterations``; returns the latest checkpoint."""
-        try:
-            return self._train(show_progress)
-        finally:
-            self.close()
-
-    def _train(self, show_progress: bool) -> Path:
         cfg = self.cfg
         torch.set_num_threads(cfg.threads)
         checkpoint = latest_checkpoint(self.root)
