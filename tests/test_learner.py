@@ -73,6 +73,12 @@ def test_one_iteration_wrote_checkpoint_and_log(one_iteration):
     for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "explained_variance"):
         assert key in record and np.isfinite(record[key]) or key == "explained_variance"
     assert record["entropy"] == pytest.approx(np.log(4), abs=0.05)  # a fresh policy is near uniform
+    actions = np.concatenate([ep.data["action"].reshape(-1) for ep in RolloutDataset.open(run.dataset_root).episodes()])
+    shares = [record[f"actions/{a}"] for a in ("stop", "forward", "turn_left", "turn_right")]
+    np.testing.assert_allclose(shares, np.bincount(actions, minlength=4) / actions.size)
+    if "forward/collided" in record:  # a move is at most one 0.25 m step, towards or away from the goal
+        assert 0.0 <= record["forward/collided"] <= 1.0
+        assert -0.25 - 1e-3 <= record["forward/geodesic_change"] <= 0.25 + 1e-3
     assert (run.root / "checkpoints" / "ckpt_000001" / "model.safetensors").is_file()
 
 

@@ -102,6 +102,27 @@ def episode_summary(episodes: list) -> dict[str, float]:
     for name, rows in by.items():
         arr = np.asarray(rows)
         out[f"sr/{name}"], out[f"spl/{name}"] = float(arr[:, 0].mean()), float(arr[:, 1].mean())
+    if episodes and "info.geodesic_distance" in episodes[0].data:
+        out.update(imagenav_action_stats(episodes))
+    return out
+
+
+IMAGENAV_ACTIONS = ("stop", "forward", "turn_left", "turn_right")  # action indices of pipeline.envs.imagenav
+
+
+def imagenav_action_stats(episodes: list) -> dict[str, float]:
+    """How the policy acts, which moves before SR does: the share of each action, the share of forward steps
+    that hit a wall, and the mean geodesic change per forward step (-0.25 m: always straight at the goal)."""
+    actions = np.concatenate([ep.data["action"].reshape(-1) for ep in episodes]).astype(int)
+    change = np.concatenate(
+        [(ep.next_info("geodesic_distance") - ep.data["info.geodesic_distance"]).reshape(-1) for ep in episodes]
+    )
+    collided = np.concatenate([ep.next_info("collided").reshape(-1) for ep in episodes]).astype(bool)
+    out = {f"actions/{name}": float(np.mean(actions == k)) for k, name in enumerate(IMAGENAV_ACTIONS)}
+    forward = actions == IMAGENAV_ACTIONS.index("forward")
+    if forward.any():
+        out["forward/collided"] = float(collided[forward].mean())
+        out["forward/geodesic_change"] = float(change[forward].mean())
     return out
 
 
