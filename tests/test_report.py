@@ -209,3 +209,14 @@ def test_icemaze_run_gets_its_own_section(run_dir, tmp_path_factory, tmp_path):
     assert "| ice (evaluation of checkpoint v1) |" in icemaze and "scripted" not in icemaze
     for png in ("icemaze_curves.png", "icemaze_paths.png"):
         _assert_picture(out / png)
+
+
+def test_results_table_columns_follow_the_env():
+    from pipeline.learn.evaluate import table1_markdown
+
+    imagenav = table1_markdown({"a": {"sr/easy": 0.5, "spl/easy": 0.25, "sr/overall": 0.5, "spl/overall": 0.25}})
+    assert imagenav.splitlines()[0].startswith("| run | EASY SR | EASY SPL | MEDIUM SR")
+    assert imagenav.splitlines()[2] == "| a | 0.50 | 0.25 | - | - | - | - | 0.50 | 0.25 |"
+    icemaze = table1_markdown({"b": {"sr/icy_left": 0.1, "spl/icy_left": 0.0, "sr/overall": 0.05, "spl/overall": 0}})
+    assert icemaze.splitlines()[0] == "| run | ICY_LEFT SR | ICY_LEFT SPL | OVERALL SR | OVERALL SPL |"
+    assert icemaze.splitlines()[2] == "| b | 0.10 | 0.00 | 0.05 | 0.00 |"
