@@ -30,11 +30,11 @@ def walk(env: ImageNavEnv, policy: RandomPolicy, episodes: int) -> dict[str, flo
     """Play ``episodes`` episodes; dense return is summed from the env, sparse from the same outcomes."""
     success, visited, lengths, dense = [], [], [], []
     for seed in range(episodes):
-        env.reset(seed=seed)
-        near, total, steps, info = False, 0.0, 0, {}
+        _, info = env.reset(seed=seed)
+        near, total, steps = False, 0.0, 0
         done = False
         while not done:
-            near = near or env._distance <= env.config.success_distance
+            near = near or info["geodesic_distance"] <= env.config.success_distance
             _, reward, terminated, truncated, info = env.step(policy.act())
             total += reward
             steps += 1

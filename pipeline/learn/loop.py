@@ -136,9 +136,9 @@ class Run:
         # ImageNav trains on training scenes and evaluates on held-out ones; IceMaze has one maze, no split.
         self.train_split = "train" if cfg.env == "imagenav" else None
         self.eval_split = "test" if cfg.env == "imagenav" else None
-        self.train_env_config = resolve_env_config(
-            entry, {**cfg.env_config, **cfg.train_env_overrides}, self.train_split
-        )
+        # What the training actors are given (collect resolves it again); evaluation gets env_config alone.
+        self.train_env_values = {**cfg.env_config, **cfg.train_env_overrides}
+        self.train_env_config = resolve_env_config(entry, self.train_env_values, self.train_split)
         self.image_size = int(self.train_env_config.get("resolution", 64))
         self.dataset_root = root / "dataset"
 
@@ -195,7 +195,7 @@ class Run:
                 split=self.train_split,
                 seed=self.cfg.seed,  # one seed for the run: indices continue, so no episode repeats
                 episodes_per_shard=self.cfg.episodes_per_iteration,
-                env_config={**self.cfg.env_config, **self.cfg.train_env_overrides},
+                env_config=self.train_env_values,
             ),
             show_progress=False,
         )
