@@ -18,16 +18,19 @@ from pipeline.store.batches import EpisodeBatch, iter_batches
 from pipeline.store.episode import Episode
 from pipeline.store.manifest import (
     FORMATS,
+    LOCK_NAME,
     Manifest,
     ShardRecord,
     StoreError,
     compat_hash,
+    is_dataset,
     load_manifest,
     locked,
     manifest_path,
     save_manifest,
+    shard_location,
 )
-from pipeline.store.readers import read_shard
+from pipeline.store.readers import read_record
 from pipeline.store.schema import Schema
 from pipeline.store.shards import PendingShard, ShardInfo
 
@@ -45,13 +48,29 @@ def _check_writable(root: Path) -> None:
         raise StoreError(f"cannot write to {parent} (permission denied); pick an --out you can write to")
 
 
+def _create(root: Path, manifest: Manifest) -> None:
+    """Write the first manifest of a new dataset, under the lock so that two racing collects agree on one."""
+    if root.exists() and any(p.name != LOCK_NAME for p in root.iterdir()) and not is_dataset(root):
+        raise StoreError(f"{root} exists and is not a navpipe dataset; pick a new or empty --out folder")
+    root.mkdir(parents=True, exist_ok=True)
+    with locked(root):
+        if not is_dataset(root):
+            save_manifest(root, manifest)
+
+
 class RolloutDataset:
     """A dataset folder: ``manifest.json``, ``shards/<id>.lerobot/`` and ``shards/<id>.mcap``."""
 
     def __init__(self, root: Path, manifest: Manifest) -> None:
         self.root = Path(root)
         self.manifest = manifest
-        self.schema = Schema.from_dict(manifest.schema)
+        try:
+            self.schema = Schema.from_dict(manifest.schema)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StoreError(
+                f"{manifest_path(self.root)} has a damaged schema ({type(exc).__name__}: {exc}); "
+                "restore the manifest from a copy or collect a new dataset"
+            ) from None
 
     # ------------------------------------------------------------ opening
 
@@ -68,30 +87,21 @@ class RolloutDataset:
         """Create the dataset, or open it if its env, env config (split aside) and schema match; else refuse."""
         root = Path(root)
         _check_writable(root)
-        with_hash = compat_hash(env_id, env_config)
-        if manifest_path(root).is_file():
-            manifest = load_manifest(root)
-            if manifest.env_id != env_id:
-                raise StoreError(
-                    f"{root} holds {manifest.env_id} episodes, not {env_id}; use another --out for this env"
-                )
-            if manifest.compat_hash != with_hash:
-                diff = "; ".join(_config_diff(manifest.env_config, env_config))
-                raise StoreError(
-                    f"{root} was collected with another env config ({diff}); "
-                    "collect into another --out, or pass the stored config values"
-                )
-            if manifest.schema != schema.to_dict():
-                raise StoreError(f"{root} stores other fields than this env gives; collect into another --out")
-            return cls(root, manifest)
-        if root.exists() and any(root.iterdir()):
-            raise StoreError(f"{root} exists and is not a navpipe dataset; pick a new or empty --out folder")
-        root.mkdir(parents=True, exist_ok=True)
-        manifest = Manifest(env_id=env_id, env_config=env_config, compat_hash=with_hash, schema=schema.to_dict())
-        with locked(root):
-            if not manifest_path(root).is_file():
-                save_manifest(root, manifest)
-        return cls.open(root)
+        if not is_dataset(root):
+            _create(root, Manifest(env_id, env_config, compat_hash(env_id, env_config), schema.to_dict()))
+        # Checked after creating too: a collect racing this one may have created it first, with another config.
+        manifest = load_manifest(root)
+        if manifest.env_id != env_id:
+            raise StoreError(f"{root} holds {manifest.env_id} episodes, not {env_id}; use another --out for this env")
+        if manifest.compat_hash != compat_hash(env_id, env_config):
+            diff = "; ".join(_config_diff(manifest.env_config, env_config))
+            raise StoreError(
+                f"{root} was collected with another env config ({diff}); "
+                "collect into another --out, or pass the stored config values"
+            )
+        if manifest.schema != schema.to_dict():
+            raise StoreError(f"{root} stores other fields than this env gives; collect into another --out")
+        return cls(root, manifest)
 
     def refresh(self) -> RolloutDataset:
         """Re-read the manifest (a learner polling for shards that actors committed since)."""
@@ -145,7 +155,8 @@ class RolloutDataset:
         return list(chosen.values())
 
     def shard_path(self, record: ShardRecord) -> Path:
-        return self.root / record.path
+        """The shard on disk; refused if the record or a symlink would lead outside the dataset."""
+        return shard_location(self.root, record)
 
     # ------------------------------------------------------------ reading
 
@@ -155,7 +166,7 @@ class RolloutDataset:
         ``fields`` limits which fields are decoded (all by default); ``filters`` are those of :meth:`shards`.
         """
         for record in self.shards(**filters):
-            yield from read_shard(self.shard_path(record), record.format, self.schema, fields)
+            yield from read_record(self.root, record, self.schema, fields)
 
     def batches(
         self,

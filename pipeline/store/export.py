@@ -19,7 +19,7 @@ import yaml
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.lerobot_writer import EPISODES_JSONL, LeRobotShardWriter
 from pipeline.store.manifest import ShardRecord, StoreError
-from pipeline.store.readers import read_shard
+from pipeline.store.readers import read_record, verified_shard
 
 LICENSE = "apache-2.0"
 
@@ -28,11 +28,11 @@ def _lerobot_sources(ds: RolloutDataset, scratch: Path) -> list[tuple[ShardRecor
     """A LeRobot folder per shard id: the stored one, or one converted from the MCAP shard."""
     sources = []
     for record in ds.shards():
-        path = ds.shard_path(record)
+        path = verified_shard(ds.root, record)
         if record.format != "lerobot":
             converted = scratch / f"{record.shard_id}.lerobot"
             writer = LeRobotShardWriter(converted, ds.schema, repo_id=f"navpipe/{record.shard_id}")
-            for episode in read_shard(path, record.format, ds.schema):
+            for episode in read_record(ds.root, record, ds.schema, verify=False):
                 writer.add_episode(episode)
             writer.close()
             path = converted

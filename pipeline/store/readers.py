@@ -24,7 +24,7 @@ from mcap.reader import make_reader
 
 from pipeline.store.episode import Episode
 from pipeline.store.lerobot_writer import EPISODES_JSONL
-from pipeline.store.manifest import StoreError
+from pipeline.store.manifest import ShardRecord, StoreError, checksums, shard_location
 from pipeline.store.mcap_writer import EPISODE_TOPIC, STEP_TOPIC
 from pipeline.store.schema import Feature, Schema
 
@@ -99,6 +99,7 @@ def read_lerobot_shard(root: Path, schema: Schema, fields: Collection[str] | Non
     columns = ["episode_index", "frame_index", *(f.name for f in features)]
     pending: list[dict[str, np.ndarray]] = []
     pending_index: int | None = None
+    emitted: set[int] = set()
 
     def emit(parts: list[dict[str, np.ndarray]], index: int) -> Episode:
         data = {k: np.concatenate([p[k] for p in parts]) if len(parts) > 1 else parts[0][k] for k in parts[0]}
@@ -126,11 +127,15 @@ def read_lerobot_shard(root: Path, schema: Schema, fields: Collection[str] | Non
                         part[f.name] = _column_to_numpy(column.slice(start, stop - start), f)
                 if pending_index is not None and index != pending_index:
                     yield emit(pending, pending_index)
+                    emitted.add(pending_index)
                     pending = []
                 pending.append(part)
                 pending_index = index
     if pending_index is not None:
         yield emit(pending, pending_index)
+        emitted.add(pending_index)
+    if emitted != set(metas):  # a parquet file gone missing: its episodes would vanish silently
+        raise StoreError(f"{root}: episodes {sorted(set(metas) - emitted)} are in its metadata but not in its data")
 
 
 # ---------------------------------------------------------------- MCAP
@@ -173,7 +178,7 @@ def read_mcap_shard(path: Path, schema: Schema, fields: Collection[str] | None =
     frames: dict[str, list] = {name: [] for name in by_topic}
     steps: list[dict] = []
     with open(path, "rb") as stream:
-        reader = make_reader(stream)
+        reader = make_reader(stream, validate_crcs=True)  # a flipped byte must fail, not decode as other pixels
         for _, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
             topic = channel.topic
             if topic == STEP_TOPIC:
@@ -194,3 +199,41 @@ def read_shard(path: Path, fmt: str, schema: Schema, fields: Collection[str] | N
     if fmt == "mcap":
         return read_mcap_shard(path, schema, fields)
     raise StoreError(f"unknown shard format {fmt!r}; known formats: lerobot, mcap")
+
+
+def verified_shard(root: Path, record: ShardRecord) -> Path:
+    """The shard's path once its files match the manifest's checksums; else one StoreError naming it."""
+    path = shard_location(root, record)
+    where = f"shard {record.shard_id} ({record.format})"
+    if not path.exists():
+        raise StoreError(f"{where}: {record.path} is missing; restore it, or run `navpipe validate {root}`")
+    if checksums(path) != record.files:
+        raise StoreError(f"{where}: its files differ from their manifest checksums; run `navpipe validate {root}`")
+    return path
+
+
+def read_record(
+    root: Path, record: ShardRecord, schema: Schema, fields: Collection[str] | None = None, verify: bool = True
+) -> Iterator[Episode]:
+    """Episodes of a committed shard, checked against its manifest record; any damage is one :class:`StoreError`.
+
+    ``verify`` compares every file's sha256 with the record before the first episode is decoded (cheap beside
+    PNG decoding), so a learner never trains on an altered shard; the episode and frame counts are compared at
+    the end, and a failure deep inside pyarrow or mcap is reported as the shard being damaged.
+    """
+    path = verified_shard(root, record) if verify else shard_location(root, record)
+    where = f"shard {record.shard_id} ({record.format})"
+    episodes = frames = 0
+    try:
+        for episode in read_shard(path, record.format, schema, fields):
+            episodes, frames = episodes + 1, frames + len(episode)
+            yield episode
+    except StoreError as exc:
+        raise StoreError(f"{where}: {exc}") from None
+    except Exception as exc:  # truncated or altered bytes fail anywhere inside pyarrow, protobuf or mcap
+        raise StoreError(f"{where} is damaged ({type(exc).__name__}: {exc}); run `navpipe validate {root}`") from None
+    if (episodes, frames) != (record.episodes, record.frames):
+        raise StoreError(
+            f"{where}: holds {episodes} episodes / {frames} frames, "
+            f"the manifest says {record.episodes} / {record.frames}"
+        )

@@ -18,17 +18,20 @@ from pipeline.store.episode import Episode
 from pipeline.store.lerobot_writer import LeRobotShardWriter
 from pipeline.store.manifest import (
     FORMATS,
+    SHARDS_DIR,
     ShardRecord,
     StoreError,
     add_shard,
+    checksums,
     fsync_path,
+    is_plain_name,
     load_manifest,
-    sha256_file,
+    shard_files,
+    shard_relpath,
 )
 from pipeline.store.mcap_writer import McapShardWriter
 from pipeline.store.schema import Schema
 
-SHARDS_DIR = "shards"
 TMP_PREFIX = ".tmp."
 
 
@@ -58,26 +61,11 @@ class ShardInfo:
     actor: int
 
 
-def shard_relpath(shard_id: str, fmt: str) -> str:
-    return f"{SHARDS_DIR}/{shard_id}.{fmt}"
-
-
-def _shard_files(path: Path) -> list[Path]:
-    return [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-
-
-def checksums(path: Path) -> dict[str, str]:
-    """sha256 of every file of a shard, keyed by path relative to the shard (``.`` for a one-file shard)."""
-    if path.is_file():
-        return {".": sha256_file(path)}
-    return {p.relative_to(path).as_posix(): sha256_file(p) for p in _shard_files(path)}
-
-
 def _fsync_tree(path: Path) -> None:
-    for file in _shard_files(path):
+    for file in shard_files(path):
         fsync_path(file)
     if path.is_dir():
-        for folder in sorted({p.parent for p in _shard_files(path)} | {path}, reverse=True):
+        for folder in sorted({p.parent for p in shard_files(path)} | {path}, reverse=True):
             fsync_path(folder)
 
 
@@ -87,6 +75,8 @@ class PendingShard:
     def __init__(self, root: Path, fmt: str, schema: Schema, info: ShardInfo) -> None:
         if fmt not in FORMATS:
             raise StoreError(f"unknown format {fmt!r}; known formats: {', '.join(FORMATS)}")
+        if not is_plain_name(info.shard_id):
+            raise StoreError(f"shard id {info.shard_id!r} is not a plain name (letters, digits, _ - .)")
         self.root = Path(root)
         self.info = info
         self.format = fmt
@@ -114,7 +104,7 @@ class PendingShard:
         self.writer.close()
         _fsync_tree(self.tmp)
         files = checksums(self.tmp)
-        size = sum(p.stat().st_size for p in _shard_files(self.tmp))
+        size = sum(p.stat().st_size for p in shard_files(self.tmp))
         if self.final.exists():
             raise StoreError(f"{self.final} already exists; two collections used the same seed range")
         os.rename(self.tmp, self.final)

@@ -18,11 +18,11 @@ from mcap.reader import make_reader
 
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.episode import Episode
-from pipeline.store.manifest import ShardRecord, StoreError
+from pipeline.store.manifest import ShardRecord, StoreError, checksums, shard_location
 from pipeline.store.mcap_writer import SHARD_METADATA
-from pipeline.store.readers import read_shard
+from pipeline.store.readers import read_record
 from pipeline.store.schema import Schema
-from pipeline.store.shards import checksums, untrusted_entries
+from pipeline.store.shards import untrusted_entries
 
 
 @dataclass
@@ -56,11 +56,14 @@ class ValidationReport:
 
 
 def _check_files(root: Path, record: ShardRecord) -> list[str]:
-    path = root / record.path
     where = f"shard {record.path}"
-    if not path.exists():
-        return [f"{where}: missing on disk (listed in the manifest); restore it or collect again"]
-    actual = checksums(path)
+    try:
+        path = shard_location(root, record)
+        if not path.exists():
+            return [f"{where}: missing on disk (listed in the manifest); restore it or collect again"]
+        actual = checksums(path)
+    except StoreError as exc:
+        return [str(exc)]
     problems = []
     for name, digest in sorted(record.files.items()):
         shown = record.path if name == "." else f"{record.path}/{name}"
@@ -106,22 +109,37 @@ def _check_episode(record: ShardRecord, index: int, ep: Episode) -> list[str]:
 
 
 def _check_content(root: Path, record: ShardRecord, schema: Schema, metas: list[dict]) -> list[str]:
+    """Decode every episode (the reader compares counts with the record); problems of continuity per episode."""
     problems: list[str] = []
-    episodes = frames = 0
     try:
-        for index, ep in enumerate(read_shard(root / record.path, record.format, schema)):
+        for index, ep in enumerate(read_record(root, record, schema, verify=False)):  # files were checked
             problems += _check_episode(record, index, ep)
-            episodes, frames = episodes + 1, frames + len(ep)
             metas.append(ep.meta)
-    except (StoreError, OSError, ValueError, KeyError) as exc:
-        return [f"shard {record.path}: cannot be read ({type(exc).__name__}: {exc})"]
-    except Exception as exc:  # a damaged file can fail deep inside pyarrow or mcap: still one clear line
-        return [f"shard {record.path}: cannot be read ({type(exc).__name__}: {exc})"]
-    if episodes != record.episodes or frames != record.frames:
-        problems.append(
-            f"shard {record.path}: holds {episodes} episodes / {frames} frames, "
-            f"the manifest says {record.episodes} / {record.frames}"
-        )
+    except StoreError as exc:
+        return [str(exc)]
+    return problems
+
+
+def _check_duplicates(records: list[ShardRecord], metas: dict[tuple[str, str], list[dict]]) -> list[str]:
+    """Two shards of one format holding the same seed indices or episode ids: the same episodes stored twice."""
+    problems = []
+    for fmt in sorted({r.format for r in records}):
+        mine = sorted((r for r in records if r.format == fmt), key=lambda r: (r.seed, r.seed_index_start))
+        for a, b in zip(mine, mine[1:], strict=False):
+            if a.seed == b.seed and b.seed_index_start < a.seed_index_end:
+                problems.append(
+                    f"shards {a.shard_id} and {b.shard_id} ({fmt}) both hold seed {a.seed} episode indices from "
+                    f"{b.seed_index_start}: the same episodes were collected twice; remove one shard's record"
+                )
+        owners: dict[str, list[str]] = defaultdict(list)
+        for r in mine:
+            for meta in metas.get((r.shard_id, fmt), []):
+                owners[str(meta.get("episode_id"))].append(r.shard_id)
+        problems += [
+            f"episode id {episode_id} ({fmt}) is stored {len(shards)} times, in {', '.join(sorted(shards))}"
+            for episode_id, shards in sorted(owners.items())
+            if len(shards) > 1
+        ]
     return problems
 
 
@@ -179,6 +197,7 @@ def validate_dataset(root: str | Path) -> ValidationReport:
     for shard_id, records in sorted(by_id.items()):
         if len({(r.episodes, r.frames) for r in records}) > 1:
             report.problems.append(f"shard {shard_id}: its formats disagree on episode/frame counts")
+    report.problems += _check_duplicates(ds.manifest.shards, metas)
     report.warnings += [
         f"{p.relative_to(root)} is left over from an interrupted collection; no reader uses it, "
         "the next collect removes it"
