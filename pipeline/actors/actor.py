@@ -9,10 +9,15 @@ episodes are all assigned keep stepping (a vector env steps all) but nothing of 
 
 from __future__ import annotations
 
+import ctypes
+import fcntl
+import os
+import signal
+import sys
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -39,6 +44,45 @@ class ActorTask:
     episodes: int
     num_envs: int
     episodes_per_shard: int
+    parent_pid: int = 0  # the collector of a spawned actor (0: played in the collector's own process)
+
+
+ACTORS_LOCK = "actors.lock"  # every live actor process holds a shared lock on root/ACTORS_LOCK
+
+
+class CollectorGone(NavpipeError):
+    """The collector that started this actor died: nothing more may be committed (another may be starting)."""
+
+
+def check_parent(task: ActorTask) -> None:
+    """Stop an orphaned actor before its next step or commit (covers non-Linux and the prctl start-up race)."""
+    if task.parent_pid and os.getppid() != task.parent_pid:
+        raise CollectorGone(f"actor {task.actor}: its collector (pid {task.parent_pid}) died; stopping")
+
+
+def die_with_parent() -> None:
+    """Ask Linux to SIGKILL this process when its parent thread dies (``PR_SET_PDEATHSIG``).
+
+    An actor killed this way leaves at worst a temporary shard of a dead pid, which the next collect removes.
+    The signal follows the *thread* that started the actor: collect starts actors from the calling thread.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    pr_set_pdeathsig = 1
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+
+
+def hold_actor_lock(root: str) -> IO[str]:
+    """A shared lock on ``root/actors.lock``, held while the returned file is open (the kernel drops it at exit).
+
+    A collector takes this lock exclusively before it starts actors, so it refuses to start while an actor
+    of an earlier (killed) collection still runs.
+    """
+    handle = open(os.path.join(root, ACTORS_LOCK), "a")  # noqa: SIM115 (the caller closes it: `with`)
+    fcntl.flock(handle.fileno(), fcntl.LOCK_SH)
+    return handle
 
 
 def episode_seeds(seed: int, index: int) -> tuple[int, int, int]:
@@ -99,6 +143,8 @@ class _ShardSet:
             self.commit()
 
     def commit(self) -> None:
+        if self.open:
+            check_parent(self.task)
         for shard in self.open:
             shard.commit()
         self.open = []
@@ -167,6 +213,7 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
         for i in range(n):
             start_meta(i, infos[i])
         while any(s is not None for s in slots):
+            check_parent(task)
             out = policy.act(obs, infos)
             next_obs, rewards, terms, truncs, batched = envs.step(out.actions)
             step_infos = unbatch_info(batched, n)
@@ -214,9 +261,12 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
 
 
 def actor_main(task: ActorTask, progress: Any) -> None:
-    """Process entry point: play, then report ``done`` or the error text on the progress queue."""
+    """Process entry point: bind to the collector, play, then report ``done`` or the error on the queue."""
     try:
-        frames = play(task, progress)
+        die_with_parent()
+        with hold_actor_lock(task.root):
+            check_parent(task)  # the collector may have died before prctl took effect
+            frames = play(task, progress)
     except BaseException as exc:  # reported to the parent, which prints one clear message
         message = str(exc) if isinstance(exc, NavpipeError) else traceback.format_exc()
         progress.put(("error", task.actor, message))

@@ -4,13 +4,19 @@ Everything that can be wrong with the input (env, policy, formats, output folder
 config) is checked in the parent before any process starts, so bad input touches nothing. The parent holds
 ``collect.lock`` for the whole run (one collection per dataset at a time) and, under it, clears what a crashed
 earlier run left (temporary shards), so the new run appends cleanly.
+
+Actors die with their collector (``PR_SET_PDEATHSIG``, and a parent check before every step and commit), and
+each holds a shared lock on ``actors.lock`` while it plays: a collector refuses to start while an actor of an
+earlier, killed collector still holds it, so no seed index can be played and stored twice.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import multiprocessing as mp
+import os
 import queue
 import time
 from dataclasses import dataclass, field
@@ -19,12 +25,12 @@ from typing import Any
 
 from tqdm import tqdm
 
-from pipeline.actors.actor import ActorTask, actor_main, play
+from pipeline.actors.actor import ACTORS_LOCK, ActorTask, actor_main, play
 from pipeline.actors.envs import check_policy_spec, env_entry, make_env, resolve_env_config
 from pipeline.config import ConfigError, save_config
 from pipeline.errors import NavpipeError
 from pipeline.store.dataset import RolloutDataset
-from pipeline.store.manifest import FORMATS, locked
+from pipeline.store.manifest import FORMATS, StoreError, locked
 from pipeline.store.schema import build_schema
 from pipeline.store.shards import remove_untrusted
 
@@ -103,6 +109,22 @@ def _split_work(total: int, actors: int) -> list[tuple[int, int]]:
     return [w for w in out if w[1] > 0]
 
 
+def check_no_live_actors(root: Path) -> None:
+    """Refuse while actors of an earlier collector still run: they hold ``actors.lock`` shared until they exit.
+
+    Called under ``collect.lock``, so no other collector can start actors between this check and ours.
+    """
+    with open(root / ACTORS_LOCK, "a") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise StoreError(
+                f"actors of an earlier collection into {root} still run (they hold {root / ACTORS_LOCK}); "
+                f"wait for them to exit, or stop them (`fuser -v {root / ACTORS_LOCK}` lists them), then retry"
+            ) from None
+        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
 def _run_actors(tasks: list[ActorTask], total: int, show_progress: bool) -> tuple[int, int, dict[int, str]]:
     """Start the actor processes (spawn), follow their progress, collect their errors."""
     ctx = mp.get_context("spawn")
@@ -157,6 +179,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
     schema = _probe_schema(entry, env_config)
     ds = RolloutDataset.open_for_append(root, entry.gym_id, env_config, schema)
     with locked(root, "collect.lock", blocking=False):
+        check_no_live_actors(root)
         remove_untrusted(root)
         ds.refresh()
         first = ds.next_seed_index(cfg.seed)
@@ -175,6 +198,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
                 episodes=count,
                 num_envs=cfg.envs_per_actor,
                 episodes_per_shard=cfg.episodes_per_shard,
+                parent_pid=0 if cfg.in_process else os.getpid(),
             )
             for k, (offset, count) in enumerate(_split_work(cfg.episodes, cfg.actors))
         ]
