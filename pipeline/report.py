@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import NavpipeError
-from pipeline.learn.evaluate import DIFFICULTY_ORDER, table1_markdown
+from pipeline.metrics import DIFFICULTY_ORDER, table1_markdown
 
 METRICS = ("sr", "spl")
 # IceMaze runs log SR per layout (which hallway was icy) where ImageNav logs it per difficulty; SPL is not defined.

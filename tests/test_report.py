@@ -212,7 +212,7 @@ def test_icemaze_run_gets_its_own_section(run_dir, tmp_path_factory, tmp_path):
 
 
 def test_results_table_columns_follow_the_env():
-    from pipeline.learn.evaluate import table1_markdown
+    from pipeline.metrics import table1_markdown
 
     imagenav = table1_markdown({"a": {"sr/easy": 0.5, "spl/easy": 0.25, "sr/overall": 0.5, "spl/overall": 0.25}})
     assert imagenav.splitlines()[0].startswith("| run | EASY SR | EASY SPL | MEDIUM SR")

@@ -121,10 +121,9 @@ def check_record(record: ShardRecord, where: str) -> None:
         or (not one_file and not all(_is_inner_path(n) for n in files))
     ):
         raise StoreError(f"{where}: its file list {sorted(files)} is not a valid {record.format} shard's")
-    if min(record.episodes, record.frames, record.bytes, record.seed_index_start) < 0 or (
-        record.seed_index_end < record.seed_index_start
-    ):
-        raise StoreError(f"{where}: negative counts or an empty-backwards seed range")
+    # Unseeded episodes (probe renders) store seed index -1, so only the counts must be non-negative.
+    if min(record.episodes, record.frames, record.bytes) < 0 or record.seed_index_end < record.seed_index_start:
+        raise StoreError(f"{where}: negative counts, or a seed index range that ends before it starts")
 
 
 @dataclass

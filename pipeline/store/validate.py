@@ -125,7 +125,8 @@ def _check_duplicates(records: list[ShardRecord], metas: dict[tuple[str, str], l
     problems = []
     for fmt in sorted({r.format for r in records}):
         mine = sorted((r for r in records if r.format == fmt), key=lambda r: (r.seed, r.seed_index_start))
-        for a, b in zip(mine, mine[1:], strict=False):
+        seeded = [r for r in mine if r.seed_index_start >= 0]  # unseeded episodes (probe renders) store -1
+        for a, b in zip(seeded, seeded[1:], strict=False):
             if a.seed == b.seed and b.seed_index_start < a.seed_index_end:
                 problems.append(
                     f"shards {a.shard_id} and {b.shard_id} ({fmt}) both hold seed {a.seed} episode indices from "
