@@ -49,7 +49,7 @@ __all__ = [
     "view_label",
 ]
 
-DEFAULT_ENCODER = {"name": "small_cnn", "image_size": 64}  # the CPU default encoder (DESIGN.md section 5)
+DEFAULT_ENCODER = {"name": "small_cnn", "image_size": 64}  # the CPU default encoder (docs/ARCHITECTURE.md section 5)
 
 
 @dataclass(frozen=True)

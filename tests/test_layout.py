@@ -1,4 +1,4 @@
-"""The repository layout promises of DESIGN.md section 3."""
+"""The repository layout promises of docs/ARCHITECTURE.md section 2."""
 
 from pathlib import Path
 

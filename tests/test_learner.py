@@ -44,7 +44,7 @@ def one_iteration(request, tmp_path_factory):
 
 
 def test_learner_recomputes_the_stored_log_probs(one_iteration):
-    """DESIGN.md section 5: the learner, loading the behaviour checkpoint, gets policy.log_prob to 1e-5."""
+    """docs/ARCHITECTURE.md section 5: the learner, loading the behaviour checkpoint, gets policy.log_prob to 1e-5."""
     run = one_iteration
     episodes = list(RolloutDataset.open(run.dataset_root).episodes(policy_version=0))
     assert len(episodes) == 4 and sum(len(e) for e in episodes) > 4

@@ -1,7 +1,7 @@
 """A render-free stand-in for ImageNav: the same spaces, actions and ``info`` keys, frames made with numpy.
 
 It exists so the store, the actors and the CLI can be tested and benchmarked in seconds (a real ImageNav
-panorama costs ~25 ms of CPU rendering, DESIGN.md section 8). The agent moves on an open 10 m plane; the
+panorama costs ~8 ms of CPU rendering, docs/ARCHITECTURE.md section 6). The agent moves on an open 10 m plane; the
 "geodesic" distance is the straight-line one. Frames are cheap but change every step and differ per episode,
 so round-trip tests compare real content. Everything is a function of the reset seed.
 """

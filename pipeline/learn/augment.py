@@ -11,7 +11,7 @@ Modes (section 4.3, Table 1 "Data Aug."):
 - "inconsistent": a new draw per frame (the paper's baseline, after Mezghani et al. 2021);
 - "none": no augmentation, only the uint8 -> float conversion.
 
-Reproducibility (DESIGN.md section 5): every draw comes from a ``torch.Generator`` seeded by mixing the
+Reproducibility (docs/ARCHITECTURE.md section 5): every draw comes from a ``torch.Generator`` seeded by mixing the
 episode's stored integer augmentation seed with a stream number (0 for the episodic draw, t + 1 for frame t, a
 fixed constant for the goal), with SplitMix64, never Python's ``hash()`` and never kornia's or torch's global
 RNG. So an actor that asks for ``params_for_step(seed, t)`` and a learner that asks for

@@ -195,7 +195,7 @@ def explained_variance(values: torch.Tensor, returns: torch.Tensor, mask: torch.
 
 
 def episode_minibatches(num_episodes: int, num_minibatches: int, generator: torch.Generator) -> list[torch.Tensor]:
-    """Shuffle episode indices and split them into minibatches of complete episodes (DESIGN.md section 5)."""
+    """Shuffle episode indices and split them into minibatches of complete episodes (docs/ARCHITECTURE.md section 5)."""
     if num_episodes < num_minibatches:
         raise ConfigError(
             f"ppo.num_minibatches={num_minibatches} is more than the {num_episodes} episodes in this batch; "

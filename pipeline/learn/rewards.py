@@ -1,4 +1,4 @@
-"""Rewards recomputed from what an episode stored, so one dataset serves every reward variant (DESIGN.md 5).
+"""Rewards recomputed from what an episode stored, so one dataset serves every reward variant (docs/ARCHITECTURE.md 5).
 
 ImageNav (paper eq. 2 and 3): ``dense`` = success_reward * success - (d_{t+1} - d_t) + slack, ``sparse`` =
 success_reward * success + slack, with d the geodesic distance before and after the step and success true

@@ -160,7 +160,7 @@ class Learner:
         return self.task.evaluate(self.agent, prepared, r.actions, r.mask, idx)
 
     def recompute_log_probs(self, episodes: list[Episode]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(recomputed, stored, mask) log-probs: the learner/actor consistency check of DESIGN.md section 5."""
+        """(recomputed, stored, mask) log-probs: the learner/actor check of docs/ARCHITECTURE.md section 5."""
         r = to_rollouts(self.task, episodes, self.cfg.reward, self.env_config)
         with torch.no_grad():
             out = self._evaluate(self._prepare(r), r, torch.arange(len(episodes)))

@@ -2,9 +2,9 @@
 
 The paper (section 4.1, 5.1) encodes every RGB frame of a panorama with a half-width ResNet18 and
 average-pools the final feature map, so each frame gives V_t[i] in R^d. That ResNet is ~17x slower than a
-Nature-CNN-like net on our CPUs (DESIGN.md section 8), so the small CNN is the CPU default and the ResNet is
+Nature-CNN-like net on our CPUs (docs/ARCHITECTURE.md section 6), so the small CNN is the CPU default and the ResNet is
 for GPU runs. Both normalise with GroupNorm or nothing, never BatchNorm: a sample's features must not depend
-on what else is in the batch, or the learner could not reproduce the actor's log-probs (DESIGN.md section 5).
+on what else is in the batch, or the learner could not reproduce the actor's log-probs (docs/ARCHITECTURE.md section 5).
 """
 
 from __future__ import annotations

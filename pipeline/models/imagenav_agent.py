@@ -9,7 +9,7 @@ Two ways to run it, which must agree to within 1e-5 (tested):
 - actors call :meth:`ImageNavAgent.act` one step at a time with a carried hidden state, after encoding the
   goal once per episode with :meth:`ImageNavAgent.encode_goal`;
 - the learner calls :meth:`ImageNavAgent.evaluate_actions` on padded batches of complete episodes (B, T, ...),
-  recomputing the hidden state from episode start (DESIGN.md section 5).
+  recomputing the hidden state from episode start (docs/ARCHITECTURE.md section 5).
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Batches of whole episodes, padded to a common length, for recurrent training.
 
 The learner's minibatches are sets of complete episodes (hidden states are recomputed from episode start,
-DESIGN.md section 5), so a batch is ``B`` episodes padded with zeros to the longest one, plus a mask. Fields that
-are constant within an episode (the goal panorama) are not padded over time: they come once per episode in
+docs/ARCHITECTURE.md section 5), so a batch is ``B`` episodes padded with zeros to the longest one, plus a mask. Fields
+that are constant within an episode (the goal panorama) are not padded over time: they come once per episode in
 :attr:`EpisodeBatch.constants`, because the learner encodes the goal once per episode and a padded
 ``(B, T, 4, 64, 64, 3)`` copy of it would cost hundreds of MB for nothing.
 """

@@ -6,7 +6,7 @@ features. Two deliberate departures from the ``add_frame`` loop, both through ``
 lerobot's documented way to hand over a pre-built episode:
 
 - We encode the PNGs ourselves (OpenCV, zlib level 1, once per frame and view) instead of ``add_frame``'s
-  per-frame PIL encode at level 6, which manages ~80 frames/s here (DESIGN.md section 8).
+  per-frame PIL encode at level 6, which manages ~80 frames/s here (docs/ARCHITECTURE.md section 6).
 - The goal panorama is constant within an episode, so its 4 PNGs are encoded once and every frame points at the
   same file. The parquet column then holds one distinct value per episode, which parquet's dictionary encoding
   stores once, while every frame still carries the goal for a plain lerobot user.

@@ -59,7 +59,7 @@ IMAGENAV_LAYOUT = EnvLayout(
 
 ICEMAZE_LAYOUT = EnvLayout(
     env_id=ICEMAZE_ID,
-    fps=4,  # one env step is 0.75 s of simulated time (DESIGN.md section 8); LeRobot wants an int
+    fps=4,  # one env step is 0.75 s of simulated time (docs/ARCHITECTURE.md section 6); LeRobot wants an int
     task="Reach the goal through the hallway whose ramp is not icy.",
     step_info=("distance_to_goal", "on_ice", "moved", "fell"),
     episode_info=("icy_hallway", "episode_seed"),

@@ -1,6 +1,7 @@
 """Geodesic distance to a goal over the navigable grid, by fast marching (scikit-fmm).
 
-One field per goal, computed once per episode (30-55 ms on a 5 cm grid of a 20 m apartment, DESIGN.md section 8);
+One field per goal, computed once per episode (30-55 ms on a 5 cm grid of a 20 m apartment, docs/ARCHITECTURE.md
+section 6);
 every later query is an O(1) lookup. Cells the goal cannot be reached from hold ``inf``.
 """
 
