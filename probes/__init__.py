@@ -26,7 +26,7 @@ from probes.dataset import (
     view_label,
 )
 from probes.linear import ProbeConfig, ProbeResult, linear_probe, mean_over_trials
-from probes.report import ProbeRow, pick_baseline, table_markdown, write_report
+from probes.report import ProbeRow, pick_baseline, table_markdown, write_probe_report
 from probes.supervised import supervised_reference
 
 __all__ = [
@@ -179,5 +179,5 @@ def run_probes(
     rows = [_probe_row(r, cfg, data, loaded, spec, progress) for r in requests]
     baseline = pick_baseline(rows, cfg.baseline)
     extra = {"seconds": time.perf_counter() - start, "dataset": str(data.root)}
-    paths = write_report(out, rows, baseline, data.meta, extra)
+    paths = write_probe_report(out, rows, baseline, data.meta, extra)
     return rows, paths, table_markdown(rows, baseline, data.meta)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,8 @@ from typing import Any
 import numpy as np
 
 from pipeline.errors import NavpipeError
+from pipeline.filenames import slug
+from pipeline.jsonsafe import to_jsonable
 from probes.linear import ProbeResult
 
 
@@ -31,10 +32,6 @@ class ProbeRow:
     encoder: dict[str, Any]
     result: ProbeResult
     trials: list[dict[str, float]] = dataclasses.field(default_factory=list)  # top-1/top-5 of each trial
-
-
-def slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "row"
 
 
 def pick_baseline(rows: list[ProbeRow], baseline: str | None) -> ProbeRow | None:
@@ -120,17 +117,7 @@ def plot_confusion(row: ProbeRow, classes: tuple[str, ...], path: Path) -> Path:
     return path
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return value
-
-
-def write_report(
+def write_probe_report(
     out: Path, rows: list[ProbeRow], baseline: ProbeRow | None, data_meta: dict[str, Any], extra: dict[str, Any]
 ) -> dict[str, Path]:
     """results.json, table.md (Table 2 and per-class accuracy) and confusion_<row>.png under ``out``."""
@@ -144,10 +131,10 @@ def write_report(
         "data": {k: data_meta[k] for k in ("splits", "config")},
         "rows": [dataclasses.asdict(row) for row in rows],
     }
-    paths["json"].write_text(json.dumps(_jsonable(record), indent=1) + "\n")
+    paths["json"].write_text(json.dumps(to_jsonable(record, nonfinite_as_none=True), indent=1) + "\n")
     text = "## Linear probe: room types (paper Table 2 layout)\n\n" + table_markdown(rows, baseline, data_meta)
     text += "\n### Per-class top-1 accuracy (%)\n\n" + per_class_markdown(rows, classes)
     paths["markdown"].write_text(text)
     for row in rows:
-        paths[f"confusion:{row.name}"] = plot_confusion(row, classes, out / f"confusion_{slug(row.name)}.png")
+        paths[f"confusion:{row.name}"] = plot_confusion(row, classes, out / f"confusion_{slug(row.name, 'row')}.png")
     return paths

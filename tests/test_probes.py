@@ -20,6 +20,8 @@ from pipeline.cli import main
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav.env import ROOM_TYPES, Scene
 from pipeline.errors import NavpipeError
+from pipeline.filenames import slug
+from pipeline.jsonsafe import to_jsonable
 from pipeline.learn.checkpoint import load_encoder, save_checkpoint
 from pipeline.models import ImageNavAgent, build_encoder
 from pipeline.store import RolloutDataset, validate_dataset
@@ -314,3 +316,13 @@ def test_cli_clear_errors(tmp_path, small_cfg, small_set, capsys):
         assert main(argv) == 2, argv
         assert message in capsys.readouterr().err, (argv, message)
     assert not (tmp_path / "o" / "results.json").exists()
+
+
+def test_results_json_is_strict_and_file_names_are_safe():
+    """The one JSON sanitiser and slug helper the probe report (and the run report) write with."""
+    record = {"a": (np.float32(0.5), float("nan")), 3: np.arange(2), "b": {"c": np.inf, "d": np.int64(7)}}
+    assert to_jsonable(record, nonfinite_as_none=True) == {"a": [0.5, None], "3": [0, 1], "b": {"c": None, "d": 7}}
+    assert math.isnan(to_jsonable(record)["a"][1])  # numpy values converted exactly, nan kept unless asked
+    json.loads(json.dumps(to_jsonable(record, nonfinite_as_none=True), allow_nan=False))
+    assert slug("randomly initialised") == "randomly_initialised"
+    assert slug("../a b//c.") == "a_b_c" and slug("..", "row") == "row" and slug("ep-0.5") == "ep-0.5"
