@@ -26,6 +26,40 @@ class ConfigError(NavpipeError, ValueError):
     """A config value or file is wrong; the message names the field and the fix."""
 
 
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """The parser's own words and position (line/column counted from 1), without its multi-line excerpt."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    return f"{problem} at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else problem
+
+
+def parse_yaml(text: str, where: str) -> Any:
+    """``yaml.safe_load`` that raises a ConfigError naming ``where`` (a file or an override) instead of a trace."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{where} is not valid YAML ({_yaml_problem(exc)}); fix its syntax") from None
+
+
+def read_yaml_mapping(path: str | Path) -> dict[str, Any]:
+    """A YAML config file's top-level mapping (an empty file is an empty mapping), or a ConfigError saying why not."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist; pass a YAML file from configs/")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config file {path} cannot be read ({exc}); pass a readable YAML text file") from None
+    loaded = parse_yaml(text, f"config file {path}")
+    if loaded is None:
+        return {}
+    if not isinstance(loaded, dict):
+        raise ConfigError(
+            f"config file {path} must hold a mapping of keys at the top level, not {type(loaded).__name__}"
+        )
+    return loaded
+
+
 def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain nested dict of a config dataclass (tuples become lists), ready for YAML or JSON."""
     return json.loads(json.dumps(dataclasses.asdict(cfg)))
@@ -58,7 +92,7 @@ def _coerce(value: Any, tp: Any, name: str) -> Any:
         return from_dict(tp, value, prefix=f"{name}.")
     if origin in (tuple, list):
         if isinstance(value, str):
-            value = yaml.safe_load(value) if value.strip().startswith("[") else value.split(",")
+            value = parse_yaml(value, f"{name}={value}") if value.strip().startswith("[") else value.split(",")
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{name} must be a list, got {value!r}")
         args = typing.get_args(tp)
@@ -122,7 +156,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
                 raise ConfigError(f"override {item!r}: {part} is not a section")
-        node[parts[-1]] = yaml.safe_load(raw) if raw != "" else ""
+        node[parts[-1]] = parse_yaml(raw, f"override {item!r}") if raw != "" else ""
     return data
 
 
@@ -130,13 +164,7 @@ def load_config(cls: type[T], path: str | Path | None = None, overrides: list[st
     """Defaults of ``cls``, updated by a YAML file, then by dotted overrides; validated on construction."""
     data: dict[str, Any] = to_dict(cls())
     if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"config file {path} does not exist; pass a YAML file from configs/")
-        loaded = yaml.safe_load(path.read_text()) or {}
-        if not isinstance(loaded, dict):
-            raise ConfigError(f"config file {path} must hold a mapping at the top level")
-        data = _merge(data, loaded)
+        data = _merge(data, read_yaml_mapping(path))
     data = apply_overrides(data, overrides or [])
     return from_dict(cls, data)
 

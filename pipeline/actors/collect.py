@@ -50,6 +50,9 @@ class CollectConfig:
     out: str = "imagenav"  # dataset folder; a bare name means datasets/<name>
     split: str | None = None  # train | test; None keeps the env config's own
     seed: int = 0
+    # First seed index to play (indices first_index .. first_index + episodes - 1); None continues after the
+    # highest stored one. The trainer's resume sets it to refill exactly the seed block a kill left missing.
+    first_index: int | None = None
     episodes_per_shard: int = 16
     env_config: dict[str, Any] = field(default_factory=dict)  # fields of the env's config dataclass
     # Play the single actor in this process (no spawn, warm imports, GL context and scene caches): what the
@@ -65,6 +68,8 @@ class CollectConfig:
                 raise ConfigError(f"{name}={getattr(self, name)} must be >= 1")
         if self.in_process and self.actors != 1:
             raise ConfigError(f"in_process=true runs one actor in this process; set actors=1 (got {self.actors})")
+        if self.first_index is not None and self.first_index < 0:
+            raise ConfigError(f"first_index={self.first_index} must be >= 0")
         if self.split not in (None, "train", "test"):
             raise ConfigError(f"split={self.split!r} must be train or test")
 
@@ -107,6 +112,29 @@ def _split_work(total: int, actors: int) -> list[tuple[int, int]]:
         out.append((offset, count))
         offset += count
     return [w for w in out if w[1] > 0]
+
+
+def covered_seed_indices(ds: RolloutDataset, seed: int) -> set[int]:
+    """Seed indices of ``seed`` that the dataset's shards cover (each shard records its [start, end) range)."""
+    covered: set[int] = set()
+    for record in ds.manifest.shards:
+        if record.seed == seed and record.seed_index_start >= 0:
+            covered.update(range(record.seed_index_start, record.seed_index_end))
+    return covered
+
+
+def _first_index(ds: RolloutDataset, cfg: CollectConfig) -> int:
+    """Where this collection starts; an explicit start must not replay an episode the dataset already holds."""
+    if cfg.first_index is None:
+        return ds.next_seed_index(cfg.seed)
+    wanted = set(range(cfg.first_index, cfg.first_index + cfg.episodes))
+    taken = sorted(wanted & covered_seed_indices(ds, cfg.seed))
+    if taken:
+        raise StoreError(
+            f"{ds.root} already holds seed indices {taken[0]}..{taken[-1]} of seed {cfg.seed}; pick another "
+            "first_index, or leave it unset to continue after the stored ones"
+        )
+    return cfg.first_index
 
 
 def check_no_live_actors(root: Path) -> None:
@@ -182,7 +210,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
         check_no_live_actors(root)
         remove_untrusted(root)
         ds.refresh()
-        first = ds.next_seed_index(cfg.seed)
+        first = _first_index(ds, cfg)
         save_config(cfg, root / "runs" / f"collect-s{cfg.seed}-i{first:06d}.yaml")
         tasks = [
             ActorTask(

@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
+import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from pipeline.errors import NavpipeError
@@ -97,6 +100,23 @@ def save_checkpoint(
     return final
 
 
+TMP_CHECKPOINT_PREFIXES = (".tmp-ckpt_", ".latest-")  # what save_checkpoint writes before its renames
+
+
+def remove_checkpoint_temps(run_dir: str | Path) -> list[Path]:
+    """Delete what killed checkpoint writes left (call only while holding the run's lock: none is live then)."""
+    root = Path(run_dir) / "checkpoints"
+    if not root.is_dir():
+        return []
+    found = sorted(p for p in root.iterdir() if p.name.startswith(TMP_CHECKPOINT_PREFIXES))
+    for path in found:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+    return found
+
+
 def latest_checkpoint(run_dir: str | Path) -> Path | None:
     """The run's current checkpoint folder, or None before the first one."""
     pointer = Path(run_dir) / "checkpoints" / "latest"
@@ -120,25 +140,62 @@ def resolve_checkpoint(path: str | Path) -> Path:
     return path
 
 
+def _damaged(file: Path, problem: str) -> NavpipeError:
+    return NavpipeError(
+        f"{file} is damaged ({problem}); use another checkpoint of the run (an earlier ckpt_<version>, or point "
+        "checkpoints/latest at one) or restore it from a copy"
+    )
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """A checkpoint's ``meta.json``, checked enough that every later field access is safe."""
+    file = Path(path) / "meta.json"
+    try:
+        meta = json.loads(file.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _damaged(file, f"cannot be read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise _damaged(file, f"not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise _damaged(file, f"it must hold a JSON object, not {type(meta).__name__}")
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise NavpipeError(f"{file}: checkpoint format {meta.get('format')!r} is not {CHECKPOINT_FORMAT!r}")
+    if isinstance(meta.get("version"), bool) or not isinstance(meta.get("version"), int):
+        raise _damaged(file, f"version must be a whole number, got {meta.get('version')!r}")
+    if not isinstance(meta.get("agent_kwargs", {}), dict) or not isinstance(meta.get("config", {}), dict):
+        raise _damaged(file, "agent_kwargs and config must be JSON objects")
+    return meta
+
+
 def load_checkpoint(path: str | Path) -> Checkpoint:
     path = resolve_checkpoint(path)
-    meta = json.loads((path / "meta.json").read_text())
-    if meta.get("format") != CHECKPOINT_FORMAT:
-        raise NavpipeError(f"{path}: checkpoint format {meta.get('format')!r} is not {CHECKPOINT_FORMAT!r}")
-    return Checkpoint(path, meta, load_file(str(path / "model.safetensors")))
+    meta = read_meta(path)
+    file = path / "model.safetensors"
+    try:
+        state_dict = load_file(str(file))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise _damaged(file, str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    return Checkpoint(path, meta, state_dict)
 
 
-def build_agent(meta: dict[str, Any]) -> torch.nn.Module:
+def build_agent(meta: dict[str, Any], source: Path | None = None) -> torch.nn.Module:
+    """Rebuild the agent class recorded in ``meta`` (``source``: the meta.json named in errors)."""
+    where = f"{source}: " if source is not None else ""
     classes = _agent_classes()
     if meta.get("agent") not in classes:
-        raise NavpipeError(f"checkpoint agent {meta.get('agent')!r} is not one of {sorted(classes)}")
-    return classes[meta["agent"]](**meta.get("agent_kwargs", {}))
+        raise NavpipeError(f"{where}checkpoint agent {meta.get('agent')!r} is not one of {sorted(classes)}")
+    try:
+        return classes[meta["agent"]](**meta.get("agent_kwargs", {}))
+    except TypeError as exc:
+        raise NavpipeError(f"{where}agent_kwargs do not fit a {meta['agent']} ({exc}); the file was edited") from None
+    except NavpipeError as exc:
+        raise NavpipeError(f"{where}{exc}") from None
 
 
 def load_agent(path: str | Path) -> tuple[torch.nn.Module, Checkpoint]:
     """Rebuild the agent a checkpoint was saved from and load its weights (strictly: no key may differ)."""
     ckpt = load_checkpoint(path)
-    agent = build_agent(ckpt.meta)
+    agent = build_agent(ckpt.meta, ckpt.path / "meta.json")
     try:
         agent.load_state_dict(ckpt.state_dict, strict=True)
     except RuntimeError as exc:
@@ -148,10 +205,26 @@ def load_agent(path: str | Path) -> tuple[torch.nn.Module, Checkpoint]:
 
 
 def load_trainer_state(path: str | Path) -> dict[str, Any] | None:
+    """Optimizer and RNG states for ``--resume``; weights-only, so a file with pickled objects runs no code."""
     file = resolve_checkpoint(path) / "trainer.pt"
     if not file.is_file():
         return None
-    return torch.load(file, map_location="cpu", weights_only=True)
+    try:
+        state = torch.load(file, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"GLOBAL (\S+)", str(exc))
+        if found is None:
+            raise _damaged(file, "not a torch state file") from None
+        raise NavpipeError(
+            f"{file} holds not only tensors but a pickled object ({found.group(1)}), which a weights-only load "
+            "refuses (no code was run). navpipe never writes one, so the file was replaced: delete it to resume "
+            "without the optimizer state, or restore the checkpoint from a trusted copy"
+        ) from None
+    except (EOFError, OSError, RuntimeError, ValueError) as exc:
+        raise _damaged(file, str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    if not isinstance(state, dict):
+        raise _damaged(file, f"it must hold a dict of states, not {type(state).__name__}")
+    return state
 
 
 def load_encoder(path: str | Path, expect: str | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:

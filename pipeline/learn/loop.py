@@ -3,37 +3,52 @@
 A run folder holds ``config.yaml``, ``dataset/`` (the run's rollout store), ``checkpoints/`` and ``logs.jsonl``
 (plus TensorBoard events under ``tb/``). Iteration k:
 
-1. actors play checkpoint k into ``dataset/`` through the same code path as ``navpipe collect``, until the
-   dataset holds ``episodes_per_iteration`` episodes of policy version k (so a resumed iteration tops up);
+1. actors play checkpoint k into ``dataset/`` through the same code path as ``navpipe collect``: the
+   ``episodes_per_iteration`` episodes of the iteration's own block of seed indices (a resumed iteration
+   plays exactly the indices of its block that are missing, so it ends with the same episodes);
 2. the learner reads only those shards (or, with ``max_policy_lag`` > 0, shards of versions k-lag..k, whose
    stored behaviour log-probs keep the PPO ratio right), updates, and writes checkpoint k+1 atomically;
 3. one JSONL line records losses, SR/SPL by difficulty of the iteration's episodes, frames and rates.
 
 Killed anywhere, ``navpipe train --resume RUN`` restarts from the latest checkpoint: committed shards of the
-current version are kept and topped up, nothing is played or learned twice.
+current version are kept and the missing ones refilled, an evaluation the kill interrupted is redone, and
+nothing is played or learned twice. One trainer at a time holds ``train.lock``; under it, a start clears the
+temporaries of killed checkpoint writes.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
+import shutil
 import time
-from collections import defaultdict
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
-from pipeline.actors.collect import CollectConfig, collect
+from pipeline.actors.collect import CollectConfig, collect, covered_seed_indices
 from pipeline.actors.envs import env_entry, resolve_env_config
-from pipeline.config import ConfigError, from_dict, save_config, to_dict
+from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_config, to_dict
 from pipeline.errors import NavpipeError
-from pipeline.learn.checkpoint import latest_checkpoint, load_agent, load_trainer_state, save_checkpoint
+from pipeline.learn.checkpoint import (
+    latest_checkpoint,
+    load_agent,
+    load_trainer_state,
+    read_meta,
+    remove_checkpoint_temps,
+    save_checkpoint,
+)
+from pipeline.learn.evaluate import evaluate_checkpoint
 from pipeline.learn.trainer import Learner, LearnerConfig
+from pipeline.metrics import episode_summary
 from pipeline.store import RolloutDataset
+from pipeline.store.manifest import manifest_path
 
 
 @dataclass(frozen=True)
@@ -87,43 +102,28 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
     )
 
 
-def episode_summary(episodes: list) -> dict[str, float]:
-    """SR / SPL overall and by difficulty (ImageNav) or icy hallway (IceMaze), plus episode length."""
-    by: dict[str, list[tuple[float, float]]] = defaultdict(list)
-    steps = []
-    for ep in episodes:
-        success = ep.meta.get("success", ep.meta.get("termination") == "goal")
-        row = (float(success), float(ep.meta.get("spl", 0.0)))
-        group = ep.meta.get("difficulty", f"icy_{ep.meta['icy_hallway']}" if "icy_hallway" in ep.meta else "all")
-        by[str(group)].append(row)
-        by["overall"].append(row)
-        steps.append(len(ep))
-    out: dict[str, float] = {"episode_length": float(np.mean(steps)) if steps else 0.0}
-    for name, rows in by.items():
-        arr = np.asarray(rows)
-        out[f"sr/{name}"], out[f"spl/{name}"] = float(arr[:, 0].mean()), float(arr[:, 1].mean())
-    if episodes and "info.geodesic_distance" in episodes[0].data:
-        out.update(imagenav_action_stats(episodes))
-    return out
+def contiguous_runs(indices: list[int]) -> list[tuple[int, int]]:
+    """(first, count) of each run of consecutive values in sorted ``indices``: one collection per run."""
+    runs: list[tuple[int, int]] = []
+    for index in indices:
+        if runs and runs[-1][0] + runs[-1][1] == index:
+            runs[-1] = (runs[-1][0], runs[-1][1] + 1)
+        else:
+            runs.append((index, 1))
+    return runs
 
 
-IMAGENAV_ACTIONS = ("stop", "forward", "turn_left", "turn_right")  # action indices of pipeline.envs.imagenav
-
-
-def imagenav_action_stats(episodes: list) -> dict[str, float]:
-    """How the policy acts, which moves before SR does: the share of each action, the share of forward steps
-    that hit a wall, and the mean geodesic change per forward step (-0.25 m: always straight at the goal)."""
-    actions = np.concatenate([ep.data["action"].reshape(-1) for ep in episodes]).astype(int)
-    change = np.concatenate(
-        [(ep.next_info("geodesic_distance") - ep.data["info.geodesic_distance"]).reshape(-1) for ep in episodes]
-    )
-    collided = np.concatenate([ep.next_info("collided").reshape(-1) for ep in episodes]).astype(bool)
-    out = {f"actions/{name}": float(np.mean(actions == k)) for k, name in enumerate(IMAGENAV_ACTIONS)}
-    forward = actions == IMAGENAV_ACTIONS.index("forward")
-    if forward.any():
-        out["forward/collided"] = float(collided[forward].mean())
-        out["forward/geodesic_change"] = float(change[forward].mean())
-    return out
+@contextlib.contextmanager
+def run_lock(root: Path) -> Iterator[None]:
+    """Hold ``root/train.lock``: one trainer per run folder (the kernel releases it if the trainer is killed)."""
+    with open(root / "train.lock", "a") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise NavpipeError(
+                f"another navpipe train is running on {root}; wait for it to finish (one trainer per run folder)"
+            ) from None
+        yield
 
 
 class Run:
@@ -156,44 +156,64 @@ class Run:
 
     @classmethod
     def resume(cls, root: str | Path) -> Run:
-        import yaml
-
         root = Path(root)
         if not (root / "config.yaml").is_file():
             raise NavpipeError(f"{root} is not a training run (no config.yaml); start one with navpipe train")
-        cfg = from_dict(TrainConfig, yaml.safe_load((root / "config.yaml").read_text()))
+        cfg = from_dict(TrainConfig, read_yaml_mapping(root / "config.yaml"))
         return cls(root, cfg)
 
     # ---------------------------------------------------------------------------------------------- steps
+    def seed_block(self, version: int) -> range:
+        """The seed indices iteration ``version`` plays: a fixed block, whatever was killed and resumed before."""
+        n = self.cfg.episodes_per_iteration
+        return range(version * n, (version + 1) * n)
+
+    def missing_seed_indices(self, version: int) -> list[int]:
+        """Indices of the iteration's block that no committed shard holds (all of them before it starts)."""
+        block = self.seed_block(version)
+        if not manifest_path(self.dataset_root).is_file():
+            return list(block)
+        ds = RolloutDataset.open(self.dataset_root)
+        covered = covered_seed_indices(ds, self.cfg.seed)
+        missing = [i for i in block if i not in covered]
+        have = ds.counts(policy_version=version)["episodes"]
+        if have + len(missing) != len(block):
+            raise NavpipeError(
+                f"{self.dataset_root}: iteration {version} should hold seed indices {block.start}..{block.stop - 1} "
+                f"played by policy version {version}, but holds {have} episodes of that version and lacks "
+                f"{len(missing)} of those indices (an older navpipe's resume filled it with other seeds); "
+                "this run cannot be resumed exactly: start a new one"
+            )
+        return missing
+
     def collect_for(self, version: int, checkpoint: Path) -> None:
-        """Top up the dataset to ``episodes_per_iteration`` episodes of policy ``version``."""
-        have = 0
-        if (self.dataset_root / "manifest.json").exists():
-            have = RolloutDataset.open(self.dataset_root).counts(policy_version=version)["episodes"]
-        need = self.cfg.episodes_per_iteration - have
-        if need <= 0:
+        """Play the iteration's seed block: all of it, or after a kill exactly the indices still missing."""
+        missing = self.missing_seed_indices(version)
+        if not missing:
             return
         learner_threads = torch.get_num_threads()
         if self.cfg.actors == 1:
             torch.set_num_threads(1)  # acting beside the renderer: one thread, see pipeline/learn/policy.py
         try:
-            self._collect(version, checkpoint, need)
+            for first, count in contiguous_runs(missing):
+                self._collect(checkpoint, first, count)
         finally:
             torch.set_num_threads(learner_threads)
 
-    def _collect(self, version: int, checkpoint: Path, need: int) -> None:
+    def _collect(self, checkpoint: Path, first: int, count: int) -> None:
         collect(
             CollectConfig(
                 env=self.cfg.env,
                 policy=str(checkpoint),
-                episodes=need,
-                actors=1 if self.cfg.actors == 1 else min(self.cfg.actors, need),
+                episodes=count,
+                first_index=first,
+                actors=1 if self.cfg.actors == 1 else min(self.cfg.actors, count),
                 in_process=self.cfg.actors == 1,
                 envs_per_actor=self.cfg.envs_per_actor,
                 formats=self.cfg.formats,
                 out=str(self.dataset_root),
                 split=self.train_split,
-                seed=self.cfg.seed,  # one seed for the run: indices continue, so no episode repeats
+                seed=self.cfg.seed,  # one seed for the run; each iteration has its own indices, none repeats
                 episodes_per_shard=self.cfg.episodes_per_iteration,
                 env_config=self.train_env_values,
             ),
@@ -203,14 +223,39 @@ class Run:
     def episodes_for(self, version: int) -> list:
         ds = RolloutDataset.open(self.dataset_root)
         versions = list(range(max(0, version - self.cfg.max_policy_lag), version + 1))
-        return list(ds.episodes(policy_version=versions))
+        episodes = list(ds.episodes(policy_version=versions))
+        # In seed order, not shard order: a refilled iteration's shards split its block differently, and
+        # episodes finish out of order within a shard; the minibatches must not depend on either.
+        return sorted(episodes, key=lambda ep: (int(ep.meta["seed"]), int(ep.meta["seed_index"])))
+
+    def eval_due(self, version: int) -> bool:
+        """Whether checkpoint ``version`` is evaluated: every ``eval_every`` iterations and at the end."""
+        cfg = self.cfg
+        return bool(cfg.eval_episodes) and (
+            version == cfg.iterations or (cfg.eval_every > 0 and version % cfg.eval_every == 0)
+        )
+
+    def _finished_evaluation(self, out: Path) -> dict[str, Any] | None:
+        """The results of an evaluation that completed before a kill (results.json is written last)."""
+        try:
+            result = json.loads((out / "results.json").read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(result, dict) or result.get("episodes") != self.cfg.eval_episodes:
+            return None
+        return result if isinstance(result.get("summary"), dict) else None
 
     def evaluate(self, checkpoint: Path, version: int) -> dict[str, float]:
-        from pipeline.learn.evaluate import evaluate_checkpoint
-
+        """Held-out evaluation of ``checkpoint``; one a kill interrupted is redone whole (same seeds, same
+        episodes), never appended to."""
+        out = self.root / "eval" / f"v{version:06d}"
+        result = self._finished_evaluation(out)
+        if result is not None:
+            return {f"eval/{k}": v for k, v in result["summary"].items()}
+        shutil.rmtree(out, ignore_errors=True)  # safe under the run lock: no live writer of ours is left
         result = evaluate_checkpoint(
             checkpoint,
-            self.root / "eval" / f"v{version:06d}",
+            out,
             env=self.cfg.env,
             split=self.eval_split,
             episodes=self.cfg.eval_episodes,
@@ -232,6 +277,12 @@ class Run:
 
     # ---------------------------------------------------------------------------------------------- loop
     def train(self, show_progress: bool = True) -> Path:
+        """Run (or go on with) the iterations up to ``cfg.iterations``; returns the latest checkpoint."""
+        with run_lock(self.root):
+            remove_checkpoint_temps(self.root)
+            return self._train(show_progress)
+
+    def _train(self, show_progress: bool) -> Path:
         cfg = self.cfg
         torch.set_num_threads(cfg.threads)
         checkpoint = latest_checkpoint(self.root)
@@ -285,7 +336,7 @@ class Run:
                 extra={"log": record},
             )
             version += 1
-            if cfg.eval_episodes and (version == cfg.iterations or (cfg.eval_every and version % cfg.eval_every == 0)):
+            if self.eval_due(version):
                 record.update(self.evaluate(checkpoint, version))
             self.log(record, writer)
             bar.update(1)
@@ -295,16 +346,26 @@ class Run:
             writer.close()
         return checkpoint
 
+    def _logged_versions(self) -> set[int]:
+        """Versions logs.jsonl records; a line a kill cut short is dropped, so the next one starts clean."""
+        path = self.root / "logs.jsonl"
+        if not path.is_file():
+            return set()
+        text = path.read_text()
+        if text and not text.endswith("\n"):
+            text = text[: text.rfind("\n") + 1]
+            path.write_text(text)
+        return {int(json.loads(line)["version"]) for line in text.splitlines() if line.strip()}
+
     def _recover_log(self, checkpoint: Path, writer) -> None:
-        """Append the latest checkpoint's record if a kill came between writing it and logging it."""
-        meta = json.loads((checkpoint / "meta.json").read_text())
-        if "log" not in meta:
+        """Log the latest checkpoint's record if a kill came between writing it and logging it, redoing the
+        evaluation it was due (a kill during an evaluation would otherwise lose it for good)."""
+        record = read_meta(checkpoint).get("log")
+        if not isinstance(record, dict) or int(record["version"]) in self._logged_versions():
             return
-        logged = set()
-        if (self.root / "logs.jsonl").is_file():
-            logged = {json.loads(line)["version"] for line in (self.root / "logs.jsonl").read_text().splitlines()}
-        if meta["log"]["version"] not in logged:
-            self.log(meta["log"], writer)
+        if self.eval_due(int(record["version"])):
+            record = {**record, **self.evaluate(checkpoint, int(record["version"]))}
+        self.log(record, writer)
 
     def _tensorboard(self):
         try:

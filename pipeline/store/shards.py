@@ -144,13 +144,20 @@ def _remove(path: Path) -> None:
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether a writer can still write: a zombie (exited, not yet reaped) counts as dead, as it can write no more."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
+        pass
+    try:  # Linux: the state letter follows the parenthesised command name, which may itself hold ")"
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return not Path("/proc/self").exists()  # with /proc, gone since the probe; without, trust the probe
+    except (OSError, IndexError):
         return True
-    return True
+    return state not in ("Z", "X")
 
 
 def untrusted_entries(root: Path) -> list[Path]:

@@ -1,0 +1,156 @@
+"""``navpipe train --resume`` is exact: it refills the missing seed block and redoes a lost evaluation.
+
+Issue 11, findings 2, 3 and 9. Kills are simulated at the exact point that matters (a dataset holding one
+actor's part of an iteration; an exception inside the final evaluation), so the tests are deterministic.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from pipeline.actors.actor import ActorTask, play
+from pipeline.actors.collect import _probe_schema, config_hash_of
+from pipeline.actors.envs import env_entry
+from pipeline.config import load_config
+from pipeline.errors import NavpipeError
+from pipeline.learn import evaluate as evaluate_module
+from pipeline.learn import loop
+from pipeline.learn.checkpoint import load_agent
+from pipeline.learn.loop import Run, TrainConfig
+from pipeline.store import RolloutDataset
+from pipeline.store.shards import _pid_alive
+
+TINY = [
+    "iterations=1",
+    "episodes_per_iteration=4",
+    "actors=1",
+    "envs_per_actor=2",
+    "model.hidden_size=32",
+    "eval_episodes=0",
+    "env_config.max_steps=12",
+    "env_config.difficulty=easy",
+    "env_config.layout={max_rooms: 3}",
+]
+
+
+def _seed_indices(root: Path, version: int) -> list[int]:
+    ds = RolloutDataset.open(root)
+    return sorted(ep.meta["seed_index"] for ep in ds.episodes(policy_version=version, fields=["action"]))
+
+
+def _store_part_of_iteration(run: Run, checkpoint: Path, first: int, count: int) -> None:
+    """What a killed multi-actor iteration leaves: actor 1 committed seed indices [first, first+count), actor 0
+    nothing."""
+    entry = env_entry(run.cfg.env)
+    config = run.train_env_config
+    RolloutDataset.open_for_append(run.dataset_root, entry.gym_id, config, _probe_schema(entry, config))
+    task = ActorTask(
+        actor=1,
+        env=run.cfg.env,
+        env_config=config,
+        env_config_hash=config_hash_of(config),
+        policy=str(checkpoint),
+        root=str(run.dataset_root),
+        formats=tuple(run.cfg.formats),
+        seed=run.cfg.seed,
+        first_index=first,
+        episodes=count,
+        num_envs=run.cfg.envs_per_actor,
+        episodes_per_shard=run.cfg.episodes_per_iteration,
+    )
+    play(task)
+
+
+def test_resume_refills_exactly_the_missing_seed_block(tmp_path):
+    unkilled = Run.create(tmp_path / "unkilled", load_config(TrainConfig, overrides=TINY))
+    unkilled.train(show_progress=False)
+
+    # The killed run: checkpoint 0 written, one actor's half of iteration 0 committed, the other's not.
+    killed = tmp_path / "killed"
+    (killed / "checkpoints").mkdir(parents=True)
+    shutil.copy(unkilled.root / "config.yaml", killed / "config.yaml")
+    shutil.copytree(unkilled.root / "checkpoints" / "ckpt_000000", killed / "checkpoints" / "ckpt_000000")
+    (killed / "checkpoints" / "latest").write_text("ckpt_000000")
+    run = Run.resume(killed)
+    _store_part_of_iteration(run, killed / "checkpoints" / "ckpt_000000", first=2, count=2)
+    assert _seed_indices(run.dataset_root, 0) == [2, 3]
+
+    Run.resume(killed).train(show_progress=False)
+    assert _seed_indices(run.dataset_root, 0) == [0, 1, 2, 3], "the top-up played other seeds"
+    want, _ = load_agent(unkilled.root / "checkpoints" / "ckpt_000001")
+    got, _ = load_agent(killed / "checkpoints" / "ckpt_000001")
+    for name, value in want.state_dict().items():
+        assert torch.equal(value, got.state_dict()[name]), f"{name} differs from the unkilled run"
+
+
+def test_resume_redoes_a_final_evaluation_killed_half_way(tmp_path, monkeypatch):
+    run = Run.create(tmp_path / "run", load_config(TrainConfig, overrides=[*TINY, "eval_episodes=2"]))
+    real, real_collect = evaluate_module.evaluate_checkpoint, evaluate_module.collect
+
+    def in_process(cfg, show_progress=False):  # evaluations play in this process: no actor start-up to wait for
+        return real_collect(dataclasses.replace(cfg, actors=1, in_process=True), show_progress)
+
+    monkeypatch.setattr(evaluate_module, "collect", in_process)
+
+    def killed_half_way(checkpoint, out, **kwargs):
+        real(checkpoint, out, **{**kwargs, "episodes": 1})  # one of two episodes stored, then the kill
+        (Path(out) / "results.json").unlink()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(evaluate_module, "evaluate_checkpoint", killed_half_way)
+    monkeypatch.setattr(loop, "evaluate_checkpoint", killed_half_way, raising=False)
+    with pytest.raises(KeyboardInterrupt):
+        run.train(show_progress=False)
+    assert not (run.root / "logs.jsonl").exists() or not (run.root / "logs.jsonl").read_text().strip()
+    monkeypatch.undo()
+    monkeypatch.setattr(evaluate_module, "collect", in_process)
+
+    Run.resume(run.root).train(show_progress=False)
+    records = [json.loads(line) for line in (run.root / "logs.jsonl").read_text().splitlines()]
+    assert [r["version"] for r in records] == [1]
+    assert "eval/sr/overall" in records[0] and "eval/spl/overall" in records[0], sorted(records[0])
+    # Redone from scratch, not appended to the half-written one: exactly episodes 0 and 1 of the test seed.
+    assert _seed_indices(run.root / "eval" / "v000001" / "dataset", 1) == [0, 1]
+
+
+def test_checkpoint_leftovers_of_killed_writers_are_removed_and_one_trainer_per_run(tmp_path):
+    from pipeline.learn.checkpoint import save_checkpoint
+    from pipeline.learn.loop import build_agent
+
+    run = Run.create(tmp_path / "run", load_config(TrainConfig, overrides=TINY))
+    save_checkpoint(run.root, 1, build_agent(run.cfg, run.image_size))  # the run is done: train only tidies up
+    folder = run.root / "checkpoints"
+    (folder / ".tmp-ckpt_000002-4242").mkdir()  # a checkpoint write killed before its rename
+    (folder / ".tmp-ckpt_000002-4242" / "model.safetensors").write_bytes(b"half")
+    (folder / ".latest-4242").write_text("ckpt_000002")  # killed before replacing `latest`
+    with open(run.root / "train.lock", "a") as other:  # another trainer holds the run
+        fcntl.flock(other.fileno(), fcntl.LOCK_EX)
+        with pytest.raises(NavpipeError, match="another navpipe train"):
+            Run.resume(run.root).train(show_progress=False)
+    assert (folder / ".tmp-ckpt_000002-4242").exists(), "a live trainer's temporaries were touched"
+    Run.resume(run.root).train(show_progress=False)
+    assert sorted(p.name for p in folder.iterdir()) == ["ckpt_000001", "latest"]
+
+
+def test_zombie_writers_count_as_dead(tmp_path):
+    child = subprocess.Popen(["true"])
+    try:
+        for _ in range(200):  # wait until it has exited (and is a zombie: nobody has waited for it yet)
+            stat = Path(f"/proc/{child.pid}/stat").read_text()
+            if stat.rsplit(")", 1)[1].split()[0] == "Z":
+                break
+            time.sleep(0.01)
+        assert not _pid_alive(child.pid), "a zombie is not a live writer"
+    finally:
+        child.wait()
+    assert _pid_alive(os.getpid())
