@@ -15,7 +15,7 @@ from tqdm import tqdm
 import pipeline  # noqa: F401
 from pipeline.envs.imagenav.env import ImageNavEnv
 from pipeline.envs.imagenav.episodes import DIFFICULTIES
-from pipeline.envs.imagenav.policies import OraclePolicy, RandomPolicy
+from pipeline.envs.imagenav.scripted import GeodesicFollower, RandomWalker
 
 
 def main() -> None:
@@ -24,7 +24,7 @@ def main() -> None:
     parser.add_argument("--resolution", type=int, default=16)
     args = parser.parse_args()
     env = ImageNavEnv({"resolution": args.resolution, "split": "test", "episode_set": "test-v1"})
-    policy = OraclePolicy(env) if args.policy == "oracle" else RandomPolicy(seed=0)
+    policy = GeodesicFollower(env) if args.policy == "oracle" else RandomWalker(seed=0)
     results: dict[str, list] = {d: [] for d in DIFFICULTIES}
     for index in tqdm(range(len(env._episode_set)), desc=f"{args.policy} on test-v1", unit="ep"):
         obs, info = env.reset(options={"episode_index": index})

@@ -21,12 +21,12 @@ from tqdm import tqdm
 
 import pipeline  # noqa: F401
 from pipeline.envs.imagenav.env import ImageNavEnv, Scene
-from pipeline.envs.imagenav.policies import RandomPolicy
+from pipeline.envs.imagenav.scripted import RandomWalker
 
 CPU_SCALE = {"difficulty": "easy", "max_steps": 100, "layout": {"min_rooms": 2, "max_rooms": 3}, "split": "train"}
 
 
-def walk(env: ImageNavEnv, policy: RandomPolicy, episodes: int) -> dict[str, float]:
+def walk(env: ImageNavEnv, policy: RandomWalker, episodes: int) -> dict[str, float]:
     """Play ``episodes`` episodes; dense return is summed from the env, sparse from the same outcomes."""
     success, visited, lengths, dense = [], [], [], []
     for seed in range(episodes):
@@ -64,7 +64,7 @@ def main() -> None:
     rows = []
     for band, p in tqdm([(b, p) for b in bands for p in args.stop], desc="walkers", unit="cfg"):
         env = ImageNavEnv({**CPU_SCALE, "resolution": 8, "start_distance": list(band)})
-        policy = RandomPolicy(seed=0, probs=(p, *[(1 - p) / 3] * 3))
+        policy = RandomWalker(seed=0, probs=(p, *[(1 - p) / 3] * 3))
         rows.append((band, p, walk(env, policy, args.episodes)))
         env.close()
     print(f"\n{args.episodes} training episodes per row, 2-3-room apartments, 100-step limit\n")

@@ -53,9 +53,6 @@ def imagenav_action_stats(episodes: list) -> dict[str, float]:
     return out
 
 
-DIFFICULTY_ORDER = ("easy", "medium", "hard", "overall")
-
-
 def result_groups(rows: dict[str, dict[str, float]]) -> tuple[str, ...]:
     """The columns a results table needs: the paper's difficulties for ImageNav, else every group the summaries
     hold (IceMaze: ``icy_left``, ``icy_right``), then overall."""

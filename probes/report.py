@@ -19,6 +19,7 @@ import numpy as np
 from pipeline.errors import NavpipeError
 from pipeline.filenames import slug
 from pipeline.jsonsafe import to_jsonable
+from pipeline.report.backend import pyplot
 from probes.linear import ProbeResult
 
 
@@ -90,11 +91,7 @@ def per_class_markdown(rows: list[ProbeRow], classes: tuple[str, ...]) -> str:
 
 def plot_confusion(row: ProbeRow, classes: tuple[str, ...], path: Path) -> Path:
     """Row-normalised confusion matrix (true class down, predicted across) with counts in the cells."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     counts = np.asarray(row.result.confusion, dtype=np.float64)
     totals = counts.sum(1, keepdims=True)
     rates = np.divide(counts, totals, out=np.zeros_like(counts), where=totals > 0)

@@ -16,8 +16,8 @@ import numpy as np
 
 import pipeline  # noqa: F401
 from pipeline.envs.imagenav.env import ImageNavConfig, ImageNavEnv, Scene, load_apartment
-from pipeline.envs.imagenav.policies import OraclePolicy
 from pipeline.envs.imagenav.rooms import ROOM_TYPES
+from pipeline.envs.imagenav.scripted import GeodesicFollower
 from pipeline.envs.imagenav.topdown import plot_topdown
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "img"
@@ -52,7 +52,7 @@ def room_gallery(resolution: int = 128) -> None:
 
 def oracle_map() -> None:
     env = ImageNavEnv({"split": "test", "episode_set": "test-v1"})
-    policy = OraclePolicy(env)
+    policy = GeodesicFollower(env)
     _, info = env.reset(options={"episode_index": 9})
     path, done = [info["pose"][:2]], False
     while not done:

@@ -19,8 +19,8 @@ from pipeline.envs.imagenav.env import (
     ImageNavEnv,
     load_apartment,
 )
-from pipeline.envs.imagenav.episodes import DIFFICULTIES, Episode, read_episode_set
-from pipeline.envs.imagenav.policies import OraclePolicy, RandomPolicy
+from pipeline.envs.imagenav.episodes import DIFFICULTIES, EpisodeSpec, read_episode_set
+from pipeline.envs.imagenav.scripted import GeodesicFollower, RandomWalker
 
 SMALL = {"resolution": 16}
 
@@ -46,7 +46,7 @@ def _free_run(env: ImageNavEnv, scene_id: int, length: float):
 
 
 def _episode(scene_id, start, goal, d0, split="train"):
-    return Episode("hand-made", scene_id, split, "easy", start, goal, d0, 0)
+    return EpisodeSpec("hand-made", scene_id, split, "easy", start, goal, d0, 0)
 
 
 def test_vocabulary_has_eight_room_types():
@@ -287,7 +287,7 @@ def test_oracle_on_the_whole_test_set():
 
 
 def _run_oracle(env, episodes):
-    policy = OraclePolicy(env)
+    policy = GeodesicFollower(env)
     by_difficulty: dict[str, list] = {}
     for ep in episodes:
         env.reset(options={"episode": ep})
@@ -300,9 +300,9 @@ def _run_oracle(env, episodes):
 
 
 def test_random_policy_is_seeded():
-    a, b = RandomPolicy(seed=1), RandomPolicy(seed=1)
+    a, b = RandomWalker(seed=1), RandomWalker(seed=1)
     assert [a.act() for _ in range(20)] == [b.act() for _ in range(20)]
-    assert RandomPolicy().log_prob(0) == pytest.approx(math.log(0.25))
+    assert RandomWalker().log_prob(0) == pytest.approx(math.log(0.25))
 
 
 def test_shipped_episode_set_matches_the_generator():

@@ -34,7 +34,7 @@ ENVS = {
         "imagenav",
         IMAGENAV_ID,
         "pipeline.envs.imagenav.env:ImageNavConfig",
-        "pipeline.envs.imagenav.policies:OraclePolicy",
+        "pipeline.envs.imagenav.scripted:GeodesicFollower",
     ),
     "icemaze": EnvEntry(
         "icemaze", ICEMAZE_ID, "pipeline.envs.icemaze.env:IceMazeConfig", "pipeline.actors.envs:IceMazeOracle"

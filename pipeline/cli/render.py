@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.config import ConfigError, load_config, save_config
     from pipeline.envs import IMAGENAV_ID
     from pipeline.envs.imagenav.env import ImageNavConfig
-    from pipeline.envs.imagenav.policies import OraclePolicy, RandomPolicy
+    from pipeline.envs.imagenav.scripted import GeodesicFollower, RandomWalker
     from pipeline.envs.imagenav.topdown import plot_panoramas, plot_topdown
 
     if args.episodes < 1:
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"cannot create output folder {out}: {exc.strerror}; pick a writable --out") from None
     save_config(config, out / "config.yaml")
     env = gym.make(IMAGENAV_ID, config=config)
-    policy = OraclePolicy(env) if args.policy == "oracle" else RandomPolicy(seed=args.seed)
+    policy = GeodesicFollower(env) if args.policy == "oracle" else RandomWalker(seed=args.seed)
     summary = []
     for i in tqdm(range(args.episodes), desc="episodes", unit="ep"):
         obs, info = env.reset(seed=args.seed + i)

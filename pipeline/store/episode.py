@@ -14,20 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.jsonsafe import to_jsonable
 from pipeline.store.schema import Feature, Schema
-
-
-def to_jsonable(value: Any) -> Any:
-    """Plain Python (lists, floats, ints, bools, str) for JSON metadata; numpy values converted exactly."""
-    if isinstance(value, dict):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [to_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 @dataclass

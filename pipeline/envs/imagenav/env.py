@@ -27,7 +27,7 @@ from pipeline.envs.imagenav import rooms
 from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig, apartment_mjcf, generate_apartment
 from pipeline.envs.imagenav.episodes import (
     DIFFICULTIES,
-    Episode,
+    EpisodeSpec,
     NoEpisodeError,
     read_episode_set,
     sample_episode,
@@ -221,7 +221,7 @@ class ImageNavEnv(gym.Env):
         self.room_types = list(ROOM_TYPES)
         self._scenes: OrderedDict[int, Scene] = OrderedDict()
         self._scene: Scene | None = None
-        self._episode_set: list[Episode] | None = None
+        self._episode_set: list[EpisodeSpec] | None = None
         self._episode_cursor = 0
         if self.config.episode_set:
             try:
@@ -229,7 +229,7 @@ class ImageNavEnv(gym.Env):
             except (FileNotFoundError, ValueError) as exc:
                 raise ConfigError(f"episode_set={self.config.episode_set!r}: {exc}") from None
             self._check_episode_set(meta)
-        self.episode: Episode | None = None
+        self.episode: EpisodeSpec | None = None
         self.geodesic: GeodesicField | None = None
         self._rgb: np.ndarray | None = None
 
@@ -284,10 +284,10 @@ class ImageNavEnv(gym.Env):
         return self._scene.navigable
 
     # ---- episodes -----------------------------------------------------------------------------------------
-    def _next_episode(self, options: dict) -> tuple[Episode, GeodesicField | None]:
+    def _next_episode(self, options: dict) -> tuple[EpisodeSpec, GeodesicField | None]:
         if "episode" in options:
             ep = options["episode"]
-            return (ep if isinstance(ep, Episode) else Episode.from_dict(ep)), None
+            return (ep if isinstance(ep, EpisodeSpec) else EpisodeSpec.from_dict(ep)), None
         if self._episode_set is not None:
             index = int(options.get("episode_index", self._episode_cursor))
             self._episode_cursor = index + 1

@@ -11,14 +11,14 @@ from pipeline.config import to_dict
 from pipeline.envs.imagenav.env import ImageNavConfig, load_apartment
 from pipeline.envs.imagenav.episodes import (
     DIFFICULTIES,
-    Episode,
+    EpisodeSpec,
     NoEpisodeError,
     sample_episode,
     write_episode_set,
 )
 
 
-def generate_episode_set(config: ImageNavConfig, split: str, per_difficulty: int, seed: int) -> list[Episode]:
+def generate_episode_set(config: ImageNavConfig, split: str, per_difficulty: int, seed: int) -> list[EpisodeSpec]:
     """``per_difficulty`` episodes of each difficulty in every scene of ``split``, from ``seed``."""
     episodes = []
     scene_ids = config.scene_ids(split)

@@ -1,4 +1,4 @@
-"""Reference policies for ImageNav: an oracle that follows the geodesic field, and a random policy.
+"""Scripted ImageNav policies on one env: the oracle (a geodesic follower) and a random walker.
 
 Both act on one env (``env.unwrapped`` of a ``navpipe/ImageNav-v0``). The oracle reads privileged state (the
 geodesic field of the episode's goal), so it is a reference for what the task allows, never a learner input.
@@ -13,7 +13,7 @@ import numpy as np
 from pipeline.envs.imagenav.env import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ImageNavEnv, wrap_angle
 
 
-class OraclePolicy:
+class GeodesicFollower:
     """Greedy geodesic follower, like habitat's ShortestPathFollower on our grid.
 
     Among the headings reachable by whole turns, pick the one whose forward step lowers the geodesic distance
@@ -54,7 +54,7 @@ class OraclePolicy:
         return TURN_LEFT if best_k > 0 else TURN_RIGHT
 
 
-class RandomPolicy:
+class RandomWalker:
     """Uniform random actions; ``probs`` sets other odds (e.g. a rare STOP for long random walks)."""
 
     deterministic = False
