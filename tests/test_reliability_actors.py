@@ -7,6 +7,7 @@ indices twice. These run the real CLI on the render-free synthetic env.
 
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import os
 import signal
@@ -93,3 +94,28 @@ def test_no_collect_while_a_dead_collectors_actors_live(tmp_path):
     assert (out / "manifest.json").read_bytes() == before
     collect(_small(out), show_progress=False)  # once it is gone, collecting goes on
     assert RolloutDataset.open(out).counts()["episodes"] == 4
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_a_checkpoint_of_another_env_touches_no_stored_data(tmp_path):
+    """The policy is loaded and tried on the env in the collector, before the dataset folder is touched."""
+    from pipeline.learn.checkpoint import save_checkpoint
+    from pipeline.models import IceMazeAgent
+
+    run = tmp_path / "icemaze-run"
+    save_checkpoint(run, 0, IceMazeAgent(hidden_size=8))
+    fresh = tmp_path / "fresh"
+    with pytest.raises(NavpipeError, match="does not fit env synthetic"):
+        collect(dataclasses.replace(_small(fresh), policy=str(run)), show_progress=False)
+    assert not fresh.exists()
+
+    existing = tmp_path / "existing"
+    collect(_small(existing), show_progress=False)
+    before = _tree(existing)
+    for policy in (str(run), str(ROOT / "pyproject.toml")):
+        with pytest.raises(NavpipeError, match="does not fit env synthetic|not a navpipe checkpoint"):
+            collect(dataclasses.replace(_small(existing), policy=policy), show_progress=False)
+    assert _tree(existing) == before, "a refused policy changed the stored dataset"

@@ -1,7 +1,8 @@
 """``collect``: K actor processes fill one dataset; the parent checks inputs, shows progress, reports.
 
 Everything that can be wrong with the input (env, policy, formats, output folder, a dataset of another env or
-config) is checked in the parent before any process starts, so bad input touches nothing. The parent holds
+config) is checked in the parent before any process starts, so bad input touches nothing: a checkpoint policy
+is loaded and acts once on a probe reset of the env there. The parent holds
 ``collect.lock`` for the whole run (one collection per dataset at a time) and, under it, clears what a crashed
 earlier run left (temporary shards), so the new run appends cleanly.
 
@@ -23,10 +24,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gymnasium.vector.utils import concatenate, create_empty_array
 from tqdm import tqdm
 
 from pipeline.actors.actor import ACTORS_LOCK, ActorTask, actor_main, play
 from pipeline.actors.envs import check_policy_spec, env_entry, make_env, resolve_env_config
+from pipeline.actors.policies import CheckpointPolicy
 from pipeline.config import ConfigError, save_config
 from pipeline.errors import NavpipeError
 from pipeline.store.dataset import RolloutDataset
@@ -93,14 +96,36 @@ def dataset_root(out: str) -> Path:
     return STORE_ROOT / path if len(path.parts) == 1 and not path.is_absolute() else path
 
 
-def _probe_schema(entry, env_config: dict[str, Any]):
-    """Build the schema from one real env: its spaces and the info of one reset."""
+def _probe_schema(entry, env_config: dict[str, Any], policy: str | None = None):
+    """Build the schema from one real env: its spaces and the info of one reset.
+
+    Given a checkpoint ``policy``, also load it and let it act once on that reset, so a file that is no
+    checkpoint, or one of another env, fails here, in the collector, before the dataset folder is touched.
+    """
     env = make_env(entry, env_config)
     try:
-        _, info = env.reset(seed=0)
+        obs, info = env.reset(seed=0)
+        if policy is not None and policy not in ("random", "oracle"):
+            _try_checkpoint_policy(policy, entry, env, obs, info)
         return build_schema(entry.gym_id, env.observation_space, env.action_space, info)
     finally:
         env.close()
+
+
+def _try_checkpoint_policy(spec: str, entry, env, obs: dict[str, Any], info: dict[str, Any]) -> None:
+    """Load the checkpoint as the actors will and act on one observation; NavpipeError if it does not fit."""
+    policy = CheckpointPolicy(Path(spec), env.observation_space, env.action_space, 1)
+    batched = concatenate(env.observation_space, [obs], create_empty_array(env.observation_space, 1))
+    try:
+        policy.reset(0, 0, 0)
+        policy.act(batched, [info])
+    except NavpipeError:
+        raise
+    except Exception as exc:  # a shape or key mismatch deep in the agent: name the cause, not the frame
+        raise NavpipeError(
+            f"--policy {spec} does not fit env {entry.name} ({type(exc).__name__}: {exc}); pass a checkpoint "
+            f"trained on {entry.name}, or random / oracle"
+        ) from None
 
 
 def _split_work(total: int, actors: int) -> list[tuple[int, int]]:
@@ -204,7 +229,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
     check_policy_spec(cfg.policy)
     env_config = resolve_env_config(entry, cfg.env_config, cfg.split)
     root = dataset_root(cfg.out)
-    schema = _probe_schema(entry, env_config)
+    schema = _probe_schema(entry, env_config, cfg.policy)
     ds = RolloutDataset.open_for_append(root, entry.gym_id, env_config, schema)
     with locked(root, "collect.lock", blocking=False):
         check_no_live_actors(root)
