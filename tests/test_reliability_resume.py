@@ -154,3 +154,30 @@ def test_zombie_writers_count_as_dead(tmp_path):
     finally:
         child.wait()
     assert _pid_alive(os.getpid())
+
+
+def test_collect_refills_a_gap_and_refuses_stored_indices(tmp_path):
+    """The refill the resume relies on: an explicit first_index plays exactly that block, never a stored one."""
+    from pipeline.actors import CollectConfig, collect
+
+    def block(first: int, episodes: int) -> CollectConfig:
+        return CollectConfig(
+            env="synthetic",
+            policy="random",
+            episodes=episodes,
+            first_index=first,
+            actors=1,
+            in_process=True,
+            formats=("mcap",),
+            out=str(tmp_path / "ds"),
+            env_config={"resolution": 8, "max_steps": 5},
+        )
+
+    collect(block(2, 2), show_progress=False)  # what one actor of a killed iteration committed
+    collect(block(0, 2), show_progress=False)  # the refill of the other's part
+    with pytest.raises(NavpipeError, match="already holds seed indices 3..3"):
+        collect(block(3, 2), show_progress=False)
+    ds = RolloutDataset.open(tmp_path / "ds")
+    assert sorted(ep.meta["seed_index"] for ep in ds.episodes(fields=["action"])) == [0, 1, 2, 3]
+    collect(dataclasses.replace(block(0, 1), first_index=None), show_progress=False)  # unset: continues
+    assert RolloutDataset.open(tmp_path / "ds").next_seed_index(0) == 5
