@@ -1,4 +1,5 @@
-"""IceMaze env (issue 3): gait tracking, the icy ramp, invisibility, layout swaps, termination, rewards, config."""
+"""IceMaze env (issues 3 and 12): gait tracking, the icy ramp, invisibility, layout swaps, termination, rewards,
+config; the command filter, trunk-level feedback, the vectorised gait and images off."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from gymnasium.utils.env_checker import check_env
 import pipeline  # noqa: F401  (registers the envs)
 from pipeline.config import ConfigError
 from pipeline.envs import ICEMAZE_ID
-from pipeline.envs.icemaze import IceMazeConfig, IceMazeEnv, rewards
+from pipeline.envs.icemaze import IceMazeConfig, IceMazeEnv, rewards, robot
+from pipeline.envs.icemaze.command_filter import CommandFilter
 from pipeline.envs.icemaze.env import yaw_of
 
 # Small sensors: these tests are about physics and rules, and rendering is most of a step's cost otherwise.
@@ -228,6 +230,10 @@ def test_env_reward_matches_recomputation_from_info():
         ({"goal_radius": -1}, "goal_radius"),
         ({"max_steps": "many"}, "max_steps"),
         ({"no_such_key": 1}, "no_such_key"),
+        ({"command_filter": "maybe"}, "command_filter"),
+        ({"command_rate_limit": [1.0, 0.0, 2.0]}, "command_rate_limit"),
+        ({"command_rate_limit": [1.0, 2.0]}, "command_rate_limit"),
+        ({"command_time_constant": -0.1}, "command_time_constant"),
     ],
 )
 def test_bad_config_values_get_a_clear_error(override, field):
@@ -282,3 +288,177 @@ def test_sync_and_async_vector_envs():
         assert reward.shape == (2,) and info["pose"].shape == (2, 3)
         assert list(info["icy_hallway"]) == expected
         vec.close()
+
+
+# ------------------------------------------------------------------------------------------------ command filter
+TICK = 0.01  # s, one gait tick at the default 100 Hz
+HOLD = np.full(75, TICK)  # the ticks of one 0.75 s control step
+
+
+def default_filter() -> CommandFilter:
+    cfg = IceMazeConfig()
+    return CommandFilter(cfg.command_time_constant, np.array(cfg.command_rate_limit))
+
+
+def settling_ticks(size: float, rate: float, tau: float, within: float) -> int:
+    """Ticks a step of ``size`` takes to get within ``within * size``: the ramp at ``rate``, then the decay."""
+    keep = math.exp(-TICK / tau)
+    band = rate * TICK / (1 - keep)
+    ramp = max(0, math.ceil((size - band) / (rate * TICK)))
+    left = size - ramp * rate * TICK
+    return ramp + max(0, math.ceil(math.log(within * size / left) / math.log(keep)))
+
+
+def test_command_filter_step_rises_monotonically_within_rate_limit_and_settles_on_time():
+    f = default_filter()
+    target = robot.COMMAND_HIGH.copy()  # the largest step there is: standing to full speed in all three
+    out = f.run(target, np.full(150, TICK))
+    steps = np.diff(np.vstack([np.zeros(3), out]), axis=0)
+    assert np.all(steps >= -1e-12), "a step response must rise monotonically"
+    assert np.all(out <= target + 1e-12), "and never overshoot"
+    assert np.all(np.abs(steps) <= f.rate_limit * TICK + 1e-12), "rate limit"
+    for i in range(3):
+        expected = settling_ticks(target[i], f.rate_limit[i], f.time_constant, within=0.05)
+        inside = np.abs(out[:, i] - target[i]) <= 0.05 * target[i]
+        assert int(np.argmax(inside)) + 1 == expected, f"component {i}: within 5% after {expected} ticks"
+    # A full-speed forward step is ~93% there by the end of its own 0.75 s step, and within 2% after 1.5 s.
+    assert out[74, 0] > 0.9 * target[0] and out[149, 0] > 0.98 * target[0]
+
+
+def test_command_filter_small_steps_are_a_first_order_low_pass():
+    f = default_filter()
+    out = f.run(np.array([0.05, 0.0, 0.0]), HOLD)  # below the rate limit's reach: pure exponential
+    t = np.arange(1, 76) * TICK
+    np.testing.assert_allclose(out[:, 0], 0.05 * (1 - np.exp(-t / f.time_constant)), rtol=1e-9)
+
+
+def test_command_filter_closed_form_matches_tick_by_tick_and_off_passes_through():
+    rng = np.random.default_rng(0)
+    fast, slow = default_filter(), default_filter()
+    for _ in range(20):
+        target = rng.uniform(robot.COMMAND_LOW, robot.COMMAND_HIGH)
+        np.testing.assert_allclose(fast.run(target, HOLD), slow.run_reference(target, HOLD), atol=1e-12)
+    off = CommandFilter(0.2, np.ones(3), enabled=False)
+    np.testing.assert_array_equal(off.run(np.array([0.6, -0.3, 1.0]), HOLD)[0], [0.6, -0.3, 1.0])
+
+
+def test_env_filters_commands_and_off_hands_them_straight_to_the_gait():
+    step = np.array([0.6, 0.0, -1.0], dtype=np.float32)
+    on, off = IceMazeEnv(**CHEAP, render_images=False), IceMazeEnv(**CHEAP, render_images=False, command_filter="off")
+    for env in (on, off):
+        env.reset(seed=0)
+        env.step(step)
+    expected = default_filter().run(step, HOLD)[-1]
+    np.testing.assert_allclose(on.command_filter.value, expected)
+    np.testing.assert_allclose(off.command_filter.value, step, rtol=1e-6)
+    on.reset(seed=0)
+    np.testing.assert_array_equal(on.command_filter.value, 0.0)  # a reset starts standing still again
+    on.close()
+    off.close()
+
+
+def test_filtered_episode_is_deterministic_after_any_history():
+    """Filter, gait and drift correction are all reset: an env that ran before replays a fresh env's episode."""
+    rng = np.random.default_rng(1)
+    actions = rng.normal([0.3, 0.0, 0.0], 0.5, size=(6, 3)).astype(np.float32)
+    used, fresh = IceMazeEnv(**CHEAP), IceMazeEnv(**CHEAP)
+    used.reset(seed=3)
+    for action in actions[::-1]:
+        used.step(action)
+    runs = []
+    for env in (used, fresh):
+        obs, _ = env.reset(seed=7)
+        for action in actions:
+            obs, reward, _, _, info = env.step(action)
+        runs.append((obs, reward, info["pose"]))
+        env.close()
+    (obs_a, r_a, pose_a), (obs_b, r_b, pose_b) = runs
+    for key in obs_a:
+        np.testing.assert_array_equal(obs_a[key], obs_b[key])
+    np.testing.assert_array_equal(pose_a, pose_b)
+    assert r_a == r_b
+
+
+def test_noisy_commands_do_not_tip_the_robot():
+    """Issue 12: i.i.d. command noise of std 0.5 on all three components, as an exploring policy sends."""
+    env = IceMazeEnv(**CHEAP, render_images=False)
+    rng = np.random.default_rng(0)
+    for episode in range(3):
+        env.reset(seed=episode)
+        for _ in range(25):
+            _, _, terminated, _, info = env.step(np.array([0.3, 0.0, 0.0]) + 0.5 * rng.standard_normal(3))
+            assert not info["fell"], f"episode {episode} fell at {info['pose']}"
+            if terminated:
+                break
+    env.close()
+
+
+# ------------------------------------------------------------------------------------------------ gait
+def test_gait_plan_over_a_control_step_equals_planning_tick_by_tick():
+    rng = np.random.default_rng(0)
+    whole, ticks = robot.TrotGait(), robot.TrotGait()
+    for _ in range(4):  # several control steps: the stance/swing state carries over between them
+        commands = rng.uniform(robot.COMMAND_LOW, robot.COMMAND_HIGH, size=(75, 3))
+        planned = whole.plan(commands, HOLD)
+        one_by_one = np.vstack([ticks.plan(c[None], HOLD[:1]) for c in commands])
+        np.testing.assert_allclose(planned, one_by_one, atol=1e-12)
+    np.testing.assert_allclose(whole.offset, ticks.offset, atol=1e-12)
+
+
+def test_level_feedback_lengthens_the_legs_on_the_low_side():
+    """Nose down: front feet go lower (longer legs), rear feet higher; rolled left-down: the left legs extend."""
+    ones = np.ones(12)
+    nose_down = robot.level_feedback(np.array([-0.1, 0.0]), np.zeros(2), ones).reshape(4, 3)[:, 0]
+    front = np.array([robot._SIDE[leg][0] > 0 for leg in robot.LEGS])
+    assert np.all(nose_down[front] < 0) and np.all(nose_down[~front] > 0)
+    left_down = robot.level_feedback(np.array([0.0, -0.1]), np.zeros(2), ones).reshape(4, 3)[:, 0]
+    left = np.array([robot._SIDE[leg][1] > 0 for leg in robot.LEGS])
+    assert np.all(left_down[left] < 0) and np.all(left_down[~left] > 0)
+    capped = robot.level_feedback(np.array([-1.0, 0.0]), np.zeros(2), ones)
+    assert np.abs(capped).max() == pytest.approx(robot.LEVEL_MAX_DZ)
+
+
+# ------------------------------------------------------------------------------------------------ images off
+def test_images_off_keeps_the_spaces_passes_the_checker_and_renders_nothing():
+    on, off = IceMazeEnv(**CHEAP), IceMazeEnv(**CHEAP, render_images=False)
+    assert off.observation_space == on.observation_space
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(off, skip_render_check=True)
+    obs_on, _ = on.reset(seed=2)
+    obs_off, _ = off.reset(seed=2)
+    for _ in range(2):
+        obs_on, *_ = on.step(np.array([0.4, 0.0, 0.2], dtype=np.float32))
+        obs_off, *_ = off.step(np.array([0.4, 0.0, 0.2], dtype=np.float32))
+    assert not off._renderers, "images off must not make a GL context"
+    assert off.observation_space.contains(obs_off)
+    assert not obs_off["rgb"].any() and not obs_off["depth"].any()
+    for key in ("occupancy", "goal_delta", "imu"):  # everything else is the same episode
+        np.testing.assert_array_equal(obs_off[key], obs_on[key])
+    on.close()
+    off.close()
+
+
+def test_images_off_observations_convert_for_the_learner_and_store():
+    import torch
+
+    from pipeline.learn.tasks import icemaze_inputs
+    from pipeline.models.icemaze_agent import IceMazeAgent
+    from pipeline.store.schema import build_schema
+
+    on, off = IceMazeEnv(**CHEAP), IceMazeEnv(render_images=False)
+    _, info_on = on.reset(seed=0)
+    obs, info = off.reset(seed=0)
+    schema_on = build_schema(ICEMAZE_ID, on.observation_space, on.action_space, info_on)
+    schema_off = build_schema(ICEMAZE_ID, off.observation_space, off.action_space, info)
+    names = [f.name for f in schema_off.features]
+    assert names == [f.name for f in schema_on.features] and "observation.images.rgb" in names
+
+    batch = {k: np.stack([v, v]) for k, v in obs.items()}  # (N, ...) as an actor's vector env gives
+    inputs = icemaze_inputs(batch)
+    assert inputs["rgb"].shape == (2, 3, 60, 80) and inputs["depth"].shape == (2, 1, 45, 80)
+    agent = IceMazeAgent()
+    out = agent.act(inputs, agent.initial_state(2), torch.ones(2, dtype=torch.bool))
+    assert out.action.shape == (2, 3) and torch.isfinite(out.action).all()
+    on.close()
+    off.close()

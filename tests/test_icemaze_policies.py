@@ -14,7 +14,7 @@ EPISODES = 30
 
 @pytest.fixture(scope="module")
 def env() -> IceMazeEnv:
-    env = IceMazeEnv()
+    env = IceMazeEnv(render_images=False)  # the scripted policies steer by info["pose"], not by images
     yield env
     env.close()
 

@@ -23,14 +23,22 @@ import numpy as np  # noqa: E402
 
 from pipeline.config import ConfigError, from_dict, to_dict  # noqa: E402
 from pipeline.envs.icemaze import maze, robot  # noqa: E402
+from pipeline.envs.icemaze.command_filter import CommandFilter  # noqa: E402
 from pipeline.envs.icemaze.rewards import REWARDS, episode_rewards  # noqa: E402
 
 RewardName = Literal["sparse", "progress", "min_distance"]
+CommandFilterName = Literal["on", "off"]
 GAIT_RATE = 100.0  # Hz at which the trot gait updates the servo targets
 START_YAW_JITTER = 0.25  # rad; the start heading varies this much around "facing down the maze"
 OCCUPIED, UNKNOWN, FREE = 255, 128, 0  # occupancy cell values: 255 * probability of being occupied
 OBSTACLE_Z = (0.10, 2.0)  # LiDAR returns between these heights (m) are obstacles; a 2.6 cm ramp is not
 # IMU saturation like a typical MEMS IMU (+-16 g, +-2000 deg/s); heading in [-pi, pi].
+# Command filter defaults (issue 12), chosen with bench/icemaze_command_noise.py: see docs/BENCHMARKS.md.
+COMMAND_TIME_CONSTANT = 0.2
+COMMAND_RATE_LIMIT = (1.0, 1.0, 2.0)
+# The gait's drift correction compares command and odometry over this many control steps: 2 x 0.75 s = 5 trot
+# periods, whole strides, so the within-stride sway (0.75 s is 2.5 strides) does not alias into the estimate.
+CORRECTION_WINDOW = 2
 IMU_LIMIT = np.array([16 * 9.81] * 3 + [math.radians(2000)] * 3 + [math.pi], dtype=np.float32)
 
 
@@ -61,6 +69,13 @@ class IceMazeConfig:
     start_jitter: float = 0.2  # m; the start position varies uniformly this much in x and y
     render_height: int = 320  # render(): the maze from above
     render_width: int = 240
+    # False: ``rgb`` and ``depth`` are all zeros and never rendered, for policies that do not look (same spaces).
+    render_images: bool = True
+    # The gait's command filter (issue 12): "off" hands the policy's command straight to the gait (ablation).
+    command_filter: CommandFilterName = "on"
+    command_time_constant: float = COMMAND_TIME_CONSTANT  # s, first-order low-pass; 0 for a pure rate limit
+    command_rate_limit: tuple[float, float, float] = COMMAND_RATE_LIMIT  # per second: m/s^2, m/s^2, rad/s^2
+    level_feedback: bool = True  # trunk-level feedback in the gait (issue 12); False for the open-loop trot
 
     def __post_init__(self) -> None:
         for name in (
@@ -100,10 +115,17 @@ class IceMazeConfig:
             value = getattr(self, name)
             if not isinstance(value, int | float) or not value > 0 or not math.isfinite(value):
                 raise ConfigError(f"icemaze.{name}={value!r} must be a positive number")
-        for name in ("move_threshold", "ground_friction", "start_jitter"):
+        for name in ("move_threshold", "ground_friction", "start_jitter", "command_time_constant"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not value >= 0 or not math.isfinite(value):
                 raise ConfigError(f"icemaze.{name}={value!r} must be a number >= 0")
+        if len(self.command_rate_limit) != 3 or not all(
+            isinstance(v, int | float) and v > 0 and math.isfinite(v) for v in self.command_rate_limit
+        ):
+            raise ConfigError(
+                f"icemaze.command_rate_limit={self.command_rate_limit!r} must be three positive numbers "
+                "(vx, vy in m/s^2, yaw_rate in rad/s^2); set command_filter='off' for no filter"
+            )
         substeps = self.control_dt / self.timestep
         if abs(substeps - round(substeps)) > 1e-6:
             raise ConfigError(
@@ -125,6 +147,15 @@ class IceMazeConfig:
     @property
     def substeps(self) -> int:
         return round(self.control_dt / self.timestep)
+
+    @property
+    def gait_ticks(self) -> np.ndarray:
+        """Physics steps per gait tick over one control step: the gait updates the servos at GAIT_RATE."""
+        every = max(1, round(1.0 / (GAIT_RATE * self.timestep)))
+        ticks = [every] * (self.substeps // every)
+        if self.substeps % every:
+            ticks.append(self.substeps % every)
+        return np.array(ticks)
 
 
 def resolve_config(config: IceMazeConfig | dict[str, Any] | None, overrides: dict[str, Any]) -> IceMazeConfig:
@@ -159,11 +190,15 @@ class IceMazeEnv(gym.Env):
     """The seed's simple maze with one icy ramp; see the module docstring and ``IceMazeConfig``.
 
     Action: [vx, vy, yaw_rate] in the robot frame, limited to ``robot.COMMAND_LOW``..``COMMAND_HIGH``
-    (vx +-0.6 m/s, vy +-0.3 m/s, yaw_rate +-1 rad/s); values outside are clipped.
+    (vx +-0.6 m/s, vy +-0.3 m/s, yaw_rate +-1 rad/s); values outside are clipped. The gait gets it through
+    the command filter (``command_filter``: a rate-limited low-pass, see ``command_filter.py``), as a real
+    quadruped controller would, and keeps the trunk level with roll and pitch feedback (``level_feedback``).
 
     Observation (a Dict):
       - ``rgb``: uint8 (rgb_height, rgb_width, 3) from the front camera (42 degree vertical field of view).
       - ``depth``: float32 (depth_height, depth_width), metres along the view axis, capped at ``depth_max``.
+        With ``render_images=False`` both are zeros and nothing is rendered; the keys and spaces stay, so the
+        store's schema and the agent's inputs are the same either way.
       - ``occupancy``: uint8 (N, N) grid centred on the robot and turned with it (row 0 is ahead, column 0 is to
         the left), 0 free, 128 unknown, 255 occupied, from the LiDAR's returns between 0.1 m and 2 m high.
       - ``goal_delta``: float32 (2,), goal minus robot position, world x and y (the seed's goal heuristic).
@@ -203,6 +238,12 @@ class IceMazeEnv(gym.Env):
         self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(self.model)
         self.gait = robot.TrotGait()
+        self.command_filter = CommandFilter(
+            cfg.command_time_constant, np.array(cfg.command_rate_limit), enabled=cfg.command_filter == "on"
+        )
+        self._tick_steps = cfg.gait_ticks
+        self._level = cfg.level_feedback
+        self._tick_dts = self._tick_steps * cfg.timestep
         self._trunk = self.model.body("robot").id
         self._ramp_geoms = {
             h: np.array([self.model.geom(n).id for n in maze.ramp_geom_names(h)]) for h in maze.HALLWAYS
@@ -231,6 +272,7 @@ class IceMazeEnv(gym.Env):
         self._distances: list[float] = []
         self._moved: list[bool] = []
         self._positions: list[np.ndarray] = []
+        self._odometry: list[tuple[np.ndarray, np.ndarray]] = []
         self._steps = 0
 
     # ----------------------------------------------------------------------------------------------- episode
@@ -319,29 +361,40 @@ class IceMazeEnv(gym.Env):
         self.data.qpos[7:] = robot.STAND_QPOS
         self.data.ctrl[:] = robot.STAND_QPOS
         self.gait.reset()
+        self.command_filter.reset()
         mujoco.mj_step(self.model, self.data, nstep=round(0.25 / self.config.timestep))
+        self._odometry = [(self._pose(), np.zeros(3))]  # (pose after a control step, its mean command)
 
-    def _body_velocity(self) -> np.ndarray:
-        """Body-frame [vx, vy, yaw_rate]: what the robot's own state estimate hands the gait."""
-        yaw = yaw_of(self.data.qpos[3:7])
-        c, s = math.cos(yaw), math.sin(yaw)
-        vx, vy = self.data.qvel[0], self.data.qvel[1]
-        return np.array([c * vx + s * vy, -s * vx + c * vy, self.data.qvel[5]])
+    def _mean_body_velocity(self, before: np.ndarray, after: np.ndarray, seconds: float) -> np.ndarray:
+        """Body-frame [vx, vy, yaw_rate] averaged over a control step, from the poses (x, y, yaw) at its ends:
+        the robot's own odometry, and free of the trot's within-stride sway that an instantaneous reading has."""
+        turn = (after[2] - before[2] + math.pi) % (2 * math.pi) - math.pi
+        mid = before[2] + turn / 2
+        c, s = math.cos(mid), math.sin(mid)
+        dx, dy = after[0] - before[0], after[1] - before[1]
+        return np.array([c * dx + s * dy, -s * dx + c * dy, turn]) / seconds
+
+    def _correct_drift(self) -> None:
+        """Feed the gait's integral correction with command and odometry over the last CORRECTION_WINDOW steps."""
+        del self._odometry[: -(CORRECTION_WINDOW + 1)]
+        (before, _), (after, _) = self._odometry[0], self._odometry[-1]
+        steps = len(self._odometry) - 1
+        commanded = np.mean([c for _, c in self._odometry[1:]], axis=0)
+        self.gait.correct(commanded, self._mean_body_velocity(before, after, steps * self.config.control_dt))
 
     def _simulate(self, command: np.ndarray) -> None:
-        """Hold ``command`` for one control step; the gait sets new joint targets at GAIT_RATE.
-
-        The gait is Python and costs ~4x a MuJoCo step of this robot (measured), so it does not run every step.
-        """
+        """Hold ``command`` for one control step: filter it, plan every gait tick's servo targets at once (the
+        gait does not depend on the robot's state within a step), then step MuJoCo tick by tick."""
         start = time.perf_counter()
-        dt = self.config.timestep
-        every = max(1, round(1.0 / (GAIT_RATE * dt)))
-        done = 0
-        while done < self.config.substeps:
-            n = min(every, self.config.substeps - done)
-            self.data.ctrl[:] = self.gait.step(command, self._body_velocity(), n * dt)
-            mujoco.mj_step(self.model, self.data, nstep=n)
-            done += n
+        commands = self.command_filter.run(command, self._tick_dts)
+        targets = self.gait.plan(commands, self._tick_dts)
+        ctrl, up, gyro = self.data.ctrl, self.data.xmat[self._trunk, 6:8], self.data.qvel[3:5]
+        sensitivity = self.gait.height_sensitivity
+        for target, dq_dz, nstep in zip(targets, sensitivity, self._tick_steps.tolist(), strict=True):
+            ctrl[:] = target + robot.level_feedback(up, gyro, dq_dz) if self._level else target
+            mujoco.mj_step(self.model, self.data, nstep=nstep)
+        self._odometry.append((self._pose(), self._tick_dts @ commands / self.config.control_dt))
+        self._correct_drift()
         self.stage_seconds["physics"] += time.perf_counter() - start
 
     def _stuck(self) -> bool:
@@ -397,6 +450,9 @@ class IceMazeEnv(gym.Env):
 
     def _camera_images(self) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
+        if not cfg.render_images:  # the spaces stay the same, so the store's schema and the agent do too
+            rgb_shape, depth_shape = (cfg.rgb_height, cfg.rgb_width, 3), (cfg.depth_height, cfg.depth_width)
+            return np.zeros(rgb_shape, np.uint8), np.zeros(depth_shape, np.float32)
         start = time.perf_counter()
         rgb_renderer = self._renderer("rgb", cfg.rgb_height, cfg.rgb_width, depth=False)
         rgb_renderer.update_scene(self.data, camera="rgb")

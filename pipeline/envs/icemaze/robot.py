@@ -2,12 +2,15 @@
 
 The seed's Notspot "came with a preprogrammed trot gait" and the agent only sends velocity commands
 [vx, vy, yaw_rate]; :class:`TrotGait` plays that role here. It is a Raibert-style trot: diagonal leg pairs
-alternate, stance feet sweep backwards at the commanded body velocity (plus a small, bounded integral correction
-from the measured body velocity), swing feet land half a stride ahead, and analytic inverse kinematics turns foot
-positions into joint targets for position servos.
+alternate, stance feet sweep backwards at the commanded body velocity (plus a measured drift feedforward and a
+small, bounded integral correction from odometry), swing feet land half a stride ahead, and analytic inverse
+kinematics turns foot positions into joint targets for position servos. The gait's clock does not depend on the
+robot's state, so a whole control step of targets is planned in numpy at once; the only per-tick feedback is
+:func:`level_feedback`, which lengthens the legs on the side the trunk tilts towards (issue 12).
 
 Dimensions and masses follow the Unitree Go1 (trunk 0.376 x 0.094 m, thigh and calf 0.213 m, ~12.7 kg). Only the
-trunk box and the four foot spheres collide, and only with the world, which keeps physics cheap (DESIGN.md 8).
+trunk box and the four foot spheres collide, and only with the world, which keeps physics cheap
+(docs/ARCHITECTURE.md section 6).
 """
 
 from __future__ import annotations
@@ -40,7 +43,13 @@ HIP_POS = np.array([[sx * HIP_X, sy * HIP_Y, 0.0] for sx, sy in (_SIDE[leg] for 
 LATERAL = np.array([_SIDE[leg][1] * THIGH_OFFSET for leg in LEGS])
 FOOT_NOMINAL = HIP_POS + np.stack([np.zeros(4), LATERAL, np.full(4, -STAND_HEIGHT)], axis=1)
 STAND_QPOS = np.tile([0.0, 0.9, -1.8], 4)
-_MAX_CORRECTION = np.array([0.15, 0.1, 0.3])  # bound on the gait's integral velocity correction
+_RAISE = np.array([0.0, 0.0, 1e-3])  # finite-difference step (m) for the joints' sensitivity to foot height
+MAX_CORRECTION = np.array([0.25, 0.1, 0.3])  # bound on the gait's integral velocity correction
+# The open-loop trot (no correction) walks backwards 0.10-0.18 m/s at any command (measured, 2026-12-16, flat
+# floor); the stride adds this much forward speed up front, and the integral correction trims what is left.
+DRIFT_FEEDFORWARD = np.array([0.15, 0.0, 0.0])
+# Walking at under this fraction of a commanded speed above BLOCKED_MIN_SPEED (m/s) counts as blocked.
+BLOCKED_FRACTION, BLOCKED_MIN_SPEED = 0.5, 0.1
 
 
 def robot_mjcf(name: str = "robot", pos: tuple[float, float, float] = (0.0, 0.0, 0.32)) -> str:
@@ -117,13 +126,14 @@ def sensors_mjcf() -> str:
 
 
 def leg_inverse_kinematics(feet: np.ndarray) -> np.ndarray:
-    """Joint angles (12,) putting each foot at ``feet`` (4, 3), given in the trunk frame.
+    """Joint angles (..., 12) putting each foot at ``feet`` (..., 4, 3), given in the trunk frame.
 
     Closed form for the Unitree leg: abduction rotates the leg plane, then a 2-link planar chain (knee bent
-    backwards, i.e. negative) reaches the foot. Unreachable targets are clamped to the leg's reach.
+    backwards, i.e. negative) reaches the foot. Unreachable targets are clamped to the leg's reach. Any leading
+    dims are kept, so a whole control step of gait ticks is solved in one call.
     """
     rel = feet - HIP_POS
-    x, y, z = rel[:, 0], rel[:, 1], rel[:, 2]
+    x, y, z = rel[..., 0], rel[..., 1], rel[..., 2]
     r = np.sqrt(np.maximum(y**2 + z**2 - LATERAL**2, 1e-6))  # foot distance below the hip in the leg plane
     abduction = np.arctan2(z, y) - np.arctan2(-r, LATERAL)
     abduction = (abduction + np.pi) % (2 * np.pi) - np.pi
@@ -131,14 +141,16 @@ def leg_inverse_kinematics(feet: np.ndarray) -> np.ndarray:
     cos_knee = (reach**2 - THIGH_LENGTH**2 - CALF_LENGTH**2) / (2 * THIGH_LENGTH * CALF_LENGTH)
     knee = -np.arccos(np.clip(cos_knee, -1.0, 1.0))
     thigh = np.arctan2(-x, r) - np.arctan2(CALF_LENGTH * np.sin(knee), THIGH_LENGTH + CALF_LENGTH * np.cos(knee))
-    return np.stack([abduction, thigh, knee], axis=1).reshape(-1)
+    return np.stack([abduction, thigh, knee], axis=-1).reshape(*feet.shape[:-2], 12)
 
 
 class TrotGait:
-    """Trot gait: turns a held velocity command into joint targets, one physics step at a time.
+    """Trot gait: turns velocity commands into joint targets, a whole control step of gait ticks at a time.
 
     State per leg is the foot's horizontal offset from its standing position, so a command that changes
     mid-stride never makes a foot jump: stance feet keep sweeping, swing feet re-aim their landing point.
+    The gait clock does not depend on the robot's state, so :meth:`plan` computes every tick of a control step
+    in numpy (a handful of array operations per stance or swing phase, not a Python call per tick).
     """
 
     def __init__(
@@ -146,14 +158,15 @@ class TrotGait:
         period: float = 0.3,
         duty: float = 0.5,
         step_height: float = 0.07,
-        integral_gain: float = 2.0,
+        correction_gain: float = 0.5,
     ) -> None:
         self.period = period
         self.duty = duty
         self.step_height = step_height
-        self.integral_gain = integral_gain
+        self.correction_gain = correction_gain
         # Diagonal pairs move together: FR with RL, FL with RR.
         self.phase_offset = np.array([0.0, 0.5, 0.5, 0.0])
+        self._groups = [np.flatnonzero(self.phase_offset == p) for p in np.unique(self.phase_offset)]
         self.reset()
 
     def reset(self) -> None:
@@ -163,38 +176,108 @@ class TrotGait:
         self.swing_start = np.zeros((4, 2))
         self.was_swing = np.zeros(4, dtype=bool)
         self.correction = np.zeros(3)
+        self.height_sensitivity = np.zeros((0, 12))
 
     def foot_velocity(self, command: np.ndarray) -> np.ndarray:
-        """Body-frame ground velocity under each foot for command [vx, vy, yaw_rate], shape (4, 2)."""
-        vx, vy, wz = command
-        return np.column_stack((vx - wz * FOOT_NOMINAL[:, 1], vy + wz * FOOT_NOMINAL[:, 0]))
+        """Body-frame ground velocity under each foot for commands [..., vx, vy, yaw_rate], shape (..., 4, 2)."""
+        vx, vy, wz = command[..., 0:1], command[..., 1:2], command[..., 2:3]
+        return np.stack((vx - wz * FOOT_NOMINAL[:, 1], vy + wz * FOOT_NOMINAL[:, 0]), axis=-1)
 
-    def step(self, command: np.ndarray, measured: np.ndarray, dt: float) -> np.ndarray:
-        """Advance the gait clock by ``dt`` and return the 12 joint targets.
+    def correct(self, commanded: np.ndarray, measured: np.ndarray) -> None:
+        """Integral correction of the stride from a window's mean commanded and measured body velocity.
 
-        ``measured`` is the body-frame [vx, vy, yaw_rate] the robot's own state estimate gives. An open-loop
-        trot drifts (this one walks backwards ~0.1 m/s when stepping in place), so the stride gets an integral
-        correction, bounded so that slipping on ice cannot wind it up without limit.
+        An open-loop trot drifts (this one walks backwards ~0.1 m/s when stepping in place), so the stride gets
+        an integral correction. It is updated once per control step (a gain per step, below 1 so the delay of the
+        odometry window does not make it oscillate), bounded, and its linear part is held while the robot walks
+        at under BLOCKED_FRACTION of the commanded speed: against a wall or slipping on ice that error is not
+        drift, and integrating it winds the stride up into a sideways push that slides the robot along the wall.
         """
-        command = np.asarray(command, dtype=np.float64)
-        self.correction = np.clip(
-            self.correction + self.integral_gain * (command - measured) * dt, -_MAX_CORRECTION, _MAX_CORRECTION
-        )
-        sweep = self.foot_velocity(command + self.correction)
+        commanded = np.asarray(commanded, dtype=np.float64)
+        measured = np.asarray(measured, dtype=np.float64)
+        speed = float(np.hypot(commanded[0], commanded[1]))
+        error = commanded - measured
+        if speed > BLOCKED_MIN_SPEED and measured[:2] @ commanded[:2] < BLOCKED_FRACTION * speed**2:
+            error[:2] = 0.0  # blocked: hold the stride's correction, keep countering the turn a wall pushes into
+        self.correction = np.clip(self.correction + self.correction_gain * error, -MAX_CORRECTION, MAX_CORRECTION)
 
-        self.time += dt
-        phase = (self.time / self.period + self.phase_offset) % 1.0
+    def plan(self, commands: np.ndarray, dts: np.ndarray) -> np.ndarray:
+        """Joint targets (T, 12) for T gait ticks of lengths ``dts`` (T,) under body-velocity commands (T, 3).
+
+        The integral correction is added to every command. Advances the gait state to the end of the ticks. Also
+        sets ``height_sensitivity`` (T, 12): each joint's change per metre of its foot's height, with which
+        :func:`level_feedback` lengthens or shortens legs tick by tick without solving the IK again.
+        """
+        commands = np.asarray(commands, dtype=np.float64).reshape(-1, 3) + DRIFT_FEEDFORWARD + self.correction
+        dts = np.asarray(dts, dtype=np.float64).reshape(-1)
+        times = np.add.accumulate(np.r_[self.time, dts])[1:]  # tick by tick, as a running clock adds them
+        phase = (times[:, None] / self.period + self.phase_offset) % 1.0  # (T, 4)
         swing = phase >= self.duty
-        self.swing_start = np.where((swing & ~self.was_swing)[:, None], self.offset, self.swing_start)
-        self.was_swing = swing
-
-        # Stance: the foot stays on the ground, so in the body frame it moves back at the body's velocity.
-        stance_offset = self.offset - sweep * dt
-        # Swing: a smooth move from lift-off to half a stride ahead of the hip (Raibert's neutral point).
         s = np.clip((phase - self.duty) / (1.0 - self.duty), 0.0, 1.0)
-        blend = (0.5 - 0.5 * np.cos(np.pi * s))[:, None]
-        swing_offset = (1 - blend) * self.swing_start + blend * sweep * (self.duty * self.period / 2)
-        self.offset = np.where(swing[:, None], swing_offset, stance_offset)
-
+        sweep = self.foot_velocity(commands)  # (T, 4, 2)
+        offsets = np.empty_like(sweep)
+        for legs in self._groups:  # legs of a diagonal pair share their phases
+            self._plan_legs(legs, swing[:, legs[0]], s[:, legs], sweep[:, legs], dts, offsets)
+        self.time = float(times[-1]) if len(times) else self.time
+        self.was_swing = swing[-1].copy() if len(times) else self.was_swing
+        self.offset = offsets[-1].copy() if len(times) else self.offset
         lift = np.where(swing, self.step_height * np.sin(np.pi * s), 0.0)
-        return leg_inverse_kinematics(FOOT_NOMINAL + np.column_stack((self.offset, lift)))
+        feet = FOOT_NOMINAL + np.concatenate((offsets, lift[..., None]), axis=-1)
+        targets = leg_inverse_kinematics(feet)
+        self.height_sensitivity = (leg_inverse_kinematics(feet + _RAISE) - targets) / _RAISE[2]
+        return targets
+
+    def _plan_legs(
+        self,
+        legs: np.ndarray,
+        swing: np.ndarray,
+        s: np.ndarray,
+        sweep: np.ndarray,
+        dts: np.ndarray,
+        out: np.ndarray,
+    ) -> None:
+        """Foot offsets of legs that share a phase, one stance or swing stretch at a time (closed forms).
+
+        Stance: the foot stays on the ground, so in the body frame it moves back at the body's velocity (a
+        cumulative sum). Swing: a smooth move from lift-off to half a stride ahead of the hip (Raibert's neutral
+        point), re-aimed at every tick's command.
+        """
+        offset = self.offset[legs].copy()
+        swing_start = self.swing_start[legs].copy()
+        was_swing = bool(self.was_swing[legs[0]])
+        edges = np.flatnonzero(np.diff(swing)) + 1
+        for a, b in zip(np.r_[0, edges], np.r_[edges, len(swing)], strict=True):
+            if b <= a:
+                continue
+            if swing[a]:
+                if not was_swing:
+                    swing_start = offset
+                blend = (0.5 - 0.5 * np.cos(np.pi * s[a:b]))[..., None]  # (n, legs, 1)
+                stretch = (1 - blend) * swing_start + blend * sweep[a:b] * (self.duty * self.period / 2)
+            else:
+                stretch = offset - np.cumsum(sweep[a:b] * dts[a:b, None, None], axis=0)
+            out[a:b, legs] = stretch
+            offset = stretch[-1]
+            was_swing = bool(swing[a])
+        self.swing_start[legs] = swing_start
+
+
+# Trunk-level feedback (issue 12): lengthen the legs on the side the trunk tilts towards, in proportion to the
+# tilt (dimensionless gain on each foot's height error) and its rate (s), up to LEVEL_MAX_DZ per foot.
+LEVEL_GAIN, LEVEL_DAMPING, LEVEL_MAX_DZ = 0.5, 0.03, 0.05
+# Per joint (LEGS order, 3 joints each), its foot's (x, y) lever arm in the trunk frame; with the gains folded in,
+# so that a tick costs two small matrix products (this runs once per gait tick, in Python).
+_LEVER = np.repeat(FOOT_NOMINAL[:, :2], 3, axis=0)
+_TILT_TO_DZ = LEVEL_GAIN * _LEVER  # (12, 2), from the world vertical's (x, y) in the trunk frame
+_RATE_TO_DZ = LEVEL_DAMPING * _LEVER @ np.array([[0.0, -1.0], [1.0, 0.0]])  # (12, 2), from the gyro's (x, y)
+
+
+def level_feedback(up: np.ndarray, gyro: np.ndarray, sensitivity: np.ndarray) -> np.ndarray:
+    """Joint offsets (12,) that push the trunk back towards level.
+
+    ``up`` is the world vertical in the trunk frame (x, y components; (0, 0) when level), ``gyro`` the trunk's
+    body-frame angular velocity (x, y), ``sensitivity`` the (12,) joint change per metre of foot height. A foot
+    whose side tilts down is already lower by ``up . (x, y)``; lowering it further tilts the trunk back, and the
+    gyro term damps the roll and pitch rates (the tilt of ``up`` changes at (-gyro_y, gyro_x)).
+    """
+    dz = _TILT_TO_DZ @ up + _RATE_TO_DZ @ gyro
+    return sensitivity * np.minimum(np.maximum(dz, -LEVEL_MAX_DZ), LEVEL_MAX_DZ)
