@@ -48,7 +48,20 @@ from pipeline.learn.evaluate import evaluate_checkpoint
 from pipeline.learn.trainer import Learner, LearnerConfig
 from pipeline.metrics import episode_summary
 from pipeline.store import RolloutDataset
-from pipeline.store.manifest import manifest_path
+from pipeline.store.manifest import is_dataset
+
+
+@dataclass(frozen=True)
+class CurriculumPhase:
+    """From iteration ``start`` on, the training actors get ``env`` over ``train_env_overrides``.
+
+    A phase changes the env, so its episodes go to a dataset of their own (a dataset holds one env config):
+    ``dataset/`` for the first phase, ``dataset-phase<k>/`` for phase k. Evaluation always plays ``env_config``.
+    """
+
+    start: int = 0
+    env: dict[str, Any] = field(default_factory=dict)
+    name: str = ""  # shown in the logs beside the phase number
 
 
 @dataclass(frozen=True)
@@ -60,6 +73,8 @@ class TrainConfig(LearnerConfig):
     # Env fields only the training actors use, over env_config: e.g. {start_distance: [1.0, 3.0]} trains on a
     # wider band of goal distances while evaluation keeps env_config's (the held-out task stays the same).
     train_env_overrides: dict[str, Any] = field(default_factory=dict)
+    # The seed's phased training: e.g. a dry maze first, then ice with the swap. Empty: one phase throughout.
+    curriculum: tuple[CurriculumPhase, ...] = ()
     iterations: int = 10
     episodes_per_iteration: int = 16
     actors: int = 2  # actor processes (one per core here); 1 plays in the learner's own process
@@ -81,6 +96,11 @@ class TrainConfig(LearnerConfig):
             )
         if self.max_policy_lag < 0 or self.eval_every < 0 or self.eval_episodes < 0:
             raise ConfigError("max_policy_lag, eval_every and eval_episodes must be >= 0")
+        starts = [phase.start for phase in self.curriculum]
+        if starts and (starts[0] != 0 or any(b <= a for a, b in zip(starts, starts[1:], strict=False))):
+            raise ConfigError(
+                f"curriculum starts {starts} must begin at 0 and increase: each phase names its first iteration"
+            )
 
 
 def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
@@ -90,7 +110,14 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
     m = cfg.model
     if cfg.env == "icemaze":
         return IceMazeAgent(
-            hidden_size=m.hidden_size, critic=m.critic, value_head=m.value_head, init_log_std=m.init_log_std
+            hidden_size=m.hidden_size,
+            critic=m.critic,
+            value_head=m.value_head,
+            init_log_std=m.init_log_std,
+            memory=m.memory,
+            action_head=m.action_head,
+            obs_norm=m.obs_norm,
+            use_images=m.use_images,
         )
     return ImageNavAgent(
         encoder=m.encoder,
@@ -136,8 +163,10 @@ class Run:
         # ImageNav trains on training scenes and evaluates on held-out ones; IceMaze has one maze, no split.
         self.train_split = "train" if cfg.env == "imagenav" else None
         self.eval_split = "test" if cfg.env == "imagenav" else None
-        # What the training actors are given (collect resolves it again); evaluation gets env_config alone.
-        self.train_env_values = {**cfg.env_config, **cfg.train_env_overrides}
+        self.entry = entry
+        # What the training actors are given in the first phase (collect resolves it again); evaluation gets
+        # env_config alone.
+        self.train_env_values = self.train_env_values_for(0)
         self.train_env_config = resolve_env_config(entry, self.train_env_values, self.train_split)
         self.image_size = int(self.train_env_config.get("resolution", 64))
         self.dataset_root = root / "dataset"
@@ -162,6 +191,27 @@ class Run:
         cfg = from_dict(TrainConfig, read_yaml_mapping(root / "config.yaml"))
         return cls(root, cfg)
 
+    # ---------------------------------------------------------------------------------------------- phases
+    def phase_for(self, version: int) -> int:
+        """Index of the curriculum phase iteration ``version`` belongs to (0 without a curriculum)."""
+        return max((k for k, phase in enumerate(self.cfg.curriculum) if phase.start <= version), default=0)
+
+    def train_env_values_for(self, version: int) -> dict[str, Any]:
+        """The env values the training actors play iteration ``version`` with."""
+        phase = self.cfg.curriculum[self.phase_for(version)].env if self.cfg.curriculum else {}
+        return {**self.cfg.env_config, **self.cfg.train_env_overrides, **phase}
+
+    def train_env_config_for(self, version: int) -> dict[str, Any]:
+        """The resolved env config of iteration ``version``'s training episodes."""
+        if not self.cfg.curriculum:
+            return self.train_env_config
+        return resolve_env_config(self.entry, self.train_env_values_for(version), self.train_split)
+
+    def dataset_for(self, version: int) -> Path:
+        """The dataset of iteration ``version``'s episodes: one per curriculum phase."""
+        k = self.phase_for(version)
+        return self.dataset_root if k == 0 else self.root / f"dataset-phase{k}"
+
     # ---------------------------------------------------------------------------------------------- steps
     def seed_block(self, version: int) -> range:
         """The seed indices iteration ``version`` plays: a fixed block, whatever was killed and resumed before."""
@@ -171,16 +221,17 @@ class Run:
     def missing_seed_indices(self, version: int) -> list[int]:
         """Indices of the iteration's block that no committed shard holds (all of them before it starts)."""
         block = self.seed_block(version)
-        if not manifest_path(self.dataset_root).is_file():
+        if not is_dataset(self.dataset_for(version)):
             return list(block)
-        ds = RolloutDataset.open(self.dataset_root)
+        ds = RolloutDataset.open(self.dataset_for(version))
         covered = covered_seed_indices(ds, self.cfg.seed)
         missing = [i for i in block if i not in covered]
         have = ds.counts(policy_version=version)["episodes"]
         if have + len(missing) != len(block):
             raise NavpipeError(
-                f"{self.dataset_root}: iteration {version} should hold seed indices {block.start}..{block.stop - 1} "
-                f"played by policy version {version}, but holds {have} episodes of that version and lacks "
+                f"{self.dataset_for(version)}: iteration {version} should hold seed indices "
+                f"{block.start}..{block.stop - 1} played by policy version {version}, but holds {have} episodes of "
+                f"that version and lacks "
                 f"{len(missing)} of those indices (an older navpipe's resume filled it with other seeds); "
                 "this run cannot be resumed exactly: start a new one"
             )
@@ -196,11 +247,11 @@ class Run:
             torch.set_num_threads(1)  # acting beside the renderer: one thread, see pipeline/learn/policy.py
         try:
             for first, count in contiguous_runs(missing):
-                self._collect(checkpoint, first, count)
+                self._collect(checkpoint, version, first, count)
         finally:
             torch.set_num_threads(learner_threads)
 
-    def _collect(self, checkpoint: Path, first: int, count: int) -> None:
+    def _collect(self, checkpoint: Path, version: int, first: int, count: int) -> None:
         collect(
             CollectConfig(
                 env=self.cfg.env,
@@ -211,19 +262,19 @@ class Run:
                 in_process=self.cfg.actors == 1,
                 envs_per_actor=self.cfg.envs_per_actor,
                 formats=self.cfg.formats,
-                out=str(self.dataset_root),
+                out=str(self.dataset_for(version)),
                 split=self.train_split,
                 seed=self.cfg.seed,  # one seed for the run; each iteration has its own indices, none repeats
                 episodes_per_shard=self.cfg.episodes_per_iteration,
-                env_config=self.train_env_values,
+                env_config=self.train_env_values_for(version),
             ),
             show_progress=False,
         )
 
     def episodes_for(self, version: int) -> list:
-        ds = RolloutDataset.open(self.dataset_root)
         versions = list(range(max(0, version - self.cfg.max_policy_lag), version + 1))
-        episodes = list(ds.episodes(policy_version=versions))
+        roots = sorted({self.dataset_for(v) for v in versions if is_dataset(self.dataset_for(v))})
+        episodes = [ep for root in roots for ep in RolloutDataset.open(root).episodes(policy_version=versions)]
         # In seed order, not shard order: a refilled iteration's shards split its block differently, and
         # episodes finish out of order within a shard; the minibatches must not depend on either.
         return sorted(episodes, key=lambda ep: (int(ep.meta["seed"]), int(ep.meta["seed_index"])))
@@ -309,6 +360,8 @@ class Run:
             self.collect_for(version, checkpoint)
             t1 = time.perf_counter()
             episodes = self.episodes_for(version)
+            # Rewards are recomputed with the env values the episodes were played with (a phase may change them).
+            learner.env_config = self.train_env_config_for(version)
             stats = learner.update(episodes)
             t2 = time.perf_counter()
             frames_total += stats["frames"]
@@ -318,6 +371,7 @@ class Run:
                 "frames_total": frames_total,
                 "episodes": len(episodes),
                 "policy_lag": version - min(int(ep.meta.get("policy_version", version)) for ep in episodes),
+                **({"curriculum/phase": self.phase_for(version)} if cfg.curriculum else {}),
                 **stats,
                 **episode_summary([ep for ep in episodes if int(ep.meta.get("policy_version", version)) == version]),
                 "collect_s": t1 - t0,

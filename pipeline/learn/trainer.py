@@ -44,6 +44,13 @@ class ModelConfig:
     critic: str = "state_value"  # IceMaze only: or "seed" (goal heuristic, heading and action only)
     stop_logit_bias: float = 0.0  # ImageNav only: initial STOP logit; < 0 makes the first random walks longer
     init_log_std: float = 0.0  # IceMaze only: initial log std of the Gaussian command head
+    # IceMaze only (see pipeline/models/icemaze_agent.py): "none" is the feed-forward ablation of the LSTM;
+    # "bounded" squashes the mean into the command box with one state-independent log std; obs_norm keeps
+    # running statistics of goal delta and IMU in the checkpoint; use_images=false drops the rgb/depth branches.
+    memory: str = "lstm"
+    action_head: str = "seed"
+    obs_norm: bool = False
+    use_images: bool = True
 
 
 @dataclass(frozen=True)
@@ -217,6 +224,8 @@ class Learner:
             if cfg.target_kl is not None and np.mean(stats["approx_kl"][-cfg.num_minibatches :]) > cfg.target_kl:
                 break
         self.agent.eval()
+        if hasattr(self.agent, "update_obs_norm"):  # after the epochs: the behaviour policy used the old statistics
+            self.agent.update_obs_norm(r.inputs, r.mask)
         out = {k: float(np.mean(v)) for k, v in stats.items()}
         out["explained_variance"] = explained_variance(values, returns, r.mask)
         out["mean_reward"] = float(masked_mean(r.rewards, r.mask))

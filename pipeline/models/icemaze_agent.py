@@ -10,6 +10,14 @@ Critic, by ``critic=``:
 - "seed": the seed's critic, which sees only the goal heuristic, the heading and the sampled action, through
   tanh layers (the seed switched to tanh "to account for negative numbers in the heading and y component").
 
+Options the IceMaze issue asks for (all off by default, so older checkpoints rebuild unchanged):
+- ``memory="none"``: a feed-forward layer instead of the LSTM (the ablation of memory);
+- ``action_head="bounded"``: the mean is ``tanh``-squashed into the command box and the log std is one
+  state-independent parameter, so the noise starts small everywhere; samples are clipped by the env (a clipped
+  Gaussian, whose log-prob is that of the unclipped sample, as CleanRL's continuous PPO does);
+- ``obs_norm=True``: running normalisation of the goal delta and IMU (:class:`RunningNorm`, in the state dict);
+- ``use_images=False``: no rgb and depth branches, for envs run with ``render_images: false``.
+
 Observations are a dict of tensors with a leading batch dim (N, ...) for acting or (B, T, ...) for learning:
 ``rgb`` (3, H, W) uint8 or float in [0, 1]; ``depth`` (1, H, W) metres; ``occupancy`` (1, G, G) or (G, G),
 uint8 or float in [0, 1]; ``goal_delta`` (2,); ``imu`` (imu_dim,), with the heading at ``heading_index``.
@@ -25,6 +33,7 @@ from torch.distributions import Normal
 
 from pipeline.config import ConfigError
 from pipeline.models.encoders import layer_init, to_float_image
+from pipeline.models.normalization import RunningNorm
 from pipeline.models.value_heads import build_value_head
 
 ACTION_DIM = 3  # [vx, vy, yaw_rate]
@@ -33,6 +42,9 @@ LOG_STD_MIN, LOG_STD_MAX = (
     2.0,
 )  # keeps the Gaussian from collapsing or exploding (our bound, not the seed's)
 OBS_KEYS = ("rgb", "depth", "occupancy", "goal_delta", "imu")
+COMMAND_HIGH = (0.6, 0.3, 1.0)  # the env's command box, pipeline.envs.icemaze.robot.COMMAND_HIGH (a test pins it)
+MEMORIES = ("lstm", "none")
+ACTION_HEADS = ("seed", "bounded")
 
 LSTMState = tuple[torch.Tensor, torch.Tensor]
 
@@ -92,6 +104,11 @@ class IceMazeAgent(nn.Module):
         value_head: str = "scalar",
         value_head_kwargs: dict[str, Any] | None = None,
         init_log_std: float = 0.0,
+        memory: str = "lstm",
+        action_head: str = "seed",
+        obs_norm: bool = False,
+        use_images: bool = True,
+        action_high: tuple[float, ...] = COMMAND_HIGH,
     ) -> None:
         """``init_log_std`` sets the starting command noise: at 0 (std 1) most sampled commands fall outside the
         command box (vx +-0.6, vy +-0.3, yaw +-1) and are clipped, so the gait is jerked to a limit every step."""
@@ -104,6 +121,11 @@ class IceMazeAgent(nn.Module):
             raise ConfigError(f"heading_index={heading_index} is outside the IMU vector of {imu_dim}; fix imu_dim")
         if max_depth <= 0:
             raise ConfigError(f"max_depth={max_depth} must be > 0 (metres); the depth image is divided by it")
+        if memory not in MEMORIES or action_head not in ACTION_HEADS:
+            raise ConfigError(
+                f"memory={memory!r} / action_head={action_head!r}: pick memory from {MEMORIES} "
+                f"and action_head from {ACTION_HEADS}"
+            )
         self.kwargs: dict[str, Any] = {
             "imu_dim": imu_dim,
             "goal_dim": goal_dim,
@@ -117,26 +139,44 @@ class IceMazeAgent(nn.Module):
             "value_head": value_head,
             "value_head_kwargs": dict(value_head_kwargs or {}),
             "init_log_std": init_log_std,
+            "memory": memory,
+            "action_head": action_head,
+            "obs_norm": obs_norm,
+            "use_images": use_images,
+            "action_high": tuple(float(h) for h in action_high),
         }
         self.heading_index = heading_index
         self.max_depth = max_depth
         self.critic_kind = critic
         self.hidden_size = hidden_size
         self.lstm_layers = lstm_layers
+        self.memory = memory
+        self.action_head = action_head
+        self.use_images = use_images
         # Three independent CNN branches (seed: "Three independent CNN branches process each visual input").
-        self.rgb_branch = ConvBranch(3, branch_dim)
-        self.depth_branch = ConvBranch(1, branch_dim)
+        if use_images:
+            self.rgb_branch = ConvBranch(3, branch_dim)
+            self.depth_branch = ConvBranch(1, branch_dim)
         self.occupancy_branch = ConvBranch(1, branch_dim)
-        lstm_in = 3 * branch_dim + goal_dim + imu_dim
-        self.lstm = nn.LSTM(lstm_in, hidden_size, num_layers=lstm_layers, batch_first=True)
-        for name, param in self.lstm.named_parameters():
-            if "weight" in name:
-                nn.init.orthogonal_(param, 1.0)
-            else:
-                nn.init.constant_(param, 0.0)
-        self.actor = layer_init(nn.Linear(hidden_size, 2 * ACTION_DIM), std=0.01)  # mean and log std
-        with torch.no_grad():
-            self.actor.bias[ACTION_DIM:] = init_log_std
+        self.obs_norm = RunningNorm(goal_dim + imu_dim, enabled=obs_norm)
+        core_in = (3 if use_images else 1) * branch_dim + goal_dim + imu_dim
+        if memory == "lstm":
+            self.lstm = nn.LSTM(core_in, hidden_size, num_layers=lstm_layers, batch_first=True)
+            for name, param in self.lstm.named_parameters():
+                if "weight" in name:
+                    nn.init.orthogonal_(param, 1.0)
+                else:
+                    nn.init.constant_(param, 0.0)
+        else:
+            self.feedforward = nn.Sequential(layer_init(nn.Linear(core_in, hidden_size)), nn.Tanh())
+        if action_head == "seed":
+            self.actor = layer_init(nn.Linear(hidden_size, 2 * ACTION_DIM), std=0.01)  # mean and log std
+            with torch.no_grad():
+                self.actor.bias[ACTION_DIM:] = init_log_std
+        else:
+            self.actor = layer_init(nn.Linear(hidden_size, ACTION_DIM), std=0.01)  # pre-tanh mean
+            self.log_std = nn.Parameter(torch.full((ACTION_DIM,), float(init_log_std)))
+            self.register_buffer("action_high", torch.tensor(action_high, dtype=torch.float32))
         if critic == "state_value":
             self.critic_body: nn.Module = nn.Identity()
             critic_out = hidden_size
@@ -161,21 +201,30 @@ class IceMazeAgent(nn.Module):
         missing = [k for k in OBS_KEYS if k not in obs]
         if missing:
             raise KeyError(f"IceMaze observation is missing {missing}; expected keys {list(OBS_KEYS)}")
-        rgb = to_float_image(obs["rgb"])
-        depth = obs["depth"].float().clamp(0.0, self.max_depth) / self.max_depth
         occupancy = to_float_image(obs["occupancy"])
         if occupancy.ndim == 3:
             occupancy = occupancy.unsqueeze(1)
-        return torch.cat(
-            [
-                self.rgb_branch(rgb),
-                self.depth_branch(depth),
-                self.occupancy_branch(occupancy),
-                obs["goal_delta"].float(),
-                obs["imu"].float(),
-            ],
-            dim=-1,
-        )
+        parts = [self.occupancy_branch(occupancy), self.obs_norm(self.vector_obs(obs))]
+        if self.use_images:
+            rgb = to_float_image(obs["rgb"])
+            depth = obs["depth"].float().clamp(0.0, self.max_depth) / self.max_depth
+            parts = [self.rgb_branch(rgb), self.depth_branch(depth), *parts]
+        return torch.cat(parts, dim=-1)
+
+    @staticmethod
+    def vector_obs(obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Goal delta and IMU side by side: what :class:`RunningNorm` normalises."""
+        return torch.cat([obs["goal_delta"].float(), obs["imu"].float()], dim=-1)
+
+    def update_obs_norm(self, obs: dict[str, torch.Tensor], mask: torch.Tensor) -> None:
+        """Merge an iteration's real (unpadded) frames into the normalisation statistics."""
+        self.obs_norm.update(self.vector_obs({k: obs[k][mask.bool()] for k in ("goal_delta", "imu")}))
+
+    def _core(self, feats: torch.Tensor, hidden: LSTMState) -> tuple[torch.Tensor, LSTMState]:
+        """(B, T, in) -> (B, T, hidden): the LSTM, or the feed-forward layer that ignores (and keeps) ``hidden``."""
+        if self.memory == "lstm":
+            return self.lstm(feats, hidden)
+        return self.feedforward(feats), hidden
 
     def _critic(self, h: torch.Tensor, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
         if self.critic_kind == "state_value":
@@ -185,7 +234,11 @@ class IceMazeAgent(nn.Module):
         return self.value_head(self.critic_body(x))
 
     def _gaussian(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, log_std = self.actor(h).chunk(2, dim=-1)
+        if self.action_head == "seed":
+            mean, log_std = self.actor(h).chunk(2, dim=-1)
+        else:
+            mean = self.action_high * torch.tanh(self.actor(h))
+            log_std = self.log_std.expand_as(mean)
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
 
     def act(
@@ -199,7 +252,7 @@ class IceMazeAgent(nn.Module):
         """One step for N actors; episode_start (N,) bool zeroes the LSTM state (CleanRL's ``1 - done``)."""
         keep = (~episode_start.bool()).float().view(1, -1, 1)
         hidden = (hidden[0] * keep, hidden[1] * keep)
-        out, hidden = self.lstm(self.encode(obs).unsqueeze(1), hidden)
+        out, hidden = self._core(self.encode(obs).unsqueeze(1), hidden)
         h = out.squeeze(1)
         mean, log_std = self._gaussian(h)
         std = log_std.exp()
@@ -229,7 +282,7 @@ class IceMazeAgent(nn.Module):
         feats[mask] = enc
         if initial_hidden is None:
             initial_hidden = self.initial_state(b, feats.device)
-        out, _ = self.lstm(feats, initial_hidden)
+        out, _ = self._core(feats, initial_hidden)
         mean, log_std = self._gaussian(out)
         dist = Normal(mean, log_std.exp())
         actions = actions.float()
