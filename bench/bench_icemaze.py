@@ -1,7 +1,9 @@
-"""IceMaze benchmark: env steps per second at the default and at the seed's sensor resolution, split into
-physics (trot gait + MuJoCo), rendering (RGB + depth) and ray casting (LiDAR -> occupancy grid).
+"""IceMaze benchmark: env steps per second at the default and at the seed's sensor resolution, and with the camera
+images off (``render_images=False``, for policies that do not look), split into physics (trot gait + MuJoCo),
+rendering (RGB + depth) and ray casting (LiDAR -> occupancy grid).
 
     MUJOCO_GL=egl .venv/bin/python bench/bench_icemaze.py              # speed table
+    MUJOCO_GL=egl .venv/bin/python bench/bench_icemaze.py --configs default images_off --steps 200
     MUJOCO_GL=egl .venv/bin/python bench/bench_icemaze.py --policies 30  # reference policies + docs/img picture
 
 Timings on shared machines are noisy, so each configuration's stages are timed inside the same steps, and the
@@ -23,9 +25,14 @@ import numpy as np  # noqa: E402
 from pipeline.envs.icemaze import IceMazeEnv  # noqa: E402
 from pipeline.envs.icemaze.policies import AdaptiveHallwayPolicy, FixedHallwayPolicy, run_episode  # noqa: E402
 
-RESOLUTIONS = {
-    "default (rgb 60x80, depth 45x80)": {},
-    "seed (rgb 480x640, depth 720x1280)": dict(rgb_height=480, rgb_width=640, depth_height=720, depth_width=1280),
+# Short name -> (row label, env overrides).
+CONFIGS = {
+    "default": ("default (rgb 60x80, depth 45x80)", {}),
+    "images_off": ("default, images off (render_images=False)", {"render_images": False}),
+    "seed": (
+        "seed (rgb 480x640, depth 720x1280)",
+        dict(rgb_height=480, rgb_width=640, depth_height=720, depth_width=1280),
+    ),
 }
 PICTURE = Path(__file__).resolve().parents[1] / "docs" / "img" / "icemaze_paths.png"
 
@@ -51,12 +58,13 @@ def time_steps(overrides: dict, steps: int, seed: int = 0) -> dict[str, float]:
     return {"step": total / steps, **stages, "other": total / steps - sum(stages.values()), "sim": physics_steps_per_s}
 
 
-def speed_table(steps: int) -> str:
+def speed_table(steps: int, configs: list[str]) -> str:
     rows = [
-        "| resolution | env steps/s | ms/step | physics | rendering | ray casting | other | physics steps/s |",
+        "| config | env steps/s | ms/step | physics | rendering | ray casting | other | physics steps/s |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for name, overrides in RESOLUTIONS.items():
+    for key in configs:
+        name, overrides = CONFIGS[key]
         t = time_steps(overrides, steps)
 
         def cell(stage: str, t: dict[str, float] = t) -> str:
@@ -116,12 +124,13 @@ def draw_paths(env: IceMazeEnv, runs: dict) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=40, help="env steps timed per resolution")
+    parser.add_argument("--steps", type=int, default=40, help="env steps timed per config")
+    parser.add_argument("--configs", nargs="+", choices=list(CONFIGS), default=list(CONFIGS), help="rows to time")
     parser.add_argument("--policies", type=int, default=0, help="also evaluate the reference policies on N episodes")
     args = parser.parse_args()
     print(f"# IceMaze benchmark, {time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs, MUJOCO_GL={os.environ['MUJOCO_GL']}")  # fmt: skip
-    print(speed_table(args.steps))
+    print(speed_table(args.steps, args.configs))
     if args.policies:
         print()
         print(evaluate_policies(args.policies))

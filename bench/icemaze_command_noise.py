@@ -8,7 +8,8 @@ episodes in which the robot fell within ``--steps`` steps and the median step of
 Tracking: steady forward commands on the flat bottom hall; the speed walked along the heading after the first
 ``TRACK_SKIP`` steps (spin-up and filter lag), against the command (issue 12: within 5% for 0.2-0.6 m/s).
 
-The env's command filter is on by default; ``--filter off`` is the ablation (the gait gets the raw command).
+The env's command filter and the gait's trunk-level feedback are on by default; ``--filter off`` and
+``--level off`` are the ablations (the gait gets the raw command; the open-loop trot).
 
     MUJOCO_GL=egl .venv/bin/python bench/icemaze_command_noise.py [--episodes 8] [--steps 40] [--filter off]
     MUJOCO_GL=egl .venv/bin/python bench/icemaze_command_noise.py --base 0.3,0,0 0,0,0.5 0,0.15,0 --std 0.5
@@ -103,11 +104,21 @@ def main() -> None:
     parser.add_argument("--std", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3, 0.37, 0.5, 1.0])
     parser.add_argument("--base", type=parse_base, nargs="+", default=[np.array([0.3, 0.0, 0.0])])
     parser.add_argument("--filter", choices=["on", "off"], default="on", help="the env's command filter")
+    parser.add_argument("--level", choices=["on", "off"], default="on", help="the gait's trunk-level feedback")
     parser.add_argument("--no-tracking", action="store_true", help="skip the steady-walk tracking table")
     args = parser.parse_args()
     # Images are not part of this measurement; skipping them makes it ~2x faster.
-    env = gym.make("navpipe/IceMaze-v0", max_steps=args.steps, command_filter=args.filter, render_images=False)
-    print(f"\ncommand filter {args.filter}; {args.episodes} episodes per row, at most {args.steps} steps\n")
+    env = gym.make(
+        "navpipe/IceMaze-v0",
+        max_steps=args.steps,
+        command_filter=args.filter,
+        level_feedback=args.level == "on",
+        render_images=False,
+    )
+    print(
+        f"\ncommand filter {args.filter}, level feedback {args.level}; "
+        f"{args.episodes} episodes per row, at most {args.steps} steps\n"
+    )
     print(falls_table(env, args.base, args.std, args.episodes, args.steps))
     if not args.no_tracking:
         print(f"\nsteady forward walks from {TRACK_START}, speed over steps {TRACK_SKIP}-{TRACK_STEPS}\n")

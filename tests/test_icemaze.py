@@ -321,7 +321,7 @@ def test_command_filter_step_rises_monotonically_within_rate_limit_and_settles_o
         expected = settling_ticks(target[i], f.rate_limit[i], f.time_constant, within=0.05)
         inside = np.abs(out[:, i] - target[i]) <= 0.05 * target[i]
         assert int(np.argmax(inside)) + 1 == expected, f"component {i}: within 5% after {expected} ticks"
-    # A full-speed forward step is ~93% there by the end of its own 0.75 s step, and within 2% after 1.5 s.
+    # A full-speed forward step is ~94% there by the end of its own 0.75 s step, and within 2% after 1.5 s.
     assert out[74, 0] > 0.9 * target[0] and out[149, 0] > 0.98 * target[0]
 
 
