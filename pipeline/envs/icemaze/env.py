@@ -67,6 +67,13 @@ class IceMazeConfig:
     ground_friction: float = 1.0  # floor and dry ramp
     swap_probability: float = 0.5  # seed: "ramp positions randomly swap with 50% probability" each episode
     start_jitter: float = 0.2  # m; the start position varies uniformly this much in x and y
+    # None: the seed's start (top middle). (a, b): a reverse curriculum (issue 12): start on a random hallway's
+    # route to the goal, where the route length still ahead is a uniform fraction in [a, b] of the whole route
+    # ((0, 0.3): near the goal; (0, 1): anywhere along the way, above an icy ramp too), facing along the route.
+    start_from_goal: tuple[float, float] | None = None
+    # False: neither ramp is icy (the dry maze a curriculum can begin with); info["icy_hallway"] still names the
+    # layout drawn, and info["on_ice"] is always False.
+    ice: bool = True
     render_height: int = 320  # render(): the maze from above
     render_width: int = 240
     # False: ``rgb`` and ``depth`` are all zeros and never rendered, for policies that do not look (same spaces).
@@ -138,6 +145,13 @@ class IceMazeConfig:
             raise ConfigError(f"icemaze.swap_probability={self.swap_probability!r} must lie in [0, 1]")
         if self.reward not in REWARDS:
             raise ConfigError(f"icemaze.reward={self.reward!r} is not one of {sorted(REWARDS)}; pick one of those")
+        if self.start_from_goal is not None and not (
+            len(self.start_from_goal) == 2 and 0.0 <= self.start_from_goal[0] <= self.start_from_goal[1] <= 1.0
+        ):
+            raise ConfigError(
+                f"icemaze.start_from_goal={self.start_from_goal!r} must be [a, b] with 0 <= a <= b <= 1 "
+                "(fractions of the route still ahead), or null for the seed's start"
+            )
         if self.ice_friction >= self.ground_friction:
             raise ConfigError(
                 f"icemaze.ice_friction={self.ice_friction} must be below ground_friction={self.ground_friction}, "
@@ -297,6 +311,11 @@ class IceMazeEnv(gym.Env):
         self._set_ice(self.icy_hallway)
 
         sx, sy, syaw = self.layout.start
+        if self.config.start_from_goal is not None:  # drawn only then: the seed's episodes stay as they were
+            hallway = maze.HALLWAYS[int(self.np_random.integers(2))]
+            sx, sy, syaw = maze.point_on_route(
+                self.layout, hallway, self.np_random.uniform(*self.config.start_from_goal)
+            )
         spread = self.config.start_jitter
         start = np.array([sx + spread * jitter[0], sy + spread * jitter[1], syaw + START_YAW_JITTER * jitter[2]])
         if "start_pose" in options:
@@ -349,7 +368,7 @@ class IceMazeEnv(gym.Env):
     # ----------------------------------------------------------------------------------------------- physics
     def _set_ice(self, hallway: str) -> None:
         for name, geoms in self._ramp_geoms.items():
-            icy = name == hallway
+            icy = self.config.ice and name == hallway
             self.model.geom_friction[geoms, 0] = self.config.ice_friction if icy else self.config.ground_friction
 
     def _place_robot(self, pose: np.ndarray) -> None:
@@ -416,6 +435,8 @@ class IceMazeEnv(gym.Env):
 
     def _on_ice(self) -> bool:
         """Whether a foot touches the icy ramp now."""
+        if not self.config.ice:
+            return False
         contacts = self.data.contact.geom[: self.data.ncon]
         icy = self._ramp_geoms[self.icy_hallway]
         return bool(np.any(np.isin(contacts, icy).any(axis=1) & np.isin(contacts, self._foot_geoms).any(axis=1)))

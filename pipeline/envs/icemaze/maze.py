@@ -106,7 +106,7 @@ def _ramp_mjcf(layout: MazeLayout, hallway: str, friction: float) -> str:
 
     The boxes reach into the side walls so that their ends are hidden, and their lower parts sink below the floor.
     ``priority="1"`` beats the feet's 0, so a contact uses the ramp's friction instead of the larger of the two
-    (MuJoCo's default), without which an icy ramp would be as grippy as the feet (DESIGN.md 8).
+    (MuJoCo's default), without which an icy ramp would be as grippy as the feet (docs/ARCHITECTURE.md 6).
     """
     angle = math.radians(layout.ramp_degrees)
     thickness = 0.05
@@ -198,3 +198,18 @@ def maze_mjcf(
   {robot.sensors_mjcf()}
 </mujoco>
 """
+
+
+def point_on_route(layout: MazeLayout, hallway: str, ahead: float) -> tuple[float, float, float]:
+    """(x, y, yaw) on the route from the start through ``hallway`` to the goal, with the fraction ``ahead`` of
+    the route's length still to go (1: the start, 0: the goal), facing along the route."""
+    points = [layout.start[:2], *layout.route(hallway)]
+    segments = list(zip(points, points[1:], strict=False))
+    lengths = [math.dist(a, b) for a, b in segments]
+    travelled = (1.0 - ahead) * sum(lengths)
+    for (a, b), length in zip(segments, lengths, strict=True):
+        if travelled <= length or (a, b) == segments[-1]:
+            t = min(travelled / length, 1.0) if length > 0 else 0.0
+            return a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), math.atan2(b[1] - a[1], b[0] - a[0])
+        travelled -= length
+    raise AssertionError("unreachable: the loop returns on the last segment")
