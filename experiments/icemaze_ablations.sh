@@ -2,9 +2,9 @@
 # The issue-12 ablations of configs/train/icemaze_cpu_learns.yaml, one after another, each for ITERATIONS
 # iterations (default 60): no curriculum, a feed-forward policy instead of the LSTM, the old gait (no command
 # filter, no trunk-level feedback), and the seed's two other rewards. Runs go to runs/icemaze_<name>/.
-# Usage: bash experiments/icemaze_ablations.sh [ITERATIONS] [NAME ...]
+# Usage: bash experiments/icemaze_ablations.sh [ITERATIONS] [NAME ...]   (RUNS=folder, PY=python override)
 set -euo pipefail
-cd "$(dirname "$0")/.."
+cd "$(dirname "$0")/.."; RUNS="${RUNS:-runs}"
 iterations="${1:-60}"; shift || true
 declare -A overrides=(
   [no_curriculum]="curriculum=[]"
@@ -15,9 +15,9 @@ declare -A overrides=(
 )
 names=("$@"); [ ${#names[@]} -gt 0 ] || names=(no_curriculum mlp no_filter sparse min_distance)
 for name in "${names[@]}"; do
-  run="runs/icemaze_${name}"
+  run="$RUNS/icemaze_${name}"
   rm -rf "$run"
   # shellcheck disable=SC2086
-  MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE .venv/bin/python -m pipeline.cli train --quiet \
+  MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE "${PY:-.venv/bin/python}" -m pipeline.cli train --quiet \
     --config configs/train/icemaze_cpu_learns.yaml --run "$run" iterations="$iterations" ${overrides[$name]}
 done
