@@ -23,7 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from pipeline.envs.icemaze import IceMazeEnv  # noqa: E402
-from pipeline.envs.icemaze.policies import AdaptiveHallwayPolicy, FixedHallwayPolicy, run_episode  # noqa: E402
+from pipeline.envs.icemaze.scripted import AdaptiveHallwayPolicy, FixedHallwayPolicy, run_episode  # noqa: E402
 
 # Short name -> (row label, env overrides).
 CONFIGS = {

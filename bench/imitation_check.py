@@ -48,7 +48,7 @@ def clone(agent, task, episodes, env_config, epochs: int, batch: int, lr: float,
             chunk = [episodes[i] for i in order[start : start + batch]]
             r = to_rollouts(task, chunk, "sparse", env_config)
             prepared = task.prepare(r.inputs, r.mask, r.aug_seeds)
-            out = task.evaluate(agent, prepared, r.actions, r.mask, torch.arange(len(chunk)))
+            out = task.forward(agent, prepared, r.actions, r.mask, torch.arange(len(chunk)))
             logits, target = out.logits[r.mask], r.actions[r.mask]
             loss = torch.nn.functional.cross_entropy(logits, target)
             optimizer.zero_grad(set_to_none=True)

@@ -214,7 +214,7 @@ def test_env_reward_matches_recomputation_from_info():
             distances.append(info["distance_to_goal"])
             moved.append(info["moved"])
             got.append(reward)
-        np.testing.assert_array_equal(got, rewards.episode_rewards(name, distances, moved, env.config.goal_radius))
+        np.testing.assert_array_equal(got, rewards.seed_rewards(name, distances, moved, env.config.goal_radius))
         env.close()
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pipeline.envs.icemaze import IceMazeEnv
-from pipeline.envs.icemaze.policies import AdaptiveHallwayPolicy, FixedHallwayPolicy, run_episode, steer
+from pipeline.envs.icemaze.scripted import AdaptiveHallwayPolicy, FixedHallwayPolicy, run_episode, steer
 
 EPISODES = 30
 

@@ -56,7 +56,7 @@ class IceMazeOracle:
     """
 
     def __init__(self, env: gymnasium.Env) -> None:
-        from pipeline.envs.icemaze.policies import AdaptiveHallwayPolicy
+        from pipeline.envs.icemaze.scripted import AdaptiveHallwayPolicy
 
         self.policy = AdaptiveHallwayPolicy(env.unwrapped.layout)
         self._fresh = True

@@ -98,7 +98,7 @@ class OraclePolicy:
 
 # A checkpoint loader turns a path into a Policy: (path, observation_space, action_space, num_envs) -> Policy.
 CheckpointLoader = Callable[[Path, gymnasium.Space, gymnasium.Space, int], Policy]
-CHECKPOINT_LOADER_ENTRY = "pipeline.learn.policy:load_policy"
+CHECKPOINT_LOADER_ENTRY = "pipeline.learn.checkpoint_policy:load_policy"
 _loader: CheckpointLoader | None = None
 
 

@@ -178,7 +178,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     return Checkpoint(path, meta, state_dict)
 
 
-def build_agent(meta: dict[str, Any], source: Path | None = None) -> torch.nn.Module:
+def rebuild_agent(meta: dict[str, Any], source: Path | None = None) -> torch.nn.Module:
     """Rebuild the agent class recorded in ``meta`` (``source``: the meta.json named in errors)."""
     where = f"{source}: " if source is not None else ""
     classes = _agent_classes()
@@ -195,7 +195,7 @@ def build_agent(meta: dict[str, Any], source: Path | None = None) -> torch.nn.Mo
 def load_agent(path: str | Path) -> tuple[torch.nn.Module, Checkpoint]:
     """Rebuild the agent a checkpoint was saved from and load its weights (strictly: no key may differ)."""
     ckpt = load_checkpoint(path)
-    agent = build_agent(ckpt.meta, ckpt.path / "meta.json")
+    agent = rebuild_agent(ckpt.meta, ckpt.path / "meta.json")
     try:
         agent.load_state_dict(ckpt.state_dict, strict=True)
     except RuntimeError as exc:

@@ -244,7 +244,7 @@ class Run:
             return
         learner_threads = torch.get_num_threads()
         if self.cfg.actors == 1:
-            torch.set_num_threads(1)  # acting beside the renderer: one thread, see pipeline/learn/policy.py
+            torch.set_num_threads(1)  # acting beside the renderer: one thread, see pipeline/learn/checkpoint_policy.py
         try:
             for first, count in contiguous_runs(missing):
                 self._collect(checkpoint, version, first, count)

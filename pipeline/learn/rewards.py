@@ -32,7 +32,7 @@ def imagenav_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) 
 
 
 def icemaze_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) -> np.ndarray:
-    from pipeline.envs.icemaze.rewards import REWARDS, episode_rewards
+    from pipeline.envs.icemaze.rewards import REWARDS, seed_rewards
 
     if reward not in REWARDS:
         raise NavpipeError(f"reward={reward!r} is not an IceMaze reward; use one of {sorted(REWARDS)}")
@@ -41,7 +41,7 @@ def icemaze_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) -
     distances = np.concatenate([before[:1], after])
     moved = episode.next_info("moved").astype(bool).reshape(-1)
     goal_radius = float(env_config.get("goal_radius", 0.5))
-    return episode_rewards(reward, distances, moved, goal_radius).astype(np.float32)
+    return seed_rewards(reward, distances, moved, goal_radius).astype(np.float32)
 
 
 def episode_rewards(env: str, episode: Episode, reward: str, env_config: dict[str, Any]) -> np.ndarray:

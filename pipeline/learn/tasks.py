@@ -54,7 +54,8 @@ class ImageNavTask:
         goal = aug.apply(inputs["goal"], None if goal_params[0] is None else AugParams.stack(goal_params))
         return {"rgb": rgb, "goal": goal}
 
-    def evaluate(self, agent, prepared: dict, actions: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+    def forward(self, agent, prepared: dict, actions: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+        """The minibatch forward pass: log-probs, entropy and values of episodes ``idx``'s stored actions."""
         goal_features = agent.encode_goal(prepared["goal"][idx])  # once per episode (section 4.1)
         return agent.evaluate_actions(prepared["rgb"][idx], goal_features, actions[idx], mask[idx])
 
@@ -92,7 +93,8 @@ class IceMazeTask:
     def prepare(self, inputs: dict[str, torch.Tensor], mask: torch.Tensor, aug_seeds: list[int]) -> dict:
         return inputs  # the seed trains without augmentation
 
-    def evaluate(self, agent, prepared: dict, actions: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+    def forward(self, agent, prepared: dict, actions: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+        """The minibatch forward pass: log-probs, entropy and values of episodes ``idx``'s stored actions."""
         return agent.evaluate_actions({k: v[idx] for k, v in prepared.items()}, actions[idx], mask[idx])
 
 

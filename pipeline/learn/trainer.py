@@ -162,15 +162,15 @@ class Learner:
     def _prepare(self, r: Rollouts) -> dict[str, torch.Tensor]:
         return self.task.prepare(r.inputs, r.mask, r.aug_seeds)
 
-    def _evaluate(self, prepared: dict[str, torch.Tensor], r: Rollouts, idx: torch.Tensor):
+    def _forward(self, prepared: dict[str, torch.Tensor], r: Rollouts, idx: torch.Tensor):
         """Log-probs, entropy and values of episodes ``idx`` under the current weights."""
-        return self.task.evaluate(self.agent, prepared, r.actions, r.mask, idx)
+        return self.task.forward(self.agent, prepared, r.actions, r.mask, idx)
 
     def recompute_log_probs(self, episodes: list[Episode]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(recomputed, stored, mask) log-probs: the learner/actor check of docs/ARCHITECTURE.md section 5."""
         r = to_rollouts(self.task, episodes, self.cfg.reward, self.env_config)
         with torch.no_grad():
-            out = self._evaluate(self._prepare(r), r, torch.arange(len(episodes)))
+            out = self._forward(self._prepare(r), r, torch.arange(len(episodes)))
         return out.log_prob, r.old_log_prob, r.mask
 
     # --------------------------------------------------------------------------------------------- update
@@ -180,7 +180,7 @@ class Learner:
         everyone = torch.arange(len(episodes))
         prepared = self._prepare(r)  # once per update: the epochs reuse it
         with torch.no_grad():
-            values = self._evaluate(prepared, r, everyone).value
+            values = self._forward(prepared, r, everyone).value
         # The observation after a truncation is not stored; bootstrap from the last stored state's value.
         last = (r.mask.sum(dim=1) - 1).clamp(min=0)
         final_values = values[everyone, last]
@@ -194,7 +194,7 @@ class Learner:
         for _epoch in range(cfg.update_epochs):
             for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
                 mask = r.mask[idx]
-                out = self._evaluate(prepared, r, idx)
+                out = self._forward(prepared, r, idx)
                 pg_loss, approx_kl, clip_fraction = policy_loss(
                     out.log_prob, r.old_log_prob[idx], advantages[idx], mask, cfg.clip_coef
                 )

@@ -11,7 +11,7 @@ import numpy as np
 
 from pipeline.envs.icemaze import IceMazeConfig, IceMazeEnv
 from pipeline.envs.icemaze.maze import MazeLayout
-from pipeline.envs.icemaze.policies import AdaptiveHallwayPolicy, FixedHallwayPolicy, run_episode
+from pipeline.envs.icemaze.scripted import AdaptiveHallwayPolicy, FixedHallwayPolicy, run_episode
 from pipeline.report.backend import pyplot
 from pipeline.report.episodes import episode_path
 from pipeline.store import RolloutDataset

@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from pipeline.config import ConfigError, from_dict, to_dict  # noqa: E402
 from pipeline.envs.icemaze import maze, robot  # noqa: E402
 from pipeline.envs.icemaze.command_filter import CommandFilter  # noqa: E402
-from pipeline.envs.icemaze.rewards import REWARDS, episode_rewards  # noqa: E402
+from pipeline.envs.icemaze.rewards import REWARDS, seed_rewards  # noqa: E402
 
 RewardName = Literal["sparse", "progress", "min_distance"]
 CommandFilterName = Literal["on", "off"]
@@ -339,7 +339,7 @@ class IceMazeEnv(gym.Env):
         distance = self._distance_to_goal()
         self._distances.append(distance)
         self._moved.append(moved)
-        reward = float(episode_rewards(self.config.reward, self._distances, self._moved, self.config.goal_radius)[-1])
+        reward = float(seed_rewards(self.config.reward, self._distances, self._moved, self.config.goal_radius)[-1])
 
         termination = ""
         if distance <= self.config.goal_radius:

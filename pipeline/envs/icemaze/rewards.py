@@ -52,7 +52,7 @@ REWARDS: dict[str, Callable[..., np.ndarray]] = {
 }
 
 
-def episode_rewards(name: str, distances: ArrayLike, moved: ArrayLike, goal_radius: float) -> np.ndarray:
+def seed_rewards(name: str, distances: ArrayLike, moved: ArrayLike, goal_radius: float) -> np.ndarray:
     """Rewards of one episode under the reward function ``name`` (a key of :data:`REWARDS`)."""
     if name == "sparse":
         return sparse(distances, moved, goal_radius)
