@@ -132,3 +132,25 @@ def test_curriculum_schedule_and_replay_with_every_option(tmp_path):
         recomputed, stored, mask = learner.recompute_log_probs(episodes)
         assert (recomputed - stored).abs()[mask].max().item() < 1e-5
     assert stats[0] == 0 and stats[1] == sum(len(ep) for ep in dry.episodes())
+
+
+def test_reverse_curriculum_starts_and_the_dry_maze():
+    from pipeline.envs.icemaze.env import IceMazeConfig, IceMazeEnv
+    from pipeline.envs.icemaze.maze import MazeLayout, point_on_route
+
+    layout = MazeLayout()
+    assert point_on_route(layout, "right", 1.0)[:2] == layout.start[:2]
+    assert point_on_route(layout, "left", 0.0)[:2] == layout.goal
+    near = IceMazeEnv(IceMazeConfig(render_images=False, start_from_goal=(0.0, 0.2), ice=False))
+    seed_start = IceMazeEnv(IceMazeConfig(render_images=False))
+    try:
+        starts = [near.reset(seed=s)[1]["distance_to_goal"] for s in range(6)]
+        assert max(starts) < 0.2 * 13.25 + 0.3  # within 20% of the left route (13.25 m), plus the jitter
+        assert starts == [near.reset(seed=s)[1]["distance_to_goal"] for s in range(6)]  # same seed, same start
+        assert seed_start.reset(seed=0)[1]["distance_to_goal"] > 6.0
+        assert all(near.model.geom_friction[g, 0] == near.config.ground_friction for g in near._ramp_geoms["right"])
+    finally:
+        near.close()
+        seed_start.close()
+    with pytest.raises(ConfigError, match="start_from_goal"):
+        IceMazeConfig(start_from_goal=(0.5, 0.2))
