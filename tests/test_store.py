@@ -280,6 +280,68 @@ def test_mcap_shard_readable_with_mcap_and_foxglove_only(tmp_path, dataset):
     assert result.stdout.split() == ["ok", str(len(ep))]
 
 
+def test_mcap_shard_holds_frame_transforms_readable_with_mcap_and_foxglove_only(tmp_path, dataset):
+    """Foxglove's 3-D panel gets one world -> base_link transform per step, from the stored pose (x, y, yaw)."""
+    record = dataset.shards(format="mcap")[0]
+    poses = np.concatenate(
+        [ep.data["observation.state"] for ep in dataset.episodes(shard_ids=[record.shard_id], format="mcap")]
+    )
+    np.save(tmp_path / "poses.npy", poses)
+    code = f"""
+        import math, sys
+        import numpy as np
+        from mcap.reader import make_reader
+        from mcap_protobuf.decoder import DecoderFactory
+        rows, times = [], []
+        with open({str(dataset.shard_path(record))!r}, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for schema, channel, message, tf in reader.iter_decoded_messages(topics=["/tf"]):
+                assert schema.name == "foxglove.FrameTransform", schema.name
+                assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "base_link")
+                assert tf.translation.z == 0 and tf.rotation.x == 0 and tf.rotation.y == 0
+                assert abs(tf.rotation.z ** 2 + tf.rotation.w ** 2 - 1) < 1e-9
+                yaw = 2 * math.atan2(tf.rotation.z, tf.rotation.w)
+                rows.append((tf.translation.x, tf.translation.y, yaw))
+                times.append((message.log_time, tf.timestamp.seconds * 10**9 + tf.timestamp.nanos))
+        expected = np.load("poses.npy").astype(np.float64)
+        got = np.array(rows)
+        assert got.shape == expected.shape, (got.shape, expected.shape)
+        assert np.array_equal(got[:, :2], expected[:, :2]), "translations differ"
+        dyaw = np.angle(np.exp(1j * (got[:, 2] - expected[:, 2])))
+        assert np.abs(dyaw).max() < 1e-6, "rotations differ"
+        assert all(a == b for a, b in times) and [a for a, _ in times] == sorted(a for a, _ in times)
+        assert not any(m.startswith("pipeline") for m in sys.modules)
+        print("ok", len(rows))
+    """
+    result = _run_clean(code, tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["ok", str(len(poses))]
+
+
+def test_mcap_without_a_planar_pose_writes_no_transforms(tmp_path, dataset):
+    import dataclasses
+
+    from mcap.reader import make_reader
+
+    from pipeline.store.mcap_writer import TF_TOPIC, McapShardWriter, has_planar_pose
+
+    assert has_planar_pose(dataset.schema)
+    schema = dataclasses.replace(
+        dataset.schema,
+        features=tuple(
+            dataclasses.replace(f, source="info:other") if f.name == "observation.state" else f
+            for f in dataset.schema.features
+        ),
+    )
+    assert not has_planar_pose(schema)
+    writer = McapShardWriter(tmp_path / "s.mcap", schema, {})
+    writer.add_episode(next(dataset.episodes(format="mcap")))
+    writer.close()
+    with open(tmp_path / "s.mcap", "rb") as f:
+        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert TF_TOPIC not in topics and STEP_TOPIC in topics
+
+
 def test_export_loads_in_fresh_lerobot_process(tmp_path, dataset):
     out = tmp_path / "export"
     export_lerobot(dataset.root, out, repo_id="navpipe/test-export")

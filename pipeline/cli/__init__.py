@@ -1,7 +1,10 @@
 """The one entry point, ``navpipe``: each subcommand lives in its own module of this package.
 
-A command module exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``. This package is
-the only place that wires stages together (envs -> store -> learner -> probes).
+A command module exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``: it parses
+arguments and calls one stage. Stages are wired in two places: here, where each subcommand runs one stage on what
+another stored (``collect`` -> ``train``/``eval`` -> ``probe`` -> ``report``), and in the training loop
+(``pipeline/learn/loop.py``), which runs a collection of actors per iteration and then the learner on its shards
+(docs/ARCHITECTURE.md, section 2).
 """
 
 from __future__ import annotations

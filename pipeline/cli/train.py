@@ -1,8 +1,9 @@
-"""Train the ImageNav agent with PPO (+ SSL) through the rollout store; resumable.
+"""Train the ImageNav or IceMaze agent with PPO (+ SSL) through the rollout store; resumable.
 
-Examples:
-  navpipe train --config configs/train/cpu_dense.yaml --run runs/dense
-  navpipe train --config configs/train/cpu_sparse_ssl.yaml --run runs/ssl iterations=40 ssl.weight=0.5
+Examples (configs/train/ holds the runs of Table 1, the CPU-scale ones prefixed ``cpu_``):
+  navpipe train --config configs/train/cpu_row4_baseline.yaml --run runs/dense
+  navpipe train --config configs/train/cpu_row8_sparse_ssl.yaml --run runs/sparse_ssl iterations=40 ssl.weight=0.5
+  navpipe train --config configs/train/icemaze_cpu_learns.yaml --run runs/icemaze
   navpipe train --resume runs/dense          # after a kill: goes on from the last checkpoint
 """
 

@@ -1,7 +1,9 @@
-"""Learner building blocks: PPO functions, the SSL auxiliary loss and seeded image augmentation.
+"""The learner: PPO functions, the SSL auxiliary loss, seeded image augmentation, the trainer and the loop.
 
-The training loop that reads shards and calls these lives with the CLI; these modules know nothing of the
-store.
+The store is its only input: ``loop.py`` runs a collection per iteration through ``pipeline.actors`` and reads
+the iteration's shards back through ``pipeline.store.RolloutDataset``; ``trainer.py`` collates those stored
+episodes (``pipeline.store.batches``) and recomputes rewards from their info. ``ppo.py``, ``ssl.py`` and
+``augment.py`` are pure tensor functions that know nothing of the store (docs/ARCHITECTURE.md, sections 2 and 4).
 """
 
 from pipeline.learn.augment import AugParams, ImageAugment, StrongAugment, WeakAugment, build_augment

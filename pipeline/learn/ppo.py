@@ -30,7 +30,9 @@ class PPOConfig:
     ent_coef: float = 0.01  # entropy loss coefficient
     max_grad_norm: float = 0.5
     normalize_advantages: bool = False  # Table 3: "normalized False"
-    clip_value_loss: bool = True  # habitat / CleanRL value clipping (scalar head only)
+    # Value clipping as in habitat and CleanRL, by clip_coef, around the values of the update's first forward pass
+    # (not the stored policy.value); the scalar head only, HL-Gauss is never clipped. See value_loss.
+    clip_value_loss: bool = True
     target_kl: float | None = None  # early stop of the epoch loop; None (off) as in the paper
 
     def __post_init__(self) -> None:
@@ -153,7 +155,13 @@ def value_loss(
     clip_coef: float = 0.2,
     clip: bool = True,
 ) -> torch.Tensor:
-    """0.5 * squared error, clipped around the behaviour value like the policy ratio (habitat and CleanRL)."""
+    """0.5 * squared error; with ``clip``, the pessimistic max of it and the error of ``new_values`` clamped to
+    ``old_values`` +- ``clip_coef`` (habitat and CleanRL, with the policy's clip coefficient).
+
+    ``old_values`` are what the caller passes: ``Learner.update`` passes the values it computed for the same steps
+    under the weights at the start of the update (the pass that feeds GAE), not the stored ``policy.value``. At
+    ``max_policy_lag`` 0 those weights are the behaviour checkpoint, so the two agree to float error; for older
+    shards they differ, and the clip is around the learner's own pre-update values."""
     v_loss_unclipped = (new_values - returns) ** 2
     if not clip:
         return 0.5 * masked_mean(v_loss_unclipped, mask)
@@ -170,9 +178,11 @@ def head_value_loss(
     mask: torch.Tensor,
     cfg: PPOConfig,
 ) -> torch.Tensor:
-    """Value loss for whichever head the agent has: clipped MSE for the scalar head; for HL-Gauss,
-    cross-entropy to the HL-Gauss target of the return, unclipped (Farebrother et al. 2024 do not clip; a clip
-    on logits has no meaning). Both are scaled by 0.5 so vf_coef means the same for either."""
+    """Value loss for whichever head the agent has: for the scalar head, MSE clipped around ``old_values`` when
+    ``cfg.clip_value_loss`` (the default) and plain MSE otherwise (see value_loss); for HL-Gauss, cross-entropy
+    to the HL-Gauss target of the return, never clipped whatever ``cfg.clip_value_loss`` says (Farebrother et al.
+    2024 do not clip; a clip on logits has no meaning). Both are scaled by 0.5 so vf_coef means the same for
+    either."""
     if isinstance(head, HLGaussValueHead):
         return 0.5 * masked_mean(head.loss(value_out, returns), mask)
     return value_loss(value_out, old_values, returns, mask, cfg.clip_coef, cfg.clip_value_loss)

@@ -1,8 +1,12 @@
 """Write one shard as an MCAP file that Foxglove opens and our reader turns back into the same arrays.
 
 Topics are the field names. Cameras go as ``foxglove.RawImage`` (``rgb8``; depth as ``32FC1``): lossless, and no
-PNG codec on the hot path since MCAP's zstd chunk compression already squeezes them. 2-D maps go as
-``foxglove.Grid``; the agent pose is also published as ``foxglove.PoseInFrame`` on ``/pose`` for the 3-D panel.
+PNG codec on the hot path since MCAP's zstd chunk compression already squeezes them (so no
+``foxglove.CompressedImage``). 2-D maps go as ``foxglove.Grid``. For Foxglove's 3-D panel, where the stored pose
+``observation.state`` is a planar (x, y, yaw) (both envs store ``info["pose"]`` so), every step also has a
+``foxglove.FrameTransform`` ``world`` -> ``base_link`` on ``/tf`` and the same pose as a ``foxglove.PoseInFrame``
+on ``/pose``; a schema without such a pose gets neither. Both are views of ``observation.state`` for display:
+the readers ignore them, and the exact values stay in ``step``.
 Everything else of a frame (action, rewards, done flags, info, policy outputs, ``observation.state``) is one
 JSON message per step on ``step`` (schema ``navpipe.Step``, registered in the file); JSON keeps float32 values
 exact because every float32 is exactly representable in the float64 JSON numbers. A field constant within an
@@ -19,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.Grid_pb2 import Grid
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
@@ -38,9 +43,12 @@ from pipeline.store.schema import Feature, Schema
 STEP_TOPIC = "step"
 EPISODE_TOPIC = "episode"
 POSE_TOPIC = "/pose"
+TF_TOPIC = "/tf"
 SHARD_METADATA = "navpipe.shard"
 LIBRARY = "navpipe-store"
 FRAME_ID = "world"
+AGENT_FRAME_ID = "base_link"
+POSE_FIELD = "observation.state"
 
 GRID_TYPES = {
     "uint8": PackedElementField.UINT8,
@@ -101,12 +109,39 @@ def encode_grid(feature: Feature, frame: np.ndarray, ns: int, cell_size: float =
     return msg.SerializeToString()
 
 
+def has_planar_pose(schema: Schema) -> bool:
+    """Whether the schema stores the agent's planar pose as ``observation.state`` = ``info["pose"]`` (x, y, yaw)."""
+    try:
+        feature = schema[POSE_FIELD]
+    except KeyError:
+        return False
+    return feature.source == "info:pose" and feature.shape == (3,)
+
+
+def _yaw_quaternion(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
+
+
 def encode_pose(pose: np.ndarray, ns: int) -> bytes:
     """The (x, y, yaw) pose as a foxglove.PoseInFrame, for the 3-D panel only (the exact values are in step)."""
     x, y, yaw = (float(v) for v in pose[:3])
-    quat = Quaternion(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
     msg = PoseInFrame(
-        timestamp=_timestamp(ns), frame_id=FRAME_ID, pose=Pose(position=Vector3(x=x, y=y), orientation=quat)
+        timestamp=_timestamp(ns),
+        frame_id=FRAME_ID,
+        pose=Pose(position=Vector3(x=x, y=y), orientation=_yaw_quaternion(yaw)),
+    )
+    return msg.SerializeToString()
+
+
+def encode_transform(pose: np.ndarray, ns: int) -> bytes:
+    """The (x, y, yaw) pose as a foxglove.FrameTransform ``world`` -> ``base_link`` (z = 0: a planar pose)."""
+    x, y, yaw = (float(v) for v in pose[:3])
+    msg = FrameTransform(
+        timestamp=_timestamp(ns),
+        parent_frame_id=FRAME_ID,
+        child_frame_id=AGENT_FRAME_ID,
+        translation=Vector3(x=x, y=y, z=0.0),
+        rotation=_yaw_quaternion(yaw),
     )
     return msg.SerializeToString()
 
@@ -124,6 +159,7 @@ class McapShardWriter:
         self._writer.start(profile="", library=LIBRARY)
         self._writer.add_metadata(SHARD_METADATA, {**shard_info, "schema": json.dumps(schema.to_dict())})
         self._dt_ns = 1_000_000_000 // schema.fps
+        self._planar_pose = has_planar_pose(schema)
         self._clock = 0
         self._channels = self._register_channels()
         self.episodes = 0
@@ -133,7 +169,6 @@ class McapShardWriter:
         w = self._writer
         image_id = register_schema(w, RawImage)
         grid_id = register_schema(w, Grid)
-        pose_id = register_schema(w, PoseInFrame)
         steps = self.schema.of_kind("array")
         step_id = w.register_schema(
             "navpipe.Step", SchemaEncoding.JSONSchema, _json_schema("navpipe.Step", _step_properties(steps))
@@ -146,7 +181,11 @@ class McapShardWriter:
             if f.kind in ("image", "depth", "grid"):
                 sid = grid_id if f.kind == "grid" else image_id
                 channels[f.name] = w.register_channel(f.name, MessageEncoding.Protobuf, sid)
-        channels[POSE_TOPIC] = w.register_channel(POSE_TOPIC, MessageEncoding.Protobuf, pose_id)
+        if self._planar_pose:
+            pose_id = register_schema(w, PoseInFrame)
+            tf_id = register_schema(w, FrameTransform)
+            channels[POSE_TOPIC] = w.register_channel(POSE_TOPIC, MessageEncoding.Protobuf, pose_id)
+            channels[TF_TOPIC] = w.register_channel(TF_TOPIC, MessageEncoding.Protobuf, tf_id)
         channels[STEP_TOPIC] = w.register_channel(STEP_TOPIC, MessageEncoding.JSON, step_id)
         channels[EPISODE_TOPIC] = w.register_channel(EPISODE_TOPIC, MessageEncoding.JSON, episode_id)
         return channels
@@ -165,7 +204,10 @@ class McapShardWriter:
         for f in self.schema.of_kind("array"):
             step[f.name] = episode.data[f.name][t].tolist()
         self._add(STEP_TOPIC, ns, json.dumps(step).encode())
-        self._add(POSE_TOPIC, ns, encode_pose(episode.data["observation.state"][t], ns))
+        if self._planar_pose:
+            pose = episode.data[POSE_FIELD][t]
+            self._add(POSE_TOPIC, ns, encode_pose(pose, ns))
+            self._add(TF_TOPIC, ns, encode_transform(pose, ns))
 
     def add_episode(self, episode: Episode) -> None:
         """Append all frames of one episode, then its metadata message, which marks it complete."""
