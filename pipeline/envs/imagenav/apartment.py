@@ -23,6 +23,7 @@ GENERATOR_VERSION = "apartment-v1"  # bump when a change alters the scenes a see
 WALL_THICKNESS = 0.1
 DOOR_CLEARANCE = 1.1  # metres in front of a doorway kept free of furniture
 DOOR_MARGIN = 0.35  # minimum wall between a doorway and a room corner
+DOOR_KEEPOUT_SIDE = 0.15  # metres the floor kept free in front of a doorway reaches past each of its sides
 
 
 @dataclass(frozen=True)
@@ -412,7 +413,7 @@ def _keepouts(room: Room, doors: list[Door]) -> list[tuple[float, float, float, 
     for d in doors:
         if room.id not in d.rooms:
             continue
-        a0, a1 = d.at - d.width / 2 - 0.15, d.at + d.width / 2 + 0.15
+        a0, a1 = d.at - d.width / 2 - DOOR_KEEPOUT_SIDE, d.at + d.width / 2 + DOOR_KEEPOUT_SIDE
         if d.horizontal:
             into = 1.0 if abs(d.coord - room.y0) < 1e-6 else -1.0
             y_far = d.coord + into * DOOR_CLEARANCE
@@ -433,92 +434,138 @@ def _is_exterior(room: Room, side: str, width: float, height: float) -> bool:
     }[side]
 
 
+# Furnishing (``_Furnisher``): how hard to try, and the gaps furniture keeps.
+REQUIRED_ITEM_TRIES = 5  # a type's signature piece is rebuilt (a new size) up to this many times until one fits
+WALL_SPOT_TRIES = 40  # random spots along the walls tried for one wall item
+CENTRE_SPOT_TRIES = 20  # random spots around the room centre tried for one centre item
+WALL_END_GAP = 0.05  # metres kept between a wall item and the ends of its wall
+TALL_ITEM_HEIGHT = 1.2  # an item whose top is above this also takes its stretch of wall at eye level
+WALL_ITEM_FLOOR_GAP = 0.05  # metres kept between the footprints of two floor items against walls
+CENTRE_JITTER = 0.3  # a centre item's spot: the room centre +- this fraction of the room's half extents
+CENTRE_WALL_MARGIN = 0.6  # metres kept between a centre item's footprint and the room's walls
+CENTRE_FLOOR_GAP = 0.3  # metres kept between a centre obstacle and the other floor items
+
+
+def _item_top(item: R.Item) -> float:
+    """Height of an item's highest point (a box's size is its half extents; the other shapes' size[1] is the half
+    height)."""
+    return max(p.pos[2] + p.size[2 if p.shape == "box" else 1] for p in item.parts)
+
+
+@dataclass
+class _Furnisher:
+    """Places one room's furniture, keeping what is already placed: floor footprints and used stretches of wall.
+
+    Every random draw comes from ``rng`` in a fixed order, so a room's furniture is a pure function of the seed.
+    """
+
+    rng: np.random.Generator
+    room: Room
+    keepouts: list[tuple[float, float, float, float]]  # the floor in front of doorways
+    segments: dict[str, list[tuple[float, float]]]  # per side, the stretches of solid wall (no doorway)
+    exterior: dict[str, bool]  # per side, whether it is an outer wall of the apartment (windows go there only)
+    floor_items: list[tuple] = field(default_factory=list)  # footprints already on the floor
+    wall_items: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # u-intervals used at eye level
+    geoms: list[Geom] = field(default_factory=list)
+    placed: list[Placed] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.wall_items = {side: [] for side in self.segments}
+
+    def _on_solid_wall(self, side: str, origin, du, u: float, item: R.Item) -> bool:
+        """Whether the item's stretch of wall, centred at ``u`` along the side, crosses no doorway."""
+        centre_along = origin[0] * abs(du[0]) + origin[1] * abs(du[1])
+        sign = du[0] + du[1]
+        a, b = sorted((centre_along + sign * (u - item.width / 2), centre_along + sign * (u + item.width / 2)))
+        return any(s0 <= a and b <= s1 for s0, s1 in self.segments[side])
+
+    def _wall_taken(self, side: str, u: float, item: R.Item) -> bool:
+        return any(u - item.width / 2 < e1 and e0 < u + item.width / 2 for e0, e1 in self.wall_items[side])
+
+    def _floor_blocked(self, footprint: tuple, gap: float) -> bool:
+        """Whether a footprint is in front of a doorway or within ``gap`` of a floor item already placed."""
+        return any(_overlaps(footprint, k) for k in self.keepouts) or any(
+            _overlaps(footprint, f, gap) for f in self.floor_items
+        )
+
+    def try_wall(self, item: R.Item) -> bool:
+        """Put ``item`` against a wall at one of ``WALL_SPOT_TRIES`` random spots; False if none fits."""
+        sides = list(self.segments)
+        for _ in range(WALL_SPOT_TRIES):
+            side = sides[int(self.rng.integers(len(sides)))]
+            if item.name == "window" and not self.exterior[side]:
+                continue
+            lo, hi = _side_extent(self.room, side)
+            if hi - lo < item.width + 2 * WALL_END_GAP:
+                continue
+            u = float(self.rng.uniform(lo + item.width / 2 + WALL_END_GAP, hi - item.width / 2 - WALL_END_GAP))
+            origin, du, dv = _wall_frame(self.room, side)
+            if not self._on_solid_wall(side, origin, du, u, item):
+                continue
+            item_geoms, footprint = _transform(item, origin, du, dv, u)
+            takes_wall = item.on_wall or _item_top(item) > TALL_ITEM_HEIGHT
+            if takes_wall and self._wall_taken(side, u, item):
+                continue
+            if not item.on_wall:
+                if self._floor_blocked(footprint, WALL_ITEM_FLOOR_GAP):
+                    continue
+                self.floor_items.append(footprint)
+            if takes_wall:
+                self.wall_items[side].append((u - item.width / 2, u + item.width / 2))
+            self._accept(item, item_geoms, footprint)
+            return True
+        return False
+
+    def try_centre(self, item: R.Item) -> bool:
+        """Put ``item`` near the room's centre at one of ``CENTRE_SPOT_TRIES`` random spots; False if none fits."""
+        room = self.room
+        cx, cy = room.centre
+        for _ in range(CENTRE_SPOT_TRIES):
+            x = cx + self.rng.uniform(-CENTRE_JITTER, CENTRE_JITTER) * (room.x1 - room.x0) / 2
+            y = cy + self.rng.uniform(-CENTRE_JITTER, CENTRE_JITTER) * (room.y1 - room.y0) / 2
+            item_geoms, _ = _transform(item, (x, y), (1.0, 0.0), (0.0, 1.0), 0.0)
+            # Centre items are built around v = 0, so the footprint is centred on (x, y).
+            footprint = (x - item.width / 2, y - item.depth / 2, x + item.width / 2, y + item.depth / 2)
+            inside = (
+                footprint[0] > room.x0 + CENTRE_WALL_MARGIN
+                and footprint[2] < room.x1 - CENTRE_WALL_MARGIN
+                and footprint[1] > room.y0 + CENTRE_WALL_MARGIN
+                and footprint[3] < room.y1 - CENTRE_WALL_MARGIN
+            )
+            if not inside:
+                continue
+            if item.obstacle:
+                if self._floor_blocked(footprint, CENTRE_FLOOR_GAP):
+                    continue
+                self.floor_items.append(footprint)
+            self._accept(item, item_geoms, footprint)
+            return True
+        return False
+
+    def _accept(self, item: R.Item, item_geoms: list[Geom], footprint: tuple) -> None:
+        self.geoms.extend(Geom(g.shape, g.pos, g.size, g.rgba, self.room.id, g.kind) for g in item_geoms)
+        self.placed.append(Placed(item.name, self.room.id, footprint, item.obstacle))
+
+
 def _furnish(
     rng: np.random.Generator, room: Room, doors: list[Door], width: float, height: float
 ) -> tuple[list[Geom], list[Placed]]:
     """Required furniture of the type first, then a few optional pieces, then centre pieces."""
     style = R.STYLES[room.type]
-    keepouts = _keepouts(room, doors)
     segments = _side_segments(room, doors)
-    floor_items: list[tuple] = []  # footprints already on the floor
-    wall_items: dict[str, list[tuple[float, float]]] = {s: [] for s in segments}  # u-intervals used at eye level
-    geoms: list[Geom] = []
-    placed: list[Placed] = []
+    exterior = {side: _is_exterior(room, side, width, height) for side in segments}
+    furnisher = _Furnisher(rng, room, _keepouts(room, doors), segments, exterior)
     n_optional = int(rng.integers(1, len(style.optional) + 1))
     optional = [style.optional[i] for i in rng.permutation(len(style.optional))[:n_optional]]
-
-    def try_wall(item: R.Item) -> bool:
-        sides = list(segments)
-        for _ in range(40):
-            side = sides[int(rng.integers(len(sides)))]
-            if item.name == "window" and not _is_exterior(room, side, width, height):
-                continue
-            lo, hi = _side_extent(room, side)
-            if hi - lo < item.width + 0.1:
-                continue
-            u = float(rng.uniform(lo + item.width / 2 + 0.05, hi - item.width / 2 - 0.05))
-            origin, du, dv = _wall_frame(room, side)
-            # The item must sit on solid wall, not across a doorway.
-            centre_along = origin[0] * abs(du[0]) + origin[1] * abs(du[1])
-            sign = du[0] + du[1]
-            a, b = sorted((centre_along + sign * (u - item.width / 2), centre_along + sign * (u + item.width / 2)))
-            if not any(s0 <= a and b <= s1 for s0, s1 in segments[side]):
-                continue
-            item_geoms, footprint = _transform(item, origin, du, dv, u)
-            tall = max(p.pos[2] + p.size[2 if p.shape == "box" else 1] for p in item.parts) > 1.2
-            if (item.on_wall or tall) and any(
-                u - item.width / 2 < e1 and e0 < u + item.width / 2 for e0, e1 in wall_items[side]
-            ):
-                continue
-            if not item.on_wall:
-                if any(_overlaps(footprint, k) for k in keepouts) or any(
-                    _overlaps(footprint, f, 0.05) for f in floor_items
-                ):
-                    continue
-                floor_items.append(footprint)
-            if item.on_wall or tall:
-                wall_items[side].append((u - item.width / 2, u + item.width / 2))
-            _accept(item, item_geoms, footprint)
-            return True
-        return False
-
-    def try_centre(item: R.Item) -> bool:
-        cx, cy = room.centre
-        for _ in range(20):
-            x = cx + rng.uniform(-0.3, 0.3) * (room.x1 - room.x0) / 2
-            y = cy + rng.uniform(-0.3, 0.3) * (room.y1 - room.y0) / 2
-            item_geoms, footprint = _transform(item, (x, y), (1.0, 0.0), (0.0, 1.0), 0.0)
-            # Centre items are built around v = 0, so shift the footprint to be centred on (x, y).
-            footprint = (x - item.width / 2, y - item.depth / 2, x + item.width / 2, y + item.depth / 2)
-            inside = (
-                footprint[0] > room.x0 + 0.6
-                and footprint[2] < room.x1 - 0.6
-                and footprint[1] > room.y0 + 0.6
-                and footprint[3] < room.y1 - 0.6
-            )
-            if not inside:
-                continue
-            if item.obstacle and (
-                any(_overlaps(footprint, k) for k in keepouts) or any(_overlaps(footprint, f, 0.3) for f in floor_items)
-            ):
-                continue
-            if item.obstacle:
-                floor_items.append(footprint)
-            _accept(item, item_geoms, footprint)
-            return True
-        return False
-
-    def _accept(item: R.Item, item_geoms: list[Geom], footprint: tuple) -> None:
-        geoms.extend(Geom(g.shape, g.pos, g.size, g.rgba, room.id, g.kind) for g in item_geoms)
-        placed.append(Placed(item.name, room.id, footprint, item.obstacle))
-
     for builder in style.required:  # a type's signature pieces get several sizes and many spots to fit
-        any(try_wall(builder(rng)) for _ in range(5))
+        for _ in range(REQUIRED_ITEM_TRIES):
+            if furnisher.try_wall(builder(rng)):
+                break
     for builder in optional:
-        try_wall(builder(rng))
+        furnisher.try_wall(builder(rng))
     for builder in style.centre:
-        try_centre(builder(rng))
-    return geoms, placed
+        furnisher.try_centre(builder(rng))
+    return furnisher.geoms, furnisher.placed
 
 
 def generate_apartment(seed: int, config: LayoutConfig | None = None) -> Apartment:
