@@ -5,7 +5,8 @@
    ``--rounds`` so machine noise hits all three alike; steps/s from first reset to last commit. Target: store
    on >= 90% of store off, per format.
 2. Read: the stored episodes through ``RolloutDataset.batches`` (observation + goal panoramas, 8 image fields),
-   pinned to one core, repeated ``--read-passes`` times. Target: >= 2000 frames/s per format.
+   pinned to one core, repeated ``--read-passes`` times, with the shard checksums verified before decoding (the
+   default) and without, interleaved. Target: >= 2000 frames/s per format.
 3. Write: the same episodes written again by each shard writer alone (add_episode + commit): MB/s on disk,
    bytes per frame.
 
@@ -26,9 +27,10 @@ import cv2
 import numpy as np
 
 from pipeline.actors.actor import ActorTask, play
-from pipeline.actors.collect import _probe_schema, config_hash_of
+from pipeline.actors.collect import _probe_schema
 from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.store import RolloutDataset, ShardInfo
+from pipeline.store.manifest import config_hash
 
 FORMATS = ("lerobot", "mcap")
 IMAGE_FIELDS = [f"observation.images.{k}_{i}" for k in ("rgb", "goal") for i in range(4)]
@@ -46,7 +48,7 @@ def timed_play(root: Path, env: str, env_config: dict, formats: tuple[str, ...],
         actor=0,
         env=env,
         env_config=env_config,
-        env_config_hash=config_hash_of(env_config),
+        env_config_hash=config_hash(env_config),
         policy=args.policy,
         root=str(root),
         formats=formats,
@@ -73,14 +75,18 @@ def bench_collect(work: Path, env: str, env_config: dict, args) -> dict[str, lis
     return rates
 
 
-def bench_read(root: Path, fmt: str, passes: int) -> float:
-    """Frames/s through the batch iterator, observation + goal panoramas, one core."""
+def bench_read(root: Path, fmt: str, passes: int) -> tuple[float, float]:
+    """Frames/s through the batch iterator, observation + goal panoramas, one core: (checksums verified
+    before each shard is decoded, the default; not verified), passes interleaved so load hits both alike."""
     ds = RolloutDataset.open(root)
-    frames, start = 0, time.perf_counter()
-    for _ in range(passes):
-        for batch in ds.batches(4, fields=IMAGE_FIELDS, format=fmt):
-            frames += batch.frames
-    return frames / (time.perf_counter() - start)
+    frames, seconds = {True: 0, False: 0}, {True: 0.0, False: 0.0}
+    for i in range(2 * passes):
+        verify = i % 2 == 0
+        start = time.perf_counter()
+        for batch in ds.batches(4, fields=IMAGE_FIELDS, format=fmt, verify=verify):
+            frames[verify] += batch.frames
+        seconds[verify] += time.perf_counter() - start
+    return frames[True] / seconds[True], frames[False] / seconds[False]
 
 
 def bench_write(source: Path, work: Path, fmt: str, env: str, env_config: dict) -> tuple[float, float, float]:
@@ -128,13 +134,22 @@ def main() -> None:
     print()
     cpu = platform.processor() or platform.machine()
     print(f"machine: {cpu}, {os.cpu_count()} CPUs, python {platform.python_version()}")
-    columns = [("steps/s", 9), ("vs off", 8), ("read fr/s", 11), ("write MB/s", 12), ("bytes/frame", 13)]
-    print(f"{'format':<9}" + "".join(f"{name:>{width}}" for name, width in columns) + f"{'writer fr/s':>13}")
-    print(f"{'off':<9}{off:>9.1f}{1.0:>8.2f}{'':>11}{'':>12}{'':>13}{'':>13}")
+    columns = [("steps/s", 9), ("vs off", 8), ("read fr/s", 11), ("unverified", 12), ("write MB/s", 12)]
+    print(
+        f"{'format':<9}"
+        + "".join(f"{name:>{width}}" for name, width in columns)
+        + f"{'bytes/frame':>13}"
+        + f"{'writer fr/s':>13}"
+    )
+    print(f"{'off':<9}{off:>9.1f}{1.0:>8.2f}{'':>11}{'':>12}{'':>12}{'':>13}{'':>13}")
     for fmt in FORMATS:
         on = statistics.median(rates[fmt])
         mbs, bpf, wfps = writes[fmt]
-        print(f"{fmt:<9}{on:>9.1f}{on / off:>8.2f}{reads[fmt]:>11.0f}{mbs:>12.2f}{bpf:>13.0f}{wfps:>13.0f}")
+        verified, unverified = reads[fmt]
+        print(
+            f"{fmt:<9}{on:>9.1f}{on / off:>8.2f}{verified:>11.0f}{unverified:>12.0f}{mbs:>12.2f}{bpf:>13.0f}"
+            f"{wfps:>13.0f}"
+        )
 
 
 if __name__ == "__main__":

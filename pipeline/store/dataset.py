@@ -160,13 +160,17 @@ class RolloutDataset:
 
     # ------------------------------------------------------------ reading
 
-    def episodes(self, *, fields: Collection[str] | None = None, **filters: Any) -> Iterator[Episode]:
+    def episodes(
+        self, *, fields: Collection[str] | None = None, verify: bool = True, **filters: Any
+    ) -> Iterator[Episode]:
         """Stream complete episodes, shard by shard, one episode in memory at a time.
 
         ``fields`` limits which fields are decoded (all by default); ``filters`` are those of :meth:`shards`.
+        ``verify`` checks each shard's files against their manifest checksums before decoding it (the
+        default; ``bench/bench_store.py`` measures its cost); counts and MCAP chunk CRCs are checked either way.
         """
         for record in self.shards(**filters):
-            yield from read_record(self.root, record, self.schema, fields)
+            yield from read_record(self.root, record, self.schema, fields, verify=verify)
 
     def batches(
         self,
@@ -177,13 +181,14 @@ class RolloutDataset:
         drop_last: bool = False,
         shuffle_buffer: int = 0,
         seed: int = 0,
+        verify: bool = True,
         **filters: Any,
     ) -> Iterator[EpisodeBatch]:
         """Padded batches of ``batch_size`` whole episodes with masks (see :class:`EpisodeBatch`).
 
         ``shuffle_buffer`` > 1 shuffles episodes through a buffer of that many (bounded memory), seeded by ``seed``.
         """
-        stream = self.episodes(fields=fields, **filters)
+        stream = self.episodes(fields=fields, verify=verify, **filters)
         yield from iter_batches(
             stream, batch_size, pad_to=pad_to, drop_last=drop_last, shuffle_buffer=shuffle_buffer, seed=seed
         )
