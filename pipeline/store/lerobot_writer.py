@@ -6,7 +6,9 @@ features. Two deliberate departures from the ``add_frame`` loop, both through ``
 lerobot's documented way to hand over a pre-built episode:
 
 - We encode the PNGs ourselves (OpenCV, zlib level 1, once per frame and view) instead of ``add_frame``'s
-  per-frame PIL encode at level 6, which manages ~80 frames/s here (docs/ARCHITECTURE.md section 6).
+  per-frame PIL encode at level 6, which manages ~80 frames/s here (docs/ARCHITECTURE.md section 6), and
+  ``save_episode`` embeds them into the table in one batch, not row by row: the one patch of lerobot we make,
+  scoped to that call (:func:`batched_image_embedding`).
 - The goal panorama is constant within an episode, so its 4 PNGs are encoded once and every frame points at the
   same file. The parquet column then holds one distinct value per episode, which parquet's dictionary encoding
   stores once, while every frame still carries the goal for a plain lerobot user.
@@ -33,7 +35,15 @@ EPISODES_JSONL = "meta/navpipe_episodes.jsonl"
 PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1]
 
 
-def _embed_images_batched(dataset):
+# The one patch of lerobot we make: ``save_episode`` -> ``_save_episode_data`` calls the module global
+# ``embed_images`` of this module (imported from ``lerobot.datasets.io_utils``); ``batched_image_embedding`` swaps
+# it for the duration of one call. tests/test_lerobot_patch.py fails if lerobot moves or renames it, or if the
+# swap outlives the call.
+PATCHED_MODULE = "lerobot.datasets.dataset_writer"
+PATCHED_NAME = "embed_images"
+
+
+def embed_images_batched(dataset):
     """What lerobot's ``io_utils.embed_images`` does (PNG bytes into the table), in one batch, not per row.
 
     lerobot maps ``embed_table_storage`` row by row (~10 ms a row here, most of ``save_episode``); ``datasets``
@@ -47,16 +57,29 @@ def _embed_images_batched(dataset):
 
 
 @contextlib.contextmanager
-def _batched_embedding() -> Iterator[None]:
-    """Swap in the batched embed for one ``save_episode`` call (actors are single-threaded)."""
-    from lerobot.datasets import dataset_writer
+def batched_image_embedding() -> Iterator[None]:
+    """Within the block, lerobot's ``save_episode`` embeds an episode's PNGs with :func:`embed_images_batched`.
 
-    original = dataset_writer.embed_images
-    dataset_writer.embed_images = _embed_images_batched
+    It replaces ``lerobot.datasets.dataset_writer.embed_images`` (the name ``save_episode`` looks up when it
+    runs) and puts lerobot's own function back on the way out, whether or not the block raised. Nothing outside
+    the block sees the swap: ``LeRobotShardWriter.add_episode`` wraps only its ``save_episode`` call, and actors
+    are single-threaded (a second thread saving at the same time would see it too). If lerobot no longer has the
+    function there, this raises rather than patch a name nothing calls.
+    """
+    import importlib
+
+    module = importlib.import_module(PATCHED_MODULE)
+    original = getattr(module, PATCHED_NAME, None)
+    if not callable(original):
+        raise RuntimeError(
+            f"{PATCHED_MODULE}.{PATCHED_NAME} is gone (lerobot changed); "
+            "pipeline/store/lerobot_writer.py:batched_image_embedding must follow it"
+        )
+    setattr(module, PATCHED_NAME, embed_images_batched)
     try:
         yield
     finally:
-        dataset_writer.embed_images = original
+        setattr(module, PATCHED_NAME, original)
 
 
 def write_png(path: Path, rgb: np.ndarray) -> str:
@@ -126,7 +149,7 @@ class LeRobotShardWriter:
         for feature in self.schema.features:
             if feature.kind != "image":
                 buffer[feature.name] = np.ascontiguousarray(episode.data[feature.name])
-        with _batched_embedding():
+        with batched_image_embedding():
             self._dataset.save_episode(episode_data=buffer)
         shutil.rmtree(self._staging)
         self._episodes_meta.append({"episode_index": index, **episode.meta})
