@@ -22,6 +22,7 @@ from typing import IO, Any
 import numpy as np
 
 from pipeline.actors.envs import env_entry, make_policy, make_vector_env
+from pipeline.actors.policies import Policy
 from pipeline.errors import NavpipeError
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.episode import EpisodeRecorder, to_jsonable
@@ -155,8 +156,72 @@ class _ShardSet:
         self.open = []
 
 
+@dataclass
+class _SubEnv:
+    """What one sub-env of the vector env is playing."""
+
+    index: int | None = None  # the seed index of its episode; None once idle (it steps, nothing is stored)
+    recorder: EpisodeRecorder | None = None  # None when idle or when the store is off
+    steps: int = 0  # steps of the current episode so far
+
+    @property
+    def playing(self) -> bool:
+        return self.index is not None
+
+
+class _EpisodeDealer:
+    """Deals the actor's seed indices ``[first_index, first_index + episodes)`` to sub-envs, in order."""
+
+    def __init__(self, task: ActorTask, ds: RolloutDataset, policy: Policy) -> None:
+        self.task, self.ds, self.policy = task, ds, policy
+        self.next_index = task.first_index
+        self.stop_index = task.first_index + task.episodes
+
+    def deal(self, i: int, sub: _SubEnv) -> int:
+        """Start sub-env ``i``'s next episode (or leave it idle once all are dealt); the env seed to reset it with.
+
+        Resets the policy's per-episode state of sub-env ``i`` from the episode's seeds, and opens the recorder.
+        """
+        sub.steps = 0
+        if self.next_index >= self.stop_index:
+            sub.index, sub.recorder = None, None
+            return 0
+        task, policy = self.task, self.policy
+        index = self.next_index
+        self.next_index += 1
+        env_seed, policy_seed, aug_seed = episode_seeds(task.seed, index)
+        sub.index = index
+        policy.reset(i, policy_seed, aug_seed)
+        sub.recorder = None
+        if task.formats:  # empty when the store is off (the benchmark baseline): play only
+            meta = {
+                "seed": task.seed,
+                "seed_index": index,
+                "env_seed": env_seed,
+                "policy_seed": policy_seed,
+                "augmentation_seed": aug_seed,
+                "policy": policy.name,
+                "policy_version": policy.version,
+                "actor": task.actor,
+            }
+            sub.recorder = EpisodeRecorder(self.ds.schema, meta)
+        return env_seed
+
+    def began(self, sub: _SubEnv, reset_info: dict[str, Any]) -> None:
+        """Copy the episode metadata the env's reset info gives (episode id, scene, start and goal...)."""
+        if sub.recorder is not None:
+            info = {k: to_jsonable(reset_info[k]) for k in self.ds.schema.episode_info if k in reset_info}
+            sub.recorder.meta.update(info)
+
+
 def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None = None) -> int:
     """Play and store the actor's episodes; returns the number of frames played (= stored, with formats).
+
+    The alignment rule (docs/ARCHITECTURE.md section 4): the observation a step stores is the one the policy
+    acted on, and the info stored with it is the one that came with that observation, from ``reset`` or from the
+    previous ``step``. So ``obs`` and ``infos`` always travel together; when a sub-env's episode ends, its final
+    step info goes into the episode's outcome and the info of its reset takes its place beside the reset
+    observation.
 
     ``timings["play_s"]``, if given a dict, gets the seconds from the first reset to the last commit: the
     part the store can slow down (benchmarks compare it with the store on and off).
@@ -166,64 +231,28 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
     envs = make_vector_env(entry, task.env_config, task.num_envs)
     policy = make_policy(task.policy, entry, envs)
     shards = _ShardSet(ds, task, policy.name, policy.version)
+    dealer = _EpisodeDealer(task, ds, policy)
     n = envs.num_envs
-    next_index = task.first_index
-    stop_index = task.first_index + task.episodes
-    slots: list[int | None] = [None] * n  # seed index each sub-env is playing, None when idle
-    recorders: list[EpisodeRecorder | None] = [None] * n
-
-    def assign(i: int) -> int:
-        """Give sub-env i the next episode (or an unstored idle one); returns the env seed to reset with."""
-        nonlocal next_index
-        if next_index >= stop_index:
-            slots[i], recorders[i] = None, None
-            return 0
-        env_seed, policy_seed, aug_seed = episode_seeds(task.seed, next_index)
-        slots[i] = index = next_index
-        next_index += 1
-        policy.reset(i, policy_seed, aug_seed)
-        if not task.formats:  # store off (the benchmark baseline): play only
-            recorders[i] = None
-            return env_seed
-        recorders[i] = EpisodeRecorder(
-            ds.schema,
-            {
-                "seed": task.seed,
-                "seed_index": index,
-                "env_seed": env_seed,
-                "policy_seed": policy_seed,
-                "augmentation_seed": aug_seed,
-                "policy": policy.name,
-                "policy_version": policy.version,
-                "actor": task.actor,
-            },
-        )
-        return env_seed
-
-    def start_meta(i: int, info: dict[str, Any]) -> None:
-        if recorders[i] is not None:
-            recorders[i].meta.update({k: to_jsonable(info[k]) for k in ds.schema.episode_info if k in info})
-
+    subs = [_SubEnv() for _ in range(n)]
     frames = 0
-    ep_steps = [0] * n
     started = time.perf_counter()
     try:
-        obs, batched = envs.reset(seed=[assign(i) for i in range(n)])
+        obs, batched = envs.reset(seed=[dealer.deal(i, sub) for i, sub in enumerate(subs)])
         infos = unbatch_info(batched, n)
-        for i in range(n):
-            start_meta(i, infos[i])
-        while any(s is not None for s in slots):
+        for sub, info in zip(subs, infos, strict=True):
+            dealer.began(sub, info)
+        while any(sub.playing for sub in subs):
             check_parent(task)
             out = policy.act(obs, infos)
             next_obs, rewards, terms, truncs, batched = envs.step(out.actions)
-            step_infos = unbatch_info(batched, n)
+            next_infos = unbatch_info(batched, n)
             done = np.logical_or(terms, truncs)
-            for i in range(n):
-                if slots[i] is None:
+            for i, sub in enumerate(subs):
+                if not sub.playing:
                     continue
-                ep_steps[i] += 1
-                if recorders[i] is not None:
-                    recorders[i].add_step(
+                sub.steps += 1
+                if sub.recorder is not None:
+                    sub.recorder.add_step(
                         _sub_obs(obs, i),
                         infos[i],
                         out.actions[i],
@@ -235,20 +264,19 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
                         bool(truncs[i]),
                     )
                 if done[i]:
-                    if recorders[i] is not None:
-                        shards.add(recorders[i].finish(step_infos[i]))
-                    frames += ep_steps[i]
+                    if sub.recorder is not None:
+                        shards.add(sub.recorder.finish(next_infos[i]))
+                    frames += sub.steps
                     if progress is not None:
-                        progress.put(("episode", task.actor, ep_steps[i]))
-                    ep_steps[i] = 0
+                        progress.put(("episode", task.actor, sub.steps))
             if done.any():
-                seeds = [assign(i) if done[i] else 0 for i in range(n)]
+                seeds = [dealer.deal(i, sub) if done[i] else 0 for i, sub in enumerate(subs)]
                 next_obs, reset_batched = envs.reset(seed=seeds, options={"reset_mask": done})
                 reset_infos = unbatch_info(reset_batched, n)
                 for i in np.flatnonzero(done):
-                    step_infos[i] = reset_infos[i]
-                    start_meta(i, reset_infos[i])
-            obs, infos = next_obs, step_infos
+                    next_infos[i] = reset_infos[i]
+                    dealer.began(subs[i], reset_infos[i])
+            obs, infos = next_obs, next_infos
         shards.commit()
         if timings is not None:
             timings["play_s"] = time.perf_counter() - started
