@@ -200,3 +200,38 @@ def test_real_icemaze_round_trip(tmp_path):
     assert ep.data["observation.occupancy"].shape[1:] == (100, 100)
     assert ep.data["observation.depth"].dtype.name == "float32" and "icy_hallway" in ep.meta
     assert validate_dataset(ds.root).ok
+
+
+def test_plug_in_hooks_are_functions_that_import_late():
+    """Env entries and the checkpoint loader are plain functions that import on call: loading the actors imports
+    no learner, every entry resolves, and a broken env module is one clear message."""
+    code = """
+        import dataclasses, sys
+        from pipeline.actors import envs, policies
+        assert not any(m.startswith("pipeline.learn") for m in sys.modules), "actors imported the learner"
+        for entry in envs.ENVS.values():
+            assert dataclasses.is_dataclass(envs._load(entry.config_class, "config")), entry.name
+            assert callable(envs._load(entry.oracle_class, "oracle")), entry.name
+        assert not any(m.startswith("pipeline.learn") for m in sys.modules), "an env entry imported the learner"
+        from pipeline.learn.checkpoint_policy import load_policy
+        assert policies.learner_checkpoint_loader() is load_policy
+        print("ok")
+    """
+    import textwrap
+
+    result = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0 and result.stdout.split() == ["ok"], result.stderr[-3000:]
+
+    from pipeline.actors.envs import EnvEntry, resolve_env_config
+    from pipeline.errors import NavpipeError
+
+    def _missing_env_config() -> type:
+        from pipeline.envs.not_written_yet import Config  # noqa: F401
+
+        raise AssertionError("unreachable")
+
+    broken = EnvEntry("broken", "navpipe/Broken-v0", _missing_env_config, _missing_env_config)
+    with pytest.raises(NavpipeError, match="the config of env broken .*_missing_env_config.* cannot be imported"):
+        resolve_env_config(broken, {}, None)

@@ -1,13 +1,14 @@
 """Which envs an actor can run, how their configs resolve, and how their vector envs and policies are made.
 
-Env modules are imported by name only when used, so an env still being written elsewhere costs nothing until
-someone collects from it, and then fails with a message that says so.
+Env modules are imported only when used: each entry holds small loader functions (``_imagenav_config`` and
+the like) that import and return the env's config class or oracle, so an env still being written elsewhere
+costs nothing until someone collects from it, and then fails with a message that says so.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,32 +21,16 @@ from pipeline.config import from_dict, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.store.schema import ICEMAZE_ID, IMAGENAV_ID, SYNTHETIC_ID
 
+# An oracle is built as Oracle(env.unwrapped) and answers act(obs, info) -> action (OraclePolicy batches them).
+OracleFactory = Callable[[gymnasium.Env], Any]
+
 
 @dataclass(frozen=True)
 class EnvEntry:
     name: str
     gym_id: str
-    config_class: str  # "module:Class" of the env's config dataclass
-    oracle_class: str  # "module:Class" built as Oracle(env.unwrapped), with act(obs, info) -> action
-
-
-ENVS = {
-    "imagenav": EnvEntry(
-        "imagenav",
-        IMAGENAV_ID,
-        "pipeline.envs.imagenav.env:ImageNavConfig",
-        "pipeline.envs.imagenav.scripted:GeodesicFollower",
-    ),
-    "icemaze": EnvEntry(
-        "icemaze", ICEMAZE_ID, "pipeline.envs.icemaze.env:IceMazeConfig", "pipeline.actors.envs:IceMazeOracle"
-    ),
-    "synthetic": EnvEntry(
-        "synthetic",
-        SYNTHETIC_ID,
-        "pipeline.actors.synthetic:SyntheticConfig",
-        "pipeline.actors.synthetic:SyntheticOracle",
-    ),
-}
+    config_class: Callable[[], type]  # imports and returns the env's config dataclass
+    oracle_class: Callable[[], OracleFactory]  # imports and returns the env's oracle class
 
 
 class IceMazeOracle:
@@ -71,27 +56,66 @@ class IceMazeOracle:
         return self.policy(info)
 
 
+def _imagenav_config() -> type:
+    from pipeline.envs.imagenav.env import ImageNavConfig
+
+    return ImageNavConfig
+
+
+def _imagenav_oracle() -> OracleFactory:
+    from pipeline.envs.imagenav.scripted import GeodesicFollower
+
+    return GeodesicFollower
+
+
+def _icemaze_config() -> type:
+    from pipeline.envs.icemaze.env import IceMazeConfig
+
+    return IceMazeConfig
+
+
+def _icemaze_oracle() -> OracleFactory:
+    return IceMazeOracle  # its module import happens when it is built
+
+
+def _synthetic_config() -> type:
+    from pipeline.actors.synthetic import SyntheticConfig
+
+    return SyntheticConfig
+
+
+def _synthetic_oracle() -> OracleFactory:
+    from pipeline.actors.synthetic import SyntheticOracle
+
+    return SyntheticOracle
+
+
+ENVS = {
+    "imagenav": EnvEntry("imagenav", IMAGENAV_ID, _imagenav_config, _imagenav_oracle),
+    "icemaze": EnvEntry("icemaze", ICEMAZE_ID, _icemaze_config, _icemaze_oracle),
+    "synthetic": EnvEntry("synthetic", SYNTHETIC_ID, _synthetic_config, _synthetic_oracle),
+}
+
+
 def env_entry(name: str) -> EnvEntry:
     if name not in ENVS:
         raise NavpipeError(f"unknown env {name!r}; pick one of {', '.join(ENVS)}")
     return ENVS[name]
 
 
-def _import(target: str, what: str) -> Any:
-    module_name, _, attr = target.partition(":")
+def _load(loader: Callable[[], Any], what: str) -> Any:
+    """Call an entry's loader; an env module that is missing or broken becomes one clear message."""
     try:
-        return getattr(importlib.import_module(module_name), attr)
+        return loader()
     except ImportError as exc:
-        raise NavpipeError(f"{what} ({target}) cannot be imported: {exc}; is that env installed?") from None
-    except AttributeError:
-        raise NavpipeError(f"{what} ({target}) does not exist in this version") from None
+        raise NavpipeError(f"{what} ({loader.__name__}) cannot be imported: {exc}; is that env installed?") from None
 
 
 def resolve_env_config(entry: EnvEntry, values: dict[str, Any], split: str | None) -> dict[str, Any]:
     """Every field of the env's config dataclass, defaults filled in and validated (ConfigError if bad)."""
     import pipeline  # noqa: F401  (registers the envs with Gymnasium)
 
-    cls = _import(entry.config_class, f"the config of env {entry.name}")
+    cls = _load(entry.config_class, f"the config of env {entry.name}")
     values = dict(values)
     if split is not None:
         if "split" not in {f.name for f in dataclasses.fields(cls)}:
@@ -124,6 +148,6 @@ def make_policy(spec: str, entry: EnvEntry, envs: SyncVectorEnv) -> Policy:
     if spec == "random":
         return RandomPolicy(envs.single_action_space, envs.num_envs)
     if spec == "oracle":
-        factory = _import(entry.oracle_class, f"the oracle policy of env {entry.name}")
+        factory = _load(entry.oracle_class, f"the oracle policy of env {entry.name}")
         return OraclePolicy(factory, list(envs.envs))
     return CheckpointPolicy(Path(spec), envs.single_observation_space, envs.single_action_space, envs.num_envs)

@@ -9,7 +9,6 @@ not on which sub-env or actor played it.
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -98,8 +97,18 @@ class OraclePolicy:
 
 # A checkpoint loader turns a path into a Policy: (path, observation_space, action_space, num_envs) -> Policy.
 CheckpointLoader = Callable[[Path, gymnasium.Space, gymnasium.Space, int], Policy]
-CHECKPOINT_LOADER_ENTRY = "pipeline.learn.checkpoint_policy:load_policy"
 _loader: CheckpointLoader | None = None
+
+
+def learner_checkpoint_loader() -> CheckpointLoader:
+    """The learner's loader, ``pipeline.learn.checkpoint_policy.load_policy``, imported only when first needed.
+
+    Imported here, not at the top: actors must not import the learner (and with it torch) when they load, only
+    when an actor plays a checkpoint (docs/ARCHITECTURE.md section 2).
+    """
+    from pipeline.learn.checkpoint_policy import load_policy
+
+    return load_policy
 
 
 def register_checkpoint_loader(loader: CheckpointLoader | None) -> None:
@@ -111,13 +120,12 @@ def register_checkpoint_loader(loader: CheckpointLoader | None) -> None:
 def _resolve_loader() -> CheckpointLoader:
     if _loader is not None:
         return _loader
-    module_name, _, attr = CHECKPOINT_LOADER_ENTRY.partition(":")
     try:
-        return getattr(importlib.import_module(module_name), attr)
-    except (ImportError, AttributeError):
+        return learner_checkpoint_loader()
+    except ImportError as exc:
         raise NavpipeError(
-            f"checkpoint policies need the learner's loader {CHECKPOINT_LOADER_ENTRY}, which is not in this "
-            "version yet; use --policy random or --policy oracle"
+            f"checkpoint policies need the learner's loader (learner_checkpoint_loader), which cannot be imported: "
+            f"{exc}; use --policy random or --policy oracle"
         ) from None
 
 
