@@ -258,3 +258,13 @@ def test_loser_of_a_creation_race_opens_the_winners_dataset(pristine, tmp_path, 
         RolloutDataset.open_for_append(
             root, winner.manifest.env_id, {**winner.manifest.env_config, "max_steps": 3}, winner.schema
         )
+
+
+def test_episodes_without_ids_are_not_duplicates(tmp_path):
+    """IceMaze episodes carry no episode id: two of them are not "the same id stored twice"."""
+    from pipeline.store.validate import _check_duplicates
+
+    ds = RolloutDataset.open(make_dataset(tmp_path / "ds", episodes=4).root)
+    records = ds.shards(format="mcap")
+    metas = {(r.shard_id, "mcap"): [{"seed_index": i}, {"seed_index": i + 1}] for i, r in enumerate(records)}
+    assert _check_duplicates(records, metas) == []

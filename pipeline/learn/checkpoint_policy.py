@@ -124,7 +124,7 @@ POLICIES = {"ImageNavAgent": ImageNavCheckpointPolicy, "IceMazeAgent": IceMazeCh
 
 
 def load_policy(path: Path, observation_space: gymnasium.Space, action_space: gymnasium.Space, num_envs: int):
-    """The actors' checkpoint hook (``pipeline.actors.policies.CHECKPOINT_LOADER_ENTRY``)."""
+    """The actors' checkpoint hook (``pipeline.actors.policies.learner_checkpoint_loader`` returns it)."""
     if multiprocessing.parent_process() is not None:
         # A spawned actor shares the cores with other actors and the renderer: with more than one intra-op
         # thread, torch's OpenMP workers spin-wait for descheduled peers (measured: 6x slower acting).

@@ -135,7 +135,8 @@ def _check_duplicates(records: list[ShardRecord], metas: dict[tuple[str, str], l
         owners: dict[str, list[str]] = defaultdict(list)
         for r in mine:
             for meta in metas.get((r.shard_id, fmt), []):
-                owners[str(meta.get("episode_id"))].append(r.shard_id)
+                if meta.get("episode_id") is not None:  # IceMaze episodes have none: their seed indices count
+                    owners[str(meta["episode_id"])].append(r.shard_id)
         problems += [
             f"episode id {episode_id} ({fmt}) is stored {len(shards)} times, in {', '.join(sorted(shards))}"
             for episode_id, shards in sorted(owners.items())
