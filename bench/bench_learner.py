@@ -52,6 +52,7 @@ from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.learn.loop import TrainConfig, build_agent
 from pipeline.learn.trainer import AugmentConfig, Learner, ModelConfig, SSLTrainConfig
 from pipeline.store import Episode, RolloutDataset
+from pipeline.store.manifest import is_dataset
 
 FORMATS = ("lerobot", "mcap")
 THREAD_VARIANTS = (  # (label, torch threads, OMP_WAIT_POLICY or None for OpenMP's default)
@@ -82,7 +83,7 @@ def env_config_of(args) -> dict:
 
 def make_dataset(root: Path, args) -> None:
     """Collect the fixed episode set once, both formats (unless ``root`` already holds it)."""
-    if (root / "manifest.json").exists():
+    if is_dataset(root):
         return
     collect(
         CollectConfig(

@@ -10,7 +10,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from pipeline.envs.imagenav.env import ACTION_NAMES, MOVE_FORWARD
+from pipeline.envs.imagenav.actions import ACTION_NAMES, MOVE_FORWARD
 
 DIFFICULTY_ORDER = ("easy", "medium", "hard", "overall")
 # Log keys of the ImageNav actions, in action-index order: actions/stop, actions/forward, ...

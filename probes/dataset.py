@@ -29,13 +29,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from pipeline.config import ConfigError, from_dict, to_dict
-from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig, apartment_mjcf
-from pipeline.envs.imagenav.env import ROOM_TYPES, ImageNavConfig, load_apartment
-from pipeline.envs.rendering import FAST_VISUAL_XML, MultiCameraRenderer
+from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig
+from pipeline.envs.imagenav.env import ROOM_TYPES, ImageNavConfig, Scene, load_apartment, ray_rooms, ray_steps
 from pipeline.errors import NavpipeError
 from pipeline.store import Episode, Feature, RolloutDataset, Schema, ShardInfo, StoreError
 
@@ -134,24 +132,19 @@ class ProbeDataset:
 
 
 def centre_ray(apt: Apartment, x: float, y: float, yaw: float) -> tuple[int, float, bool]:
-    """March the view's centre ray to the first wall cell.
+    """March the view's centre ray to the first wall cell (the env's :func:`ray_rooms`, for view 0 alone).
 
     Returns the room it looks into (the last room cell before the wall, as ``Scene.view_room_types`` has it;
     -1 if none), the metres travelled inside that room, and whether every room cell on the way belongs to that
     room (False when the ray crosses a doorway into another room).
     """
-    step = apt.resolution / 2
-    steps = np.arange(0.0, math.hypot(apt.width, apt.height), step)
-    rows = np.clip(((y + math.sin(yaw) * steps) / apt.resolution).astype(int), 0, apt.shape[0] - 1)
-    cols = np.clip(((x + math.cos(yaw) * steps) / apt.resolution).astype(int), 0, apt.shape[1] - 1)
-    hit = apt.wall_grid[rows, cols]
-    first = int(hit.argmax()) if hit.any() else len(steps)
-    ids = apt.room_grid[rows[:first], cols[:first]]
+    steps = ray_steps(apt)
+    ids = ray_rooms(apt, x, y, np.array([[math.cos(yaw), math.sin(yaw)]]), steps)[0]
     inside = ids[ids >= 0]
     if inside.size == 0:
         return -1, 0.0, False
     room = int(inside[-1])
-    return room, float((inside == room).sum() * step), bool((inside == room).all())
+    return room, float((inside == room).sum() * (apt.resolution / 2)), bool((inside == room).all())
 
 
 def view_label(apt: Apartment, x: float, y: float, yaw: float, min_inside: float) -> int | None:
@@ -169,28 +162,21 @@ def view_label(apt: Apartment, x: float, y: float, yaw: float, min_inside: float
 
 
 class ProbeScene:
-    """One apartment with a single eye-height camera: ``render(x, y, yaw) -> (H, W, 3)`` uint8."""
+    """One apartment with a single eye-height camera: ``render(x, y, yaw) -> (H, W, 3)`` uint8. It is the env's
+    :class:`Scene` rendering view 0 (which looks along the heading) alone."""
 
     def __init__(self, scene_id: int, cfg: ProbeDataConfig) -> None:
         self.id = scene_id
         self.cfg = cfg
-        self.apartment = load_apartment(cfg.scene_seed, scene_id, cfg.layout)
-        self.navigable = self.apartment.navigable_grid(cfg.agent_radius)
-        xml = apartment_mjcf(self.apartment, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML)
-        self.model = mujoco.MjModel.from_xml_string(xml)
-        self.data = mujoco.MjData(self.model)
-        camera = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "view0")  # view 0 looks along yaw
-        self.renderer = MultiCameraRenderer(self.model, [camera], cfg.resolution, cfg.resolution)
+        self.scene = Scene(scene_id, load_apartment(cfg.scene_seed, scene_id, cfg.layout), cfg.imagenav(), views=1)
+        self.apartment = self.scene.apartment
+        self.navigable = self.scene.navigable
 
     def render(self, x: float, y: float, yaw: float) -> np.ndarray:
-        self.data.mocap_pos[0] = (x, y, self.cfg.eye_height)
-        self.data.mocap_quat[0] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_camlight(self.model, self.data)
-        return self.renderer.render(self.data)[0]
+        return self.scene.render(x, y, yaw, self.cfg.eye_height)[0]
 
     def close(self) -> None:
-        self.renderer.close()
+        self.scene.close()
 
 
 def scene_rng(seed: int, split: str, scene_id: int) -> np.random.Generator:

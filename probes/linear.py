@@ -26,6 +26,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from pipeline.config import ConfigError
+from pipeline.learn.augment import crop_boxes
 from probes.dataset import ProbeDataset, ProbeSplit
 
 
@@ -84,8 +85,9 @@ class RandomResizedCropFlip(nn.Module):
     """torchvision's RandomResizedCrop + RandomHorizontalFlip, drawn per image, as one batched ``grid_sample``.
 
     The crop box follows torchvision's ``RandomResizedCrop.get_params`` (10 tries of area and log-ratio, then a
-    centre crop with the ratio clamped); the flip is a negative x scale of the same affine map, so a batch costs
-    one bilinear resampling. Draws come from the generator passed in, never from global RNG state.
+    centre crop with the ratio clamped), drawn by the one implementation, :func:`pipeline.learn.augment.crop_boxes`;
+    the flip is a negative x scale of the same affine map, so a batch costs one bilinear resampling. Draws come
+    from the generator passed in, never from global RNG state.
     """
 
     TRIES = 10  # torchvision's get_params
@@ -94,40 +96,15 @@ class RandomResizedCropFlip(nn.Module):
         super().__init__()
         self.size = size
         self.scale = scale
-        self.log_ratio = (math.log(ratio[0]), math.log(ratio[1]))
+        self.ratio = ratio
         self.flip_prob = flip_prob
 
     def boxes(self, n: int, height: int, width: int, gen: torch.Generator) -> torch.Tensor:
-        """(n, 4) crop boxes (top, left, h, w) in pixels, as torchvision draws them."""
-        area = height * width
+        """(n, 4) float64 crop boxes (top, left, h, w) in pixels, as torchvision draws them: per try, uniforms
+        for area, ratio, top and left."""
         u = torch.rand(n, self.TRIES, 4, generator=gen, dtype=torch.float64)
-        target = area * (self.scale[0] + (self.scale[1] - self.scale[0]) * u[..., 0])
-        ratio = torch.exp(self.log_ratio[0] + (self.log_ratio[1] - self.log_ratio[0]) * u[..., 1])
-        w = torch.round(torch.sqrt(target * ratio))
-        h = torch.round(torch.sqrt(target / ratio))
-        ok = (w > 0) & (w <= width) & (h > 0) & (h <= height)
-        first = torch.where(ok.any(1), ok.float().argmax(1), torch.full((n,), -1))
-        rows = torch.arange(n)
-        pick = first.clamp(min=0)
-        w, h = w[rows, pick], h[rows, pick]
-        top = torch.floor(u[rows, pick, 2] * (height - h + 1))
-        left = torch.floor(u[rows, pick, 3] * (width - w + 1))
-        # Fallback (no try fitted): torchvision's centre crop with the aspect ratio clamped to the range.
-        in_ratio = width / height
-        lo, hi = math.exp(self.log_ratio[0]), math.exp(self.log_ratio[1])
-        fw, fh = (
-            (width, round(width / lo))
-            if in_ratio < lo
-            else (round(height * hi), height)
-            if in_ratio > hi
-            else (width, height)
-        )
-        fb = first < 0
-        w = torch.where(fb, float(fw), w)
-        h = torch.where(fb, float(fh), h)
-        top = torch.where(fb, float((height - fh) // 2), top)
-        left = torch.where(fb, float((width - fw) // 2), left)
-        return torch.stack([top, left, h, w], 1)
+        box = crop_boxes(u[..., 0], u[..., 1], u[..., 2], u[..., 3], height, width, self.scale, self.ratio)
+        return torch.stack(box, 1).double()
 
     def forward(self, images: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
         """Float (N, 3, H, W) in [0, 1] -> augmented (N, 3, size, size)."""

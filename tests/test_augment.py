@@ -7,7 +7,7 @@ import torch
 from torchvision.transforms.v2 import functional as TF
 
 from pipeline.config import ConfigError
-from pipeline.learn.augment import AugParams, StrongAugment, WeakAugment, build_augment, stream_seed
+from pipeline.learn.augment import AugParams, StrongAugment, WeakAugment, build_augment, crop_boxes, stream_seed
 
 T, V, SIZE = 6, 4, 64
 
@@ -191,3 +191,15 @@ def test_mask_skips_padding_without_changing_real_frames(mode):
     assert (masked[~mask] == 0).all()
     with pytest.raises(ValueError, match="mask"):
         aug.apply(episodes, params, mask=mask[:, :3])
+
+
+def test_crop_boxes_fall_back_to_torchvisions_centre_crop():
+    """No try fits (a tall box at full area in a landscape image): torchvision's clamped centre crop, exactly."""
+    from torchvision.transforms import RandomResizedCrop
+
+    g = torch.Generator().manual_seed(0)
+    u = torch.rand(50, 10, 4, generator=g, dtype=torch.float64)
+    for (height, width), ratio in (((64, 48), (0.2, 0.3)), ((48, 64), (3.0, 4.0))):
+        box = torch.stack(crop_boxes(u[..., 0], u[..., 1], u[..., 2], u[..., 3], height, width, (1.0, 1.0), ratio), 1)
+        expected = RandomResizedCrop.get_params(torch.empty(3, height, width), [1.0, 1.0], list(ratio))
+        assert (box == torch.tensor(expected)).all(), (box[0], expected)

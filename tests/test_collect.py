@@ -157,15 +157,14 @@ def test_sigkill_mid_shard_leaves_a_valid_dataset_and_appends_cleanly(tmp_path):
 
 def _collect_in_process(root: Path, env: str, policy: str, episodes: int, **env_config) -> RolloutDataset:
     from pipeline.actors.actor import ActorTask, play
-    from pipeline.actors.collect import _probe_schema, config_hash_of
+    from pipeline.actors.collect import _probe_schema
     from pipeline.actors.envs import env_entry, resolve_env_config
+    from pipeline.store.manifest import config_hash
 
     entry = env_entry(env)
     config = resolve_env_config(entry, env_config, None)
     ds = RolloutDataset.open_for_append(root, entry.gym_id, config, _probe_schema(entry, config))
-    task = ActorTask(
-        0, env, config, config_hash_of(config), policy, str(root), ("lerobot", "mcap"), 0, 0, episodes, 1, 4
-    )
+    task = ActorTask(0, env, config, config_hash(config), policy, str(root), ("lerobot", "mcap"), 0, 0, episodes, 1, 4)
     play(task)
     return ds.refresh()
 

@@ -19,7 +19,7 @@ import pytest
 import torch
 
 from pipeline.actors.actor import ActorTask, play
-from pipeline.actors.collect import _probe_schema, config_hash_of
+from pipeline.actors.collect import _probe_schema
 from pipeline.actors.envs import env_entry
 from pipeline.config import load_config
 from pipeline.errors import NavpipeError
@@ -28,6 +28,7 @@ from pipeline.learn import loop
 from pipeline.learn.checkpoint import load_agent
 from pipeline.learn.loop import Run, TrainConfig
 from pipeline.store import RolloutDataset
+from pipeline.store.manifest import config_hash
 from pipeline.store.shards import _pid_alive
 
 TINY = [
@@ -58,7 +59,7 @@ def _store_part_of_iteration(run: Run, checkpoint: Path, first: int, count: int)
         actor=1,
         env=run.cfg.env,
         env_config=config,
-        env_config_hash=config_hash_of(config),
+        env_config_hash=config_hash(config),
         policy=str(checkpoint),
         root=str(run.dataset_root),
         formats=tuple(run.cfg.formats),

@@ -19,11 +19,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.actors.actor import ActorTask, play
-from pipeline.actors.collect import CollectConfig, _probe_schema, config_hash_of
+from pipeline.actors.collect import CollectConfig, _probe_schema
 from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.config import ConfigError
 from pipeline.errors import NavpipeError
 from pipeline.store import RolloutDataset, StoreError, export_lerobot, validate_dataset
+from pipeline.store.manifest import config_hash
 from pipeline.store.mcap_writer import STEP_TOPIC
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +40,7 @@ def make_dataset(root: Path, episodes: int = 4, formats=("lerobot", "mcap"), see
         actor=0,
         env="synthetic",
         env_config=env_config,
-        env_config_hash=config_hash_of(env_config),
+        env_config_hash=config_hash(env_config),
         policy="random",
         root=str(root),
         formats=tuple(formats),
@@ -388,7 +389,7 @@ def test_store_off_plays_the_same_episodes_without_writing(tmp_path):
     entry = env_entry("synthetic")
     env_config = resolve_env_config(entry, ENV_CONFIG, None)
     ds = RolloutDataset.open_for_append(tmp_path / "off", entry.gym_id, env_config, _probe_schema(entry, env_config))
-    task = ActorTask(0, "synthetic", env_config, config_hash_of(env_config), "random", str(ds.root), (), 0, 0, 4, 2, 2)
+    task = ActorTask(0, "synthetic", env_config, config_hash(env_config), "random", str(ds.root), (), 0, 0, 4, 2, 2)
     timings: dict[str, float] = {}
     frames = play(task, timings=timings)
     assert frames == make_dataset(tmp_path / "on", episodes=4, formats=("mcap",)).counts()["frames"]

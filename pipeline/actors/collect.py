@@ -14,8 +14,6 @@ earlier, killed collector still holds it, so no seed index can be played and sto
 from __future__ import annotations
 
 import fcntl
-import hashlib
-import json
 import multiprocessing as mp
 import os
 import queue
@@ -33,7 +31,7 @@ from pipeline.actors.policies import CheckpointPolicy
 from pipeline.config import ConfigError, save_config
 from pipeline.errors import NavpipeError
 from pipeline.store.dataset import RolloutDataset
-from pipeline.store.manifest import FORMATS, StoreError, locked
+from pipeline.store.manifest import FORMATS, StoreError, config_hash, locked
 from pipeline.store.schema import build_schema
 from pipeline.store.shards import remove_untrusted
 
@@ -242,7 +240,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
                 actor=k,
                 env=cfg.env,
                 env_config=env_config,
-                env_config_hash=config_hash_of(env_config),
+                env_config_hash=config_hash(env_config),
                 policy=cfg.policy,
                 root=str(root),
                 formats=tuple(cfg.formats),
@@ -269,9 +267,3 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
             f"dropped, and running collect again appends cleanly:\n{lines}"
         )
     return CollectResult(root=root, episodes=episodes, frames=frames, seconds=seconds, failures=failures)
-
-
-def config_hash_of(env_config: dict[str, Any]) -> str:
-    """Hash of the full resolved env config (split included), as recorded per shard."""
-    blob = json.dumps(env_config, sort_keys=True, separators=(",", ":")).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]

@@ -17,9 +17,10 @@ import gymnasium
 import numpy as np
 
 from pipeline.config import ConfigError
+from pipeline.envs.angles import wrap_angle
+from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.store.schema import SYNTHETIC_ID
 
-STOP, FORWARD, LEFT, RIGHT = 0, 1, 2, 3
 STEP_M, TURN_RAD, SUCCESS_M = 0.25, math.radians(10), 1.0
 
 
@@ -113,12 +114,12 @@ class SyntheticImageNavEnv(gymnasium.Env):
             time.sleep(self.config.step_seconds)
         action = int(action)
         before = float(np.linalg.norm(self._pose[:2] - self._goal[:2]))
-        if action == FORWARD:
+        if action == MOVE_FORWARD:
             self._pose[:2] += STEP_M * np.array([math.cos(self._pose[2]), math.sin(self._pose[2])])
             self._path += STEP_M
-        elif action in (LEFT, RIGHT):
-            turn = TURN_RAD if action == LEFT else -TURN_RAD
-            self._pose[2] = (self._pose[2] + turn + math.pi) % (2 * math.pi) - math.pi
+        elif action in (TURN_LEFT, TURN_RIGHT):
+            turn = TURN_RAD if action == TURN_LEFT else -TURN_RAD
+            self._pose[2] = wrap_angle(self._pose[2] + turn)
         self._steps += 1
         info_d = float(np.linalg.norm(self._pose[:2] - self._goal[:2]))
         terminated = action == STOP
@@ -142,10 +143,10 @@ class SyntheticOracle:
         delta = goal[:2] - pose[:2]
         if np.linalg.norm(delta) <= SUCCESS_M * 0.9:
             return STOP
-        err = (math.atan2(delta[1], delta[0]) - pose[2] + math.pi) % (2 * math.pi) - math.pi
+        err = wrap_angle(math.atan2(delta[1], delta[0]) - pose[2])
         if abs(err) <= TURN_RAD / 2:
-            return FORWARD
-        return LEFT if err > 0 else RIGHT
+            return MOVE_FORWARD
+        return TURN_LEFT if err > 0 else TURN_RIGHT
 
 
 def register() -> None:

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+# MUJOCO_GL (EGL offscreen by default) is set in pipeline/__init__.py, which runs before this module.
 
 # Visual settings every navpipe scene uses: add to the model's <visual> block.
 FAST_VISUAL_XML = '<quality offsamples="0" shadowsize="0"/>'

@@ -64,6 +64,53 @@ def stream_seed(aug_seed: int, stream: int) -> int:
     return _splitmix64(_splitmix64(int(aug_seed) & _MASK64) ^ (int(stream) & _MASK64))
 
 
+def crop_boxes(
+    u_area: torch.Tensor,
+    u_ratio: torch.Tensor,
+    u_top: torch.Tensor,
+    u_left: torch.Tensor,
+    height: int,
+    width: int,
+    scale: tuple[float, float],
+    ratio: tuple[float, float],
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """torchvision's ``RandomResizedCrop.get_params`` for n images at once, from float64 uniforms in [0, 1):
+    ``u_area`` and ``u_ratio`` (n, tries) give each try's area and log aspect ratio; ``u_top`` and ``u_left`` the
+    box position, (n,) or (n, tries) with the winning try's used. The first try whose box fits wins; if none
+    does, torchvision's fallback: a centre crop, the aspect ratio clamped to ``ratio`` (the whole image for a
+    square input when the range holds 1). Returns (top, left, h, w), each (n,) long. The one RandomResizedCrop:
+    the RL/SSL augmentation here and the probes' (``probes.linear.RandomResizedCropFlip``) both draw with it."""
+    n = u_area.shape[0]
+    s0, s1 = scale
+    log_r0, log_r1 = math.log(ratio[0]), math.log(ratio[1])
+    target_area = float(height * width) * (s0 + (s1 - s0) * u_area)
+    aspect = torch.exp(log_r0 + (log_r1 - log_r0) * u_ratio)
+    w = torch.round(torch.sqrt(target_area * aspect)).long()
+    h = torch.round(torch.sqrt(target_area / aspect)).long()
+    ok = (w > 0) & (w <= width) & (h > 0) & (h <= height)
+    first = ok.long().argmax(dim=1, keepdim=True)  # index of the first valid try (0 if none is valid)
+    any_ok = ok.any(dim=1)
+    if u_top.ndim == 2:
+        u_top, u_left = u_top.gather(1, first).squeeze(1), u_left.gather(1, first).squeeze(1)
+    # torchvision's fallback box, from the ratio range as exp(log(.)) (what the tries sample from)
+    lo, hi = math.exp(log_r0), math.exp(log_r1)
+    in_ratio = width / height
+    fw, fh = (
+        (width, round(width / lo))
+        if in_ratio < lo
+        else (round(height * hi), height)
+        if in_ratio > hi
+        else (width, height)
+    )
+    w = torch.where(any_ok, w.gather(1, first).squeeze(1), torch.full((n,), fw))
+    h = torch.where(any_ok, h.gather(1, first).squeeze(1), torch.full((n,), fh))
+    top = torch.floor(u_top * (height - h + 1).double()).long().clamp(max=height - h)
+    left = torch.floor(u_left * (width - w + 1).double()).long().clamp(max=width - w)
+    top = torch.where(any_ok, top, torch.full((n,), (height - fh) // 2))
+    left = torch.where(any_ok, left, torch.full((n,), (width - fw) // 2))
+    return top, left, h, w
+
+
 def make_generator(seed: int) -> torch.Generator:
     """A CPU generator with this seed; parameters are always drawn on the CPU so they match across devices."""
     generator = torch.Generator(device="cpu")
@@ -196,24 +243,9 @@ class ImageAugment:
         return params
 
     def _crop_boxes(self, u_area: torch.Tensor, u_ratio: torch.Tensor, u_pos: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """torchvision's RandomResizedCrop.get_params, vectorised: RRC_TRIES tries per image, the first valid
-        one wins, else the whole (square) image, which is torchvision's fallback for a square input."""
+        """:func:`crop_boxes` on the square image: RRC_TRIES tries per image, one position per image."""
         size = self.image_size
-        n = u_area.shape[0]
-        s0, s1 = self.crop_scale
-        log_r0, log_r1 = math.log(self.crop_ratio[0]), math.log(self.crop_ratio[1])
-        target_area = float(size * size) * (s0 + (s1 - s0) * u_area)
-        aspect = torch.exp(log_r0 + (log_r1 - log_r0) * u_ratio)
-        w = torch.round(torch.sqrt(target_area * aspect)).long()
-        h = torch.round(torch.sqrt(target_area / aspect)).long()
-        ok = (w > 0) & (w <= size) & (h > 0) & (h <= size)
-        first = ok.long().argmax(dim=1, keepdim=True)  # index of the first valid try (0 if none is valid)
-        any_ok = ok.any(dim=1)
-        w = torch.where(any_ok, w.gather(1, first).squeeze(1), torch.full((n,), size))
-        h = torch.where(any_ok, h.gather(1, first).squeeze(1), torch.full((n,), size))
-        top = torch.floor(u_pos[:, 0] * (size - h + 1).double()).long().clamp(max=size - h)
-        left = torch.floor(u_pos[:, 1] * (size - w + 1).double()).long().clamp(max=size - w)
-        return top, left, h, w
+        return crop_boxes(u_area, u_ratio, u_pos[:, 0], u_pos[:, 1], size, size, self.crop_scale, self.crop_ratio)
 
     def params_for_step(self, aug_seed: int, step: int) -> AugParams | None:
         """Draws (V,) for frame ``step`` of an episode: what an actor applies. None when mode is "none"."""

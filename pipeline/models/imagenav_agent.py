@@ -21,11 +21,9 @@ from torch import nn
 from torch.distributions import Categorical
 
 from pipeline.config import ConfigError
+from pipeline.envs.imagenav.actions import NUM_ACTIONS, STOP  # the env's action ids (section 3), env not loaded
 from pipeline.models.encoders import build_encoder, layer_init
 from pipeline.models.value_heads import build_value_head
-
-NUM_ACTIONS = 4  # STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT (section 3)
-STOP = 0  # action indices as in pipeline.envs.imagenav.env
 
 
 class ActOutput(NamedTuple):

@@ -170,11 +170,22 @@ class Manifest:
         )
 
 
+def stable_hash(value: Any) -> str:
+    """Short sha256 of a JSON value, keys sorted: the same values give the same hash on every machine and run.
+    The one hash of configs that the store records (:func:`config_hash`, :func:`compat_hash`)."""
+    blob = json.dumps(value, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def config_hash(env_config: dict[str, Any]) -> str:
+    """Hash of the full resolved env config (split included), as each shard record stores it."""
+    return stable_hash(env_config)
+
+
 def compat_hash(env_id: str, env_config: dict[str, Any]) -> str:
     """Hash of what must match for two collections to share a dataset: env id and config, split excluded."""
     shared = {k: v for k, v in env_config.items() if k != "split"}
-    blob = json.dumps({"env_id": env_id, "env_config": shared}, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    return stable_hash({"env_id": env_id, "env_config": shared})
 
 
 def sha256_file(path: Path, block: int = 1 << 20) -> str:

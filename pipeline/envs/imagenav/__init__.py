@@ -1,6 +1,26 @@
-"""ImageNav in procedurally generated apartments with typed rooms (the paper's task on MuJoCo)."""
+"""ImageNav in procedurally generated apartments with typed rooms (the paper's task on MuJoCo).
 
-from pipeline.envs.imagenav.env import ACTION_NAMES, ROOM_TYPES, ImageNavConfig, ImageNavEnv
-from pipeline.envs.imagenav.episodes import DIFFICULTIES, EpisodeSpec
+The names below load the env (and MuJoCo) on first use, so importing a light submodule such as
+:mod:`pipeline.envs.imagenav.actions` does not.
+"""
 
-__all__ = ["ACTION_NAMES", "DIFFICULTIES", "ROOM_TYPES", "EpisodeSpec", "ImageNavConfig", "ImageNavEnv"]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "ACTION_NAMES": "pipeline.envs.imagenav.actions",
+    "ROOM_TYPES": "pipeline.envs.imagenav.rooms",
+    "ImageNavConfig": "pipeline.envs.imagenav.env",
+    "ImageNavEnv": "pipeline.envs.imagenav.env",
+    "DIFFICULTIES": "pipeline.envs.imagenav.episodes",
+    "EpisodeSpec": "pipeline.envs.imagenav.episodes",
+}
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_LAZY[name]), name)

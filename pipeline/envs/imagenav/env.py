@@ -23,7 +23,9 @@ import mujoco
 import numpy as np
 
 from pipeline.config import ConfigError, from_dict
+from pipeline.envs.angles import wrap_angle
 from pipeline.envs.imagenav import rooms
+from pipeline.envs.imagenav.actions import ACTION_NAMES, MOVE_FORWARD, NUM_ACTIONS, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig, apartment_mjcf, generate_apartment
 from pipeline.envs.imagenav.episodes import (
     DIFFICULTIES,
@@ -35,8 +37,6 @@ from pipeline.envs.imagenav.episodes import (
 from pipeline.envs.imagenav.geodesic import GeodesicField
 from pipeline.envs.rendering import FAST_VISUAL_XML, MultiCameraRenderer
 
-STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
-ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
 ROOM_TYPES = rooms.ROOM_TYPES
 BUILTIN_EPISODE_SETS = {"test-v1": "imagenav_test_v1.json.gz"}
 
@@ -155,14 +155,32 @@ def view_directions(yaw: float) -> np.ndarray:
     return np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
-def wrap_angle(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+def ray_steps(apt: Apartment) -> np.ndarray:
+    """Distances (m) at which a view ray samples the grid: every half cell, out to the apartment's diagonal."""
+    return np.arange(0.0, math.hypot(apt.width, apt.height), apt.resolution / 2)
+
+
+def ray_rooms(apt: Apartment, x: float, y: float, directions: np.ndarray, steps: np.ndarray) -> list[np.ndarray]:
+    """March rays from (x, y) along the unit ``directions`` (K, 2), sampled at ``steps`` metres, to their first
+    wall cell. Per ray: the room id of every sample before that wall, in order (-1 in a doorway), so the last
+    room id is the room the ray looks into. A ray that meets no wall keeps all its samples."""
+    px = x + directions[:, :1] * steps[None, :]
+    py = y + directions[:, 1:] * steps[None, :]
+    rows = np.clip((py / apt.resolution).astype(int), 0, apt.shape[0] - 1)
+    cols = np.clip((px / apt.resolution).astype(int), 0, apt.shape[1] - 1)
+    hit = apt.wall_grid[rows, cols]
+    first = np.where(hit.any(axis=1), hit.argmax(axis=1), hit.shape[1])
+    return [apt.room_grid[rows[k, : first[k]], cols[k, : first[k]]] for k in range(len(directions))]
 
 
 class Scene:
-    """One apartment made ready to play: its grids, MuJoCo model and renderer."""
+    """One apartment made ready to play: its grids, MuJoCo model and renderer.
 
-    def __init__(self, scene_id: int, apt: Apartment, cfg: ImageNavConfig):
+    ``views``: how many of the panorama's cameras to render, from view 0 (which looks along the heading); the
+    env renders all 4, the probe set (:mod:`probes.dataset`) view 0 alone.
+    """
+
+    def __init__(self, scene_id: int, apt: Apartment, cfg: ImageNavConfig, views: int = 4):
         self.id = scene_id
         self.apartment = apt
         self.navigable = apt.navigable_grid(cfg.agent_radius)
@@ -170,12 +188,12 @@ class Scene:
             apartment_mjcf(apt, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML)
         )
         self.data = mujoco.MjData(self.model)
-        cams = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, f"view{k}") for k in range(4)]
+        cams = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, f"view{k}") for k in range(views)]
         self.renderer = MultiCameraRenderer(self.model, cams, cfg.resolution, cfg.resolution)
-        res = apt.resolution
-        self._ray_steps = np.arange(0.0, math.hypot(apt.width, apt.height), res / 2)
+        self._ray_steps = ray_steps(apt)
 
     def render(self, x: float, y: float, yaw: float, eye_height: float) -> np.ndarray:
+        """The views from (x, y) at heading ``yaw``: (views, H, W, 3) uint8."""
         self.data.mocap_pos[0] = (x, y, eye_height)
         self.data.mocap_quat[0] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         mujoco.mj_kinematics(self.model, self.data)
@@ -183,18 +201,11 @@ class Scene:
         return self.renderer.render(self.data)
 
     def view_room_types(self, x: float, y: float, yaw: float) -> np.ndarray:
-        """Room type seen at the centre of each view: march the view's centre ray to the first wall, step back."""
+        """Room type seen at the centre of each of the 4 views: the last room its centre ray crosses before a
+        wall (:func:`ray_rooms`), or the agent's own room if none."""
         apt = self.apartment
-        dirs = view_directions(yaw)
-        px = x + dirs[:, :1] * self._ray_steps[None, :]
-        py = y + dirs[:, 1:] * self._ray_steps[None, :]
-        rows = np.clip((py / apt.resolution).astype(int), 0, apt.shape[0] - 1)
-        cols = np.clip((px / apt.resolution).astype(int), 0, apt.shape[1] - 1)
-        hit = apt.wall_grid[rows, cols]
-        first = np.where(hit.any(axis=1), hit.argmax(axis=1), hit.shape[1] - 1)
         out = np.empty(4, np.int64)
-        for k in range(4):
-            ids = apt.room_grid[rows[k, : first[k]], cols[k, : first[k]]]
+        for k, ids in enumerate(ray_rooms(apt, x, y, view_directions(yaw), self._ray_steps)):
             inside = ids[ids >= 0]  # the last room cell before the wall is the room the view looks into
             room_id = int(inside[-1]) if inside.size else apt.room_at(x, y)
             out[k] = apt.rooms[room_id].type_id
@@ -217,7 +228,7 @@ class ImageNavEnv(gym.Env):
         res = self.config.resolution
         panorama = gym.spaces.Box(0, 255, shape=(4, res, res, 3), dtype=np.uint8)
         self.observation_space = gym.spaces.Dict({"rgb": panorama, "goal": panorama})
-        self.action_space = gym.spaces.Discrete(4)
+        self.action_space = gym.spaces.Discrete(NUM_ACTIONS)
         self.room_types = list(ROOM_TYPES)
         self._scenes: OrderedDict[int, Scene] = OrderedDict()
         self._scene: Scene | None = None
@@ -369,8 +380,10 @@ class ImageNavEnv(gym.Env):
         if self.episode is None:
             raise RuntimeError("call reset() before step()")
         action = int(action)
-        if not 0 <= action < 4:
-            raise ValueError(f"action {action} is not one of 0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT")
+        if not 0 <= action < NUM_ACTIONS:
+            raise ValueError(
+                f"action {action} is not one of {', '.join(f'{i} {n}' for i, n in enumerate(ACTION_NAMES))}"
+            )
         self._steps += 1
         collided = False
         if action == MOVE_FORWARD:

@@ -10,7 +10,9 @@ import math
 
 import numpy as np
 
-from pipeline.envs.imagenav.env import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ImageNavEnv, wrap_angle
+from pipeline.envs.angles import wrap_angle
+from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav.env import ImageNavEnv
 
 
 class GeodesicFollower:
