@@ -193,6 +193,43 @@ def test_mask_skips_padding_without_changing_real_frames(mode):
         aug.apply(episodes, params, mask=mask[:, :3])
 
 
+@pytest.mark.parametrize("cls", [WeakAugment, StrongAugment])
+@pytest.mark.parametrize("mode", ["episodic", "inconsistent"])
+def test_batched_apply_agrees_with_the_per_image_reference(cls, mode):
+    """``apply``'s grouping by draw, crop and colour order gives, image by image, what the plain reference
+    ``augment_one`` gives for that image and its own draw, padded frames left out."""
+    aug = cls(mode)
+    episodes = torch.stack([_frames(2), _frames(3)])  # (B, T, V, 3, H, W)
+    params = aug.params_for_episodes([21, 22], T)  # (B, 1, V) episodic, (B, T, V) inconsistent
+    mask = torch.tensor([[1, 1, 1, 1, 1, 1], [1, 1, 1, 0, 0, 0]], dtype=torch.bool)
+    batched = aug.apply(episodes, params, mask=mask)
+    x = episodes.float() / 255.0
+    seen = {"crop": 0, "jitter": 0, "gray": 0, "blur": 0, "flip": 0}
+    for b in range(2):
+        for t in range(T):
+            for v in range(V):
+                if not mask[b, t]:
+                    assert (batched[b, t, v] == 0).all()
+                    continue
+                p = params[b, t if mode == "inconsistent" else 0, v]
+                torch.testing.assert_close(batched[b, t, v], aug.augment_one(x[b, t, v], p), atol=1e-6, rtol=0)
+                seen["crop"] += int(tuple(p.crop[2:].tolist()) != (SIZE, SIZE))
+                for name in ("jitter", "gray", "blur", "flip"):
+                    seen[name] += int(getattr(p, name))
+    # The draws exercised every branch the augmentation has (weak: crop and jitter only).
+    used = ("crop", "jitter", "gray", "blur", "flip") if cls is StrongAugment else ("crop", "jitter")
+    assert all(seen[name] > 0 for name in used), seen
+
+
+def test_reference_matches_torchvision_formulas_too():
+    """The reference is itself pinned to torchvision with fixed parameters (as the batched path is above)."""
+    x = torch.rand(3, SIZE, SIZE, generator=torch.Generator().manual_seed(0))
+    out = WeakAugment().augment_one(x, _fixed_params()[0])
+    ref = TF.resized_crop(x, 3, 5, 50, 57, [SIZE, SIZE], antialias=True)
+    ref = TF.adjust_hue(TF.adjust_saturation(TF.adjust_contrast(TF.adjust_brightness(ref, 1.2), 0.8), 1.1), 0.1)
+    torch.testing.assert_close(out, ref, atol=5e-5, rtol=0)
+
+
 def test_crop_boxes_fall_back_to_torchvisions_centre_crop():
     """No try fits (a tall box at full area in a landscape image): torchvision's clamped centre crop, exactly."""
     from torchvision.transforms import RandomResizedCrop

@@ -17,7 +17,8 @@ fixed constant for the goal), with SplitMix64, never Python's ``hash()`` and nev
 RNG. So an actor that asks for ``params_for_step(seed, t)`` and a learner that asks for
 ``params_for_episode(seed, T)`` get the same numbers, and :meth:`ImageAugment.apply` treats each image on its
 own, so the same parameters give the same pixels whether an image is augmented alone or inside a (B, T, V)
-batch.
+batch. :meth:`ImageAugment.augment_one` is the plain per-image reference that the batched path is tested to
+agree with (tests/test_augment.py).
 """
 
 from __future__ import annotations
@@ -298,7 +299,10 @@ class ImageAugment:
     def apply(self, images: torch.Tensor, params: AugParams | None, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Augment images (*lead, 3, H, W) with params whose shape broadcasts to ``lead`` (e.g. (B, 1, V)
         against (B, T, V)). Each image is processed on its own, so results do not depend on the batch around
-        it. ``mask`` (a leading part of ``lead``, e.g. (B, T)) skips padded frames; they come back as zeros."""
+        it. ``mask`` (a leading part of ``lead``, e.g. (B, T)) skips padded frames; they come back as zeros.
+
+        What each image gets is :meth:`augment_one` with its own draw; this path only batches it: images that
+        share a draw share one crop-resize call, and the pixel ops run on cache-sized chunks."""
         x = to_float_image(images)
         if params is None:
             return x if mask is None else x * _expand_mask(mask, x.shape[:-3]).to(x.dtype)[..., None, None, None]
@@ -331,6 +335,28 @@ class ImageAugment:
             x[chunk] = self._pixel_ops(x[chunk], per_image[chunk])
         out[keep.to(out.device)] = x
         return out.reshape(*lead, *x.shape[-3:])
+
+    def augment_one(self, image: torch.Tensor, p: AugParams) -> torch.Tensor:
+        """The plain reference of :meth:`apply`: one float (3, H, W) image in [0, 1] and one draw ``p`` (shape
+        ()), no batching and no index bookkeeping. ``apply`` gives the same pixels image by image (tested)."""
+        size = self.image_size
+        x = image[None]
+        top, left, h, w = p.crop.tolist()
+        if (h, w) != (size, size):  # crop, then resize back (bilinear, antialias: torchvision's resized_crop)
+            patch = x[:, :, top : top + h, left : left + w]
+            x = F.interpolate(patch, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+        if p.jitter:  # the four colour ops in the drawn order; an op whose strength is 0 is skipped
+            for j in p.order.tolist():
+                if self.strengths[j] > 0:
+                    x = COLOR_OPS[j](x, p.factors[j].view(1))
+        if self.gray_p > 0 and p.gray:  # an op with probability 0 is off, whatever the params say
+            x = rgb_to_grayscale(x).expand(-1, 3, -1, -1)
+        if self.blur_p > 0 and p.blur:
+            sigma = p.sigma.view(1, 1).expand(1, 2)
+            x = gaussian_blur2d(x, (self.blur_kernel, self.blur_kernel), sigma, "reflect")
+        if self.flip_p > 0 and p.flip:
+            x = x.flip(-1)
+        return x[0]
 
     def _crop_resize(self, x: torch.Tensor, draw: torch.Tensor, crops: torch.Tensor) -> torch.Tensor:
         """Crop each draw's box and resize it back to image_size (bilinear, antialias, as torchvision's
@@ -371,19 +397,13 @@ class ImageAugment:
         self, x: torch.Tensor, jitter: torch.Tensor, factors: torch.Tensor, order: torch.Tensor
     ) -> torch.Tensor:
         """torchvision's ColorJitter with a random order per image: images that share an order run together."""
-        ops = (
-            adjust_brightness_accumulative,
-            adjust_contrast_with_mean_subtraction,
-            adjust_saturation_with_gray_subtraction,
-            adjust_hue_turns,
-        )
         perm_id = order[:, 0] * 64 + order[:, 1] * 16 + order[:, 2] * 4 + order[:, 3]
         for pid in torch.unique(perm_id[jitter]).tolist():
             idx = (jitter & (perm_id == pid)).nonzero().squeeze(1)
             y = x[idx]
             for j in order[idx[0]].tolist():
                 if self.strengths[j] > 0:  # torchvision skips an op whose strength is 0
-                    y = ops[j](y, factors[idx, j])
+                    y = COLOR_OPS[j](y, factors[idx, j])
             x = x.index_copy(0, idx, y)
         return x
 
@@ -406,6 +426,15 @@ def adjust_hue_turns(x: torch.Tensor, hue: torch.Tensor) -> torch.Tensor:
     n = torch.tensor([5.0, 3.0, 1.0], device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
     k = torch.remainder(n + 6.0 * h.unsqueeze(-3), 6.0)
     return maxc.unsqueeze(-3) - chroma.unsqueeze(-3) * torch.clamp(torch.minimum(k, 4.0 - k), 0.0, 1.0)
+
+
+# ColorJitter's four ops, indexed as AugParams.factors and .order: brightness, contrast, saturation, hue.
+COLOR_OPS = (
+    adjust_brightness_accumulative,
+    adjust_contrast_with_mean_subtraction,
+    adjust_saturation_with_gray_subtraction,
+    adjust_hue_turns,
+)
 
 
 def _expand_mask(mask: torch.Tensor, lead: tuple[int, ...] | torch.Size) -> torch.Tensor:
