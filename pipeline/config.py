@@ -8,7 +8,6 @@ at construction with a message naming the field), and writes the resolved result
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import types
 import typing
@@ -63,12 +62,6 @@ def read_yaml_mapping(path: str | Path) -> dict[str, Any]:
 def to_dict(cfg: Any) -> dict[str, Any]:
     """Plain nested dict of a config dataclass (tuples become lists), ready for YAML or JSON."""
     return json.loads(json.dumps(dataclasses.asdict(cfg)))
-
-
-def config_hash(cfg: Any) -> str:
-    """Stable short hash of a config: the same values give the same hash on every machine."""
-    blob = json.dumps(to_dict(cfg), sort_keys=True, separators=(",", ":")).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
 
 
 def _coerce(value: Any, tp: Any, name: str) -> Any:

@@ -34,7 +34,6 @@ class ImageNavTask:
     """Panoramas and goal panoramas, weakly augmented exactly as the actor did; the goal encoded once."""
 
     env = "imagenav"
-    has_panoramas = True  # SSL draws its panoramas from the frames
 
     def __init__(self, augment_cfg: dict[str, Any], image_size: int):
         self.augment = make_rl_augment(augment_cfg, image_size)
@@ -85,7 +84,6 @@ class IceMazeTask:
     """Front camera, depth, occupancy grid, goal delta and IMU, as the seed's policy network takes them."""
 
     env = "icemaze"
-    has_panoramas = False
 
     def inputs(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
         return icemaze_inputs({key: batch.data[name] for key, name in ICEMAZE_FIELDS.items()})

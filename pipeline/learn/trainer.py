@@ -95,7 +95,6 @@ class Rollouts:
     truncated: torch.Tensor
     mask: torch.Tensor
     old_log_prob: torch.Tensor
-    old_values: torch.Tensor
     aug_seeds: list[int]
     meta: list[dict[str, Any]]
 
@@ -121,7 +120,6 @@ def to_rollouts(task, episodes: list[Episode], reward: str, env_config: dict[str
         truncated=per_step("next.truncated", bool),
         mask=torch.from_numpy(batch.mask),
         old_log_prob=per_step("policy.log_prob", np.float32),
-        old_values=per_step("policy.value", np.float32),
         aug_seeds=[int(m.get("augmentation_seed", 0)) for m in batch.meta],
         meta=batch.meta,
     )
