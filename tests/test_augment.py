@@ -7,7 +7,7 @@ import torch
 from torchvision.transforms.v2 import functional as TF
 
 from pipeline.config import ConfigError
-from pipeline.learn.augment import AugParams, StrongAugment, WeakAugment, build_augment, crop_boxes, stream_seed
+from pipeline.learn.augment import AugParams, StrongAugment, WeakAugment, crop_boxes, stream_seed
 
 T, V, SIZE = 6, 4, 64
 
@@ -86,7 +86,7 @@ def test_episodic_augmentation_is_visibly_the_same_transform_over_time():
 
 
 def test_none_mode_only_converts_to_float():
-    aug = build_augment("weak", "none")
+    aug = WeakAugment("none")
     frames = _frames()
     assert aug.params_for_step(1, 0) is None and aug.params_for_episode(1, T) is None
     torch.testing.assert_close(aug.apply(frames, None), frames.float() / 255.0)
@@ -175,8 +175,6 @@ def test_bad_inputs_fail_clearly():
         aug.apply(torch.zeros(3, 3, SIZE, SIZE), aug.params_for_step(0, 0))
     with pytest.raises(ConfigError, match="mode"):
         WeakAugment("sometimes")
-    with pytest.raises(ConfigError, match="kind"):
-        build_augment("medium")
 
 
 @pytest.mark.parametrize("mode", ["episodic", "inconsistent", "none"])

@@ -44,10 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    # Idle OpenMP threads must sleep, not spin: on 2 shared cores spinning made a learner update 17x slower
-    # (docs/BENCHMARKS.md, Learner). Read once when torch loads, so it is set before any stage imports torch.
+    # MUJOCO_GL is set by pipeline/__init__.py, which ran before this module. Idle OpenMP threads must sleep,
+    # not spin: on 2 shared cores spinning made a learner update 17x slower (docs/BENCHMARKS.md, Learner). Read
+    # once when torch loads, so it is set before any stage imports torch.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from pipeline.errors import NavpipeError
 

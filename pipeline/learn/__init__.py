@@ -6,7 +6,7 @@ episodes (``pipeline.store.batches``) and recomputes rewards from their info. ``
 ``augment.py`` are pure tensor functions that know nothing of the store (docs/ARCHITECTURE.md, sections 2 and 4).
 """
 
-from pipeline.learn.augment import AugParams, ImageAugment, StrongAugment, WeakAugment, build_augment
+from pipeline.learn.augment import AugParams, ImageAugment, StrongAugment, WeakAugment
 from pipeline.learn.ppo import (
     PPOConfig,
     compute_gae,
@@ -27,7 +27,6 @@ __all__ = [
     "SSLConfig",
     "StrongAugment",
     "WeakAugment",
-    "build_augment",
     "compute_gae",
     "ema_update",
     "explained_variance",

@@ -494,13 +494,3 @@ class StrongAugment(ImageAugment):
             blur_sigma=(0.1, 2.0),
             flip_p=0.5,
         )
-
-
-def build_augment(kind: str, mode: AugMode = "episodic", image_size: int = 64, num_views: int = 4) -> ImageAugment:
-    """``kind`` "weak" (RL default) or "strong" (Figure 5 variant); ``mode`` "episodic", "inconsistent" or
-    "none"."""
-    if kind == "weak":
-        return WeakAugment(mode, image_size, num_views)
-    if kind == "strong":
-        return StrongAugment(mode, image_size, num_views)
-    raise ConfigError(f"augment kind={kind!r} is not known; use 'weak' or 'strong'")

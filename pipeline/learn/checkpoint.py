@@ -147,6 +147,11 @@ def _damaged(file: Path, problem: str) -> NavpipeError:
     )
 
 
+def _damaged_by(file: Path, exc: BaseException) -> NavpipeError:
+    """``_damaged`` with the first line of a library's exception (or its type when it says nothing)."""
+    return _damaged(file, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+
+
 def read_meta(path: str | Path) -> dict[str, Any]:
     """A checkpoint's ``meta.json``, checked enough that every later field access is safe."""
     file = Path(path) / "meta.json"
@@ -174,7 +179,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     try:
         state_dict = load_file(str(file))
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
-        raise _damaged(file, str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise _damaged_by(file, exc) from None
     return Checkpoint(path, meta, state_dict)
 
 
@@ -221,7 +226,7 @@ def load_trainer_state(path: str | Path) -> dict[str, Any] | None:
             "without the optimizer state, or restore the checkpoint from a trusted copy"
         ) from None
     except (EOFError, OSError, RuntimeError, ValueError) as exc:
-        raise _damaged(file, str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+        raise _damaged_by(file, exc) from None
     if not isinstance(state, dict):
         raise _damaged(file, f"it must hold a dict of states, not {type(state).__name__}")
     return state

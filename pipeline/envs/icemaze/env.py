@@ -9,22 +9,19 @@ the robot has not moved for 20 consecutive steps (seed: "falls over, velocity to
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass
 from typing import Any, Literal
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering without a display; must precede mujoco's GL
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+import gymnasium as gym
+import mujoco
+import numpy as np
 
-import gymnasium as gym  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from pipeline.config import ConfigError, from_dict, to_dict  # noqa: E402
-from pipeline.envs.icemaze import maze, robot  # noqa: E402
-from pipeline.envs.icemaze.command_filter import CommandFilter  # noqa: E402
-from pipeline.envs.icemaze.rewards import REWARDS, seed_rewards  # noqa: E402
+from pipeline.config import ConfigError, from_dict, to_dict
+from pipeline.envs.angles import wrap_angle
+from pipeline.envs.icemaze import maze, robot
+from pipeline.envs.icemaze.command_filter import CommandFilter
+from pipeline.envs.icemaze.rewards import REWARDS, seed_rewards
 
 RewardName = Literal["sparse", "progress", "min_distance"]
 CommandFilterName = Literal["on", "off"]
@@ -387,7 +384,7 @@ class IceMazeEnv(gym.Env):
     def _mean_body_velocity(self, before: np.ndarray, after: np.ndarray, seconds: float) -> np.ndarray:
         """Body-frame [vx, vy, yaw_rate] averaged over a control step, from the poses (x, y, yaw) at its ends:
         the robot's own odometry, and free of the trot's within-stride sway that an instantaneous reading has."""
-        turn = (after[2] - before[2] + math.pi) % (2 * math.pi) - math.pi
+        turn = wrap_angle(after[2] - before[2])
         mid = before[2] + turn / 2
         c, s = math.cos(mid), math.sin(mid)
         dx, dy = after[0] - before[0], after[1] - before[1]

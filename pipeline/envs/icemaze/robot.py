@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.envs.angles import wrap_angle
+
 LEGS = ("FR", "FL", "RR", "RL")
 # Hip joint positions in the trunk frame and the lateral offset of the thigh from the hip (Go1).
 HIP_X, HIP_Y, THIGH_OFFSET = 0.1881, 0.04675, 0.08
@@ -136,7 +138,7 @@ def leg_inverse_kinematics(feet: np.ndarray) -> np.ndarray:
     x, y, z = rel[..., 0], rel[..., 1], rel[..., 2]
     r = np.sqrt(np.maximum(y**2 + z**2 - LATERAL**2, 1e-6))  # foot distance below the hip in the leg plane
     abduction = np.arctan2(z, y) - np.arctan2(-r, LATERAL)
-    abduction = (abduction + np.pi) % (2 * np.pi) - np.pi
+    abduction = wrap_angle(abduction)
     reach = np.clip(np.hypot(x, r), 0.08, THIGH_LENGTH + CALF_LENGTH - 1e-3)
     cos_knee = (reach**2 - THIGH_LENGTH**2 - CALF_LENGTH**2) / (2 * THIGH_LENGTH * CALF_LENGTH)
     knee = -np.arccos(np.clip(cos_knee, -1.0, 1.0))

@@ -15,6 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from pipeline.envs.angles import wrap_angle
 from pipeline.envs.icemaze.maze import HALLWAYS, MazeLayout
 
 WAYPOINT_RADIUS = 0.35  # m; a waypoint closer than this counts as reached
@@ -28,18 +29,14 @@ def steer(pose: np.ndarray, target: tuple[float, float], cruise: float) -> np.nd
     """
     x, y, yaw = pose
     bearing = math.atan2(target[1] - y, target[0] - x)
-    error = _wrap(bearing - yaw)
+    error = wrap_angle(bearing - yaw)
     backwards = abs(error) > 2.3
     if backwards:
-        error = _wrap(error - math.pi)
+        error = wrap_angle(error - math.pi)
     # A control step lasts 0.75 s, so a gain of 1 closes three quarters of the heading error per step.
     yaw_rate = float(np.clip(1.0 * error, -1.0, 1.0))
     speed = cruise * max(0.0, math.cos(error)) ** 2 if abs(error) < 0.6 else 0.0
     return np.array([-speed if backwards else speed, 0.0, yaw_rate], dtype=np.float32)
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass

@@ -189,9 +189,6 @@ class Apartment:
     def room_at(self, x: float, y: float) -> int:
         return int(self.room_grid[self.to_cell(x, y)])
 
-    def room_types_present(self) -> list[str]:
-        return [room.type for room in self.rooms]
-
 
 def _door_rect(door: Door) -> tuple[float, float, float, float]:
     h = WALL_THICKNESS / 2 + 1e-3
