@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -45,6 +46,7 @@ from pipeline.learn.checkpoint import (
     save_checkpoint,
 )
 from pipeline.learn.evaluate import evaluate_checkpoint
+from pipeline.learn.imitation import ImitationConfig, imitation_batches, open_label_datasets
 from pipeline.learn.trainer import Learner, LearnerConfig
 from pipeline.metrics import episode_summary
 from pipeline.store import RolloutDataset
@@ -75,6 +77,15 @@ class TrainConfig(LearnerConfig):
     train_env_overrides: dict[str, Any] = field(default_factory=dict)
     # The seed's phased training: e.g. a dry maze first, then ice with the swap. Empty: one phase throughout.
     curriculum: tuple[CurriculumPhase, ...] = ()
+    # "ppo" (PPO, + SSL when ssl.enabled) collects every iteration; "bc" clones the stored actions of the
+    # datasets named in imitation.datasets (pipeline/learn/imitation.py) and collects nothing.
+    algo: Literal["ppo", "bc"] = "ppo"
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    # Start from this checkpoint's weights (and architecture) instead of a new agent: PPO fine-tuning of a BC
+    # policy. value_warmup_iterations first train the value head alone (the policy stays as cloned); see also
+    # ppo.policy_learning_rate.
+    init_from: str | None = None
+    value_warmup_iterations: int = 0
     iterations: int = 10
     episodes_per_iteration: int = 16
     actors: int = 2  # actor processes (one per core here); 1 plays in the learner's own process
@@ -96,6 +107,8 @@ class TrainConfig(LearnerConfig):
             )
         if self.max_policy_lag < 0 or self.eval_every < 0 or self.eval_episodes < 0:
             raise ConfigError("max_policy_lag, eval_every and eval_episodes must be >= 0")
+        if self.value_warmup_iterations < 0 or (self.value_warmup_iterations and self.algo != "ppo"):
+            raise ConfigError("value_warmup_iterations must be >= 0, and is a PPO phase (algo=ppo)")
         starts = [phase.start for phase in self.curriculum]
         if starts and (starts[0] != 0 or any(b <= a for a, b in zip(starts, starts[1:], strict=False))):
             raise ConfigError(
@@ -338,7 +351,7 @@ class Run:
         torch.set_num_threads(cfg.threads)
         checkpoint = latest_checkpoint(self.root)
         if checkpoint is None:
-            agent = build_agent(cfg, self.image_size)
+            agent = load_agent(cfg.init_from)[0] if cfg.init_from else build_agent(cfg, self.image_size)
             learner = Learner(agent, cfg, self.train_env_config, cfg.env)
             checkpoint = save_checkpoint(
                 self.root, 0, agent, config=to_dict(cfg), trainer_state=learner.trainer_state()
@@ -355,14 +368,27 @@ class Run:
         writer = self._tensorboard()
         self._recover_log(checkpoint, writer)
         bar = tqdm(total=cfg.iterations, initial=version, desc="train", unit="it", disable=not show_progress)
+        labels = open_label_datasets(cfg.imitation.datasets, self.entry.gym_id) if cfg.algo == "bc" else []
         while version < cfg.iterations:
             t0 = time.perf_counter()
-            self.collect_for(version, checkpoint)
-            t1 = time.perf_counter()
-            episodes = self.episodes_for(version)
-            # Rewards are recomputed with the env values the episodes were played with (a phase may change them).
-            learner.env_config = self.train_env_config_for(version)
-            stats = learner.update(episodes)
+            if cfg.algo == "bc":  # offline: nothing is collected, the labelled datasets are read instead
+                t1, episodes = t0, []
+                stats = self._imitate(learner, labels, version)
+                record = {}
+            else:
+                self.collect_for(version, checkpoint)
+                t1 = time.perf_counter()
+                episodes = self.episodes_for(version)
+                # Rewards are recomputed with the env values the episodes were played with (a phase may change).
+                learner.env_config = self.train_env_config_for(version)
+                stats = learner.update(episodes, value_only=version < cfg.value_warmup_iterations)
+                played = [ep for ep in episodes if int(ep.meta.get("policy_version", version)) == version]
+                record = {
+                    "policy_lag": version - min(int(ep.meta.get("policy_version", version)) for ep in episodes),
+                    **({"curriculum/phase": self.phase_for(version)} if cfg.curriculum else {}),
+                    **({"value_warmup": 1} if version < cfg.value_warmup_iterations else {}),
+                    **episode_summary(played),
+                }
             t2 = time.perf_counter()
             frames_total += stats["frames"]
             record = {
@@ -370,10 +396,8 @@ class Run:
                 "version": version + 1,
                 "frames_total": frames_total,
                 "episodes": len(episodes),
-                "policy_lag": version - min(int(ep.meta.get("policy_version", version)) for ep in episodes),
-                **({"curriculum/phase": self.phase_for(version)} if cfg.curriculum else {}),
                 **stats,
-                **episode_summary([ep for ep in episodes if int(ep.meta.get("policy_version", version)) == version]),
+                **record,
                 "collect_s": t1 - t0,
                 "learn_s": t2 - t1,
                 "collect_fps": stats["frames"] / max(t1 - t0, 1e-9),
@@ -399,6 +423,15 @@ class Run:
         if writer is not None:
             writer.close()
         return checkpoint
+
+    def _imitate(self, learner: Learner, labels: list[RolloutDataset], version: int) -> dict[str, float]:
+        """One behaviour-cloning iteration: ``imitation.steps_per_iteration`` steps on stored oracle episodes."""
+        steps = [
+            learner.imitation_step(group)
+            for group in imitation_batches(labels, self.cfg.imitation, self.cfg.seed, version)
+        ]
+        out = {k: float(np.mean([s[k] for s in steps])) for k in steps[0] if k != "frames"}
+        return {**out, "frames": sum(s["frames"] for s in steps)}
 
     def _logged_versions(self) -> set[int]:
         """Versions logs.jsonl records; a line a kill cut short is dropped, so the next one starts clean."""

@@ -34,6 +34,9 @@ class PPOConfig:
     # (not the stored policy.value); the scalar head only, HL-Gauss is never clipped. See value_loss.
     clip_value_loss: bool = True
     target_kl: float | None = None  # early stop of the epoch loop; None (off) as in the paper
+    # Fine-tuning a cloned policy (TrainConfig.init_from): a smaller rate for everything but the value head, so
+    # early, noisy advantages do not undo the cloning (PIRLNav). None: one rate for all.
+    policy_learning_rate: float | None = None
 
     def __post_init__(self) -> None:
         rules = {
@@ -50,6 +53,10 @@ class PPOConfig:
             "target_kl": (
                 self.target_kl is None or self.target_kl > 0,
                 "must be > 0, or null for no early stop",
+            ),
+            "policy_learning_rate": (
+                self.policy_learning_rate is None or self.policy_learning_rate > 0,
+                "must be > 0, or null for one rate",
             ),
         }
         defaults = {f.name: f.default for f in fields(PPOConfig)}
@@ -215,6 +222,17 @@ def episode_minibatches(num_episodes: int, num_minibatches: int, generator: torc
     return list(torch.tensor_split(order, num_minibatches))
 
 
-def make_optimizer(params: Iterable[torch.nn.Parameter], cfg: PPOConfig) -> torch.optim.Adam:
-    """Adam with Table 3's learning rate and epsilon."""
-    return torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps)
+def make_optimizer(
+    params: Iterable[torch.nn.Parameter], cfg: PPOConfig, value_params: Iterable[torch.nn.Parameter] = ()
+) -> torch.optim.Adam:
+    """Adam with Table 3's learning rate and epsilon; with ``cfg.policy_learning_rate`` set, the parameters not in
+    ``value_params`` learn at that rate instead."""
+    params = list(params)
+    if cfg.policy_learning_rate is None:
+        return torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps)
+    value = {id(p) for p in value_params}
+    groups = [
+        {"params": [p for p in params if id(p) not in value], "lr": cfg.policy_learning_rate},
+        {"params": [p for p in params if id(p) in value], "lr": cfg.learning_rate},
+    ]
+    return torch.optim.Adam(groups, eps=cfg.adam_eps)

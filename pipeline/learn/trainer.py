@@ -99,13 +99,15 @@ class Rollouts:
     meta: list[dict[str, Any]]
 
 
-def to_rollouts(task, episodes: list[Episode], reward: str, env_config: dict[str, Any]) -> Rollouts:
-    """Collate stored episodes and recompute their rewards under this run's reward config."""
+def to_rollouts(task, episodes: list[Episode], reward: str | None, env_config: dict[str, Any]) -> Rollouts:
+    """Collate stored episodes and recompute their rewards under this run's reward config (None: no rewards,
+    for imitation)."""
     batch = collate(episodes)
     shape = batch.mask.shape
     rewards = np.zeros(shape, np.float32)
     for i, episode in enumerate(episodes):
-        rewards[i, : len(episode)] = episode_rewards(task.env, episode, reward, env_config)
+        if reward is not None:
+            rewards[i, : len(episode)] = episode_rewards(task.env, episode, reward, env_config)
     action = batch.data["action"]
     action = action.reshape(shape).astype(np.int64) if action.shape[-1] == 1 else action.astype(np.float32)
 
@@ -140,7 +142,8 @@ class Learner:
         self.ssl = MomentumContrast(agent.encoder, cfg.ssl) if cfg.ssl.enabled else None
         self.ssl_augment = StrongAugment(mode="inconsistent", image_size=image_size) if self.ssl else None
         params = list(agent.parameters()) + (list(self.ssl.projection.parameters()) if self.ssl else [])
-        self.optimizer = make_optimizer(params, cfg.ppo)
+        self.value_params = list(agent.value_head.parameters())
+        self.optimizer = make_optimizer(params, cfg.ppo, self.value_params)
         self.generator = torch.Generator().manual_seed(cfg.seed)
 
     # ------------------------------------------------------------------ state for checkpoints and resume
@@ -172,7 +175,9 @@ class Learner:
         return out.log_prob, r.old_log_prob, r.mask
 
     # --------------------------------------------------------------------------------------------- update
-    def update(self, episodes: list[Episode]) -> dict[str, float]:
+    def update(self, episodes: list[Episode], value_only: bool = False) -> dict[str, float]:
+        """One PPO update. ``value_only`` (the critic warm-up after ``init_from``): only the value head learns,
+        from the value loss alone, so a cloned policy is left exactly as it was."""
         cfg = self.cfg.ppo
         r = to_rollouts(self.task, episodes, self.cfg.reward, self.env_config)
         everyone = torch.arange(len(episodes))
@@ -198,17 +203,19 @@ class Learner:
                 )
                 v_loss = head_value_loss(self.agent.value_head, out.value_out, values[idx], returns[idx], mask, cfg)
                 entropy = masked_mean(out.entropy, mask)
-                loss = total_loss(pg_loss, v_loss, entropy, cfg)
-                ssl_out = self._ssl_step(r.inputs["rgb"], r.mask, idx) if self.ssl is not None else None
+                loss = cfg.vf_coef * v_loss if value_only else total_loss(pg_loss, v_loss, entropy, cfg)
+                ssl_out = self._ssl_step(r.inputs["rgb"], r.mask, idx) if self.ssl and not value_only else None
                 if ssl_out is not None:
                     loss = loss + self.cfg.ssl.weight * ssl_out.loss
                     stats.setdefault("ssl_loss", []).append(ssl_out.loss.item())
                     stats.setdefault("ssl_accuracy", []).append(float(ssl_out.accuracy))
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
+                if value_only:
+                    self._keep_only_value_grads()
                 grad_norm = torch.nn.utils.clip_grad_norm_(self._params(), cfg.max_grad_norm)
                 self.optimizer.step()
-                if self.ssl is not None:
+                if self.ssl is not None and not value_only:
                     self.ssl.update_target(self.agent.encoder)
                 for name, value in (
                     ("policy_loss", pg_loss),
@@ -229,6 +236,29 @@ class Learner:
         out["mean_reward"] = float(masked_mean(r.rewards, r.mask))
         out["frames"] = int(r.mask.sum())
         return out
+
+    def _keep_only_value_grads(self) -> None:
+        """Drop every gradient but the value head's (Adam skips parameters whose grad is None)."""
+        keep = {id(p) for p in self.value_params}
+        for param in self._params():
+            if id(param) not in keep:
+                param.grad = None
+
+    def imitation_step(self, episodes: list[Episode]) -> dict[str, float]:
+        """One behaviour-cloning step: the negative log-likelihood of the stored (oracle) actions, whole episodes,
+        the weak augmentation replayed from the stored seeds (pipeline/learn/imitation.py)."""
+        r = to_rollouts(self.task, episodes, None, self.env_config)
+        self.agent.train()
+        out = self._forward(self._prepare(r), r, torch.arange(len(episodes)))
+        nll = -masked_mean(out.log_prob, r.mask)
+        self.optimizer.zero_grad(set_to_none=True)
+        nll.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self._params(), self.cfg.ppo.max_grad_norm)
+        self.optimizer.step()
+        self.agent.eval()
+        if hasattr(self.agent, "update_obs_norm"):
+            self.agent.update_obs_norm(r.inputs, r.mask)
+        return {"bc/nll": nll.item(), "grad_norm": grad_norm.item(), "frames": int(r.mask.sum())}
 
     def _params(self):
         yield from self.agent.parameters()
