@@ -398,10 +398,10 @@ class Run:
                 "episodes": len(episodes),
                 **stats,
                 **record,
-                "collect_s": t1 - t0,
                 "learn_s": t2 - t1,
-                "collect_fps": stats["frames"] / max(t1 - t0, 1e-9),
                 "learn_fps": stats["frames"] / max(t2 - t1, 1e-9),
+                # BC collects nothing: no collection figures then
+                **({"collect_s": t1 - t0, "collect_fps": stats["frames"] / max(t1 - t0, 1e-9)} if episodes else {}),
             }
             # The record rides in the checkpoint, so a kill between checkpoint and log loses no line on resume.
             checkpoint = save_checkpoint(
@@ -418,7 +418,7 @@ class Run:
                 record.update(self.evaluate(checkpoint, version))
             self.log(record, writer)
             bar.update(1)
-            bar.set_postfix(sr=f"{record.get('sr/overall', 0):.2f}", fps=f"{record['collect_fps']:.0f}")
+            bar.set_postfix(sr=f"{record.get('sr/overall', 0):.2f}", fps=f"{record.get('collect_fps', 0):.0f}")
         bar.close()
         if writer is not None:
             writer.close()
