@@ -19,6 +19,7 @@ import numpy as np
 from pipeline.config import ConfigError
 from pipeline.envs.angles import wrap_angle
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav.oracle import goal_in_agent_frame
 from pipeline.store.schema import SYNTHETIC_ID
 
 STEP_M, TURN_RAD, SUCCESS_M = 0.25, math.radians(10), 1.0
@@ -72,8 +73,12 @@ class SyntheticImageNavEnv(gymnasium.Env):
         spl = 0.0
         if self._success:
             spl = self._start_d / max(self._path, self._start_d)
+        goal_distance, goal_bearing = goal_in_agent_frame(self._pose, self._goal)
         return {
             "geodesic_distance": d,
+            "oracle_action": oracle_action(self._pose, self._goal),
+            "goal_distance": goal_distance,
+            "goal_bearing": goal_bearing,
             "success": self._success,
             "spl": spl,
             "path_length": self._path,
@@ -139,14 +144,19 @@ class SyntheticOracle:
         self.env = env
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
-        pose, goal = np.asarray(info["pose"]), np.asarray(info["goal_pose"])
-        delta = goal[:2] - pose[:2]
-        if np.linalg.norm(delta) <= SUCCESS_M * 0.9:
-            return STOP
-        err = wrap_angle(math.atan2(delta[1], delta[0]) - pose[2])
-        if abs(err) <= TURN_RAD / 2:
-            return MOVE_FORWARD
-        return TURN_LEFT if err > 0 else TURN_RIGHT
+        return oracle_action(info["pose"], info["goal_pose"])
+
+
+def oracle_action(pose, goal) -> int:
+    """The synthetic oracle's action from ``pose`` (also stored as ``info["oracle_action"]``, as ImageNav does)."""
+    pose, goal = np.asarray(pose), np.asarray(goal)
+    delta = goal[:2] - pose[:2]
+    if np.linalg.norm(delta) <= SUCCESS_M * 0.9:
+        return STOP
+    err = wrap_angle(math.atan2(delta[1], delta[0]) - pose[2])
+    if abs(err) <= TURN_RAD / 2:
+        return MOVE_FORWARD
+    return TURN_LEFT if err > 0 else TURN_RIGHT
 
 
 def register() -> None:

@@ -41,7 +41,16 @@ IMAGENAV_LAYOUT = EnvLayout(
     env_id=IMAGENAV_ID,
     fps=10,
     task="Navigate to where the goal panorama was taken.",
-    step_info=("geodesic_distance", "success", "collided", "room_type"),
+    # oracle_action, goal_distance, goal_bearing: labels for imitation and pretraining (envs/imagenav/oracle.py)
+    step_info=(
+        "geodesic_distance",
+        "success",
+        "collided",
+        "room_type",
+        "oracle_action",
+        "goal_distance",
+        "goal_bearing",
+    ),
     episode_info=(
         "episode_id",
         "scene_id",

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from mcap.reader import make_reader
 
+from pipeline.envs.imagenav.actions import NUM_ACTIONS
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.episode import Episode
 from pipeline.store.manifest import ShardRecord, StoreError, checksums, shard_location
@@ -105,6 +106,9 @@ def _check_episode(record: ShardRecord, index: int, ep: Episode) -> list[str]:
             problems.append(f"{where}: {name} has {array.shape[0]} frames, the metadata says {steps}")
     if done is not None and (not done[-1] or done[:-1].any()):
         problems.append(f"{where}: done flags are not set exactly on the last frame (a partial episode)")
+    labels = ep.data.get("info.oracle_action")
+    if labels is not None and not np.isin(labels, range(NUM_ACTIONS)).all():
+        problems.append(f"{where}: info.oracle_action holds values outside the {NUM_ACTIONS} ImageNav actions")
     return problems
 
 

@@ -35,6 +35,7 @@ from pipeline.envs.imagenav.episodes import (
     sample_episode,
 )
 from pipeline.envs.imagenav.geodesic import GeodesicField
+from pipeline.envs.imagenav.oracle import follower_action, goal_in_agent_frame
 from pipeline.envs.rendering import FAST_VISUAL_XML, MultiCameraRenderer
 
 ROOM_TYPES = rooms.ROOM_TYPES
@@ -421,8 +422,22 @@ class ImageNavEnv(gym.Env):
     def _info(self, success: bool, collided: bool, done: bool) -> dict[str, Any]:
         ep = self.episode
         x, y, yaw = self._pose
+        cfg = self.config
+        goal_distance, goal_bearing = goal_in_agent_frame(self._pose, ep.goal)
         return {
             "geodesic_distance": float(self._distance),
+            # Free dense supervision (stored at every step, whatever policy acts): the geodesic follower's action
+            # from this pose, and the goal's distance and bearing from the agent. Labels, never policy inputs.
+            "oracle_action": follower_action(
+                self,
+                (x, y, yaw),
+                cfg.forward_step,
+                cfg.turn_degrees,
+                cfg.success_distance,
+                cfg.success_distance - cfg.forward_step,
+            ),  # fmt: skip
+            "goal_distance": goal_distance,
+            "goal_bearing": goal_bearing,
             "success": bool(success),
             "spl": self.spl(success) if done else 0.0,
             "path_length": float(self._path_length),

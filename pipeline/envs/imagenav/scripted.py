@@ -6,22 +6,15 @@ geodesic field of the episode's goal), so it is a reference for what the task al
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from pipeline.envs.angles import wrap_angle
-from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.envs.imagenav.env import ImageNavEnv
+from pipeline.envs.imagenav.oracle import follower_action
 
 
 class GeodesicFollower:
-    """Greedy geodesic follower, like habitat's ShortestPathFollower on our grid.
-
-    Among the headings reachable by whole turns, pick the one whose forward step lowers the geodesic distance
-    most; move forward if it is the current heading, else turn towards it. Stop once within ``stop_distance``
-    (a margin inside the 1 m success radius, so that rounding never turns a success into a failure).
-    """
+    """Plays :func:`pipeline.envs.imagenav.oracle.follower_action`, the action the env also stores as
+    ``info["oracle_action"]`` (with the default ``stop_distance``)."""
 
     deterministic = True
 
@@ -29,31 +22,12 @@ class GeodesicFollower:
         self.env: ImageNavEnv = env.unwrapped
         cfg = self.env.config
         self.stop_distance = stop_distance if stop_distance is not None else cfg.success_distance - cfg.forward_step
-        self.turn = math.radians(cfg.turn_degrees)
-        self.n_turns = int(round(math.pi / self.turn))
 
     def act(self, obs=None, info=None) -> int:
-        env = self.env
-        x, y, yaw = env.pose
-        here = env.geodesic(x, y)
-        if here <= self.stop_distance:
-            return STOP
-        step = env.config.forward_step
-        best_k, best_value = 0, math.inf
-        # k = 0 first, then +-1, +-2, ...: ties go to the smallest turn.
-        for k in sorted(range(-self.n_turns + 1, self.n_turns + 1), key=lambda k: (abs(k), -k)):
-            heading = wrap_angle(yaw + k * self.turn)
-            nx, ny = x + step * math.cos(heading), y + step * math.sin(heading)
-            if not env.segment_free(x, y, nx, ny):
-                continue
-            value = env.geodesic(nx, ny)
-            if value < best_value - 1e-9:
-                best_k, best_value = k, value
-        if best_value >= here and here <= env.config.success_distance:
-            return STOP  # no step gets closer and we already count as arrived
-        if best_k == 0:
-            return MOVE_FORWARD
-        return TURN_LEFT if best_k > 0 else TURN_RIGHT
+        cfg = self.env.config
+        return follower_action(
+            self.env, tuple(self.env.pose), cfg.forward_step, cfg.turn_degrees, cfg.success_distance, self.stop_distance
+        )
 
 
 class RandomWalker:
