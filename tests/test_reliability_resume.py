@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_learner import TINY as LEARNER_TINY  # tests/ is on sys.path (rootdir conftest, no package)
 
 from pipeline.actors.actor import ActorTask, play
 from pipeline.actors.collect import _probe_schema
@@ -31,17 +32,7 @@ from pipeline.store import RolloutDataset
 from pipeline.store.manifest import config_hash
 from pipeline.store.shards import _pid_alive
 
-TINY = [
-    "iterations=1",
-    "episodes_per_iteration=4",
-    "actors=1",
-    "envs_per_actor=2",
-    "model.hidden_size=32",
-    "eval_episodes=0",
-    "env_config.max_steps=12",
-    "env_config.difficulty=easy",
-    "env_config.layout={max_rooms: 3}",
-]
+TINY = ["iterations=1", *LEARNER_TINY]  # the learner tests' tiny ImageNav run, one iteration
 
 
 def _seed_indices(root: Path, version: int) -> list[int]:
