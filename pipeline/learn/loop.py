@@ -63,7 +63,7 @@ class CurriculumPhase:
 
     start: int = 0
     env: dict[str, Any] = field(default_factory=dict)
-    name: str = ""  # shown in the logs beside the phase number
+    name: str = ""  # a label for readers of the config; the logs record the phase number (curriculum/phase)
 
 
 @dataclass(frozen=True)
