@@ -93,14 +93,21 @@ def _is_inner_path(name: Any) -> bool:
     return all(part not in ("", ".", "..") for part in name.split("/"))
 
 
+# One check per annotation of ShardRecord's fields (a field of a new type fails here loudly, not silently).
+_FIELD_CHECKS = {
+    "str": lambda v: isinstance(v, str),
+    "int": _is_int,
+    "dict[str, str]": lambda v: isinstance(v, dict) and all(isinstance(k, str) for k in v),
+}
+
+
 def check_record(record: ShardRecord, where: str) -> None:
     """Refuse a record that could make a reader leave the dataset or misread a shard; the message names it."""
-    problems = []
-    for f in dataclasses.fields(record):
-        value = getattr(record, f.name)
-        ok = {"str": lambda v: isinstance(v, str), "int": _is_int}.get(str(f.type), lambda v: isinstance(v, dict))
-        if not ok(value):
-            problems.append(f"{f.name} is {value!r}, expected {f.type}")
+    problems = [
+        f"{f.name} is {getattr(record, f.name)!r}, expected {f.type}"
+        for f in dataclasses.fields(record)
+        if not _FIELD_CHECKS[str(f.type)](getattr(record, f.name))
+    ]
     if problems:
         raise StoreError(f"{where}: " + "; ".join(problems))
     if record.format not in FORMATS:
