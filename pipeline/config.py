@@ -74,6 +74,8 @@ def _coerce(value: Any, tp: Any, name: str) -> Any:
         return _coerce(value, args[0], name)
     if origin is typing.Literal:
         choices = typing.get_args(tp)
+        if isinstance(value, bool) and {"on", "off"} <= set(choices):
+            value = "on" if value else "off"  # YAML 1.1 reads a bare on/off as a boolean: take it back
         if value not in choices:
             raise ConfigError(f"{name}={value!r} is not one of {list(choices)}; pick one of those")
         return value

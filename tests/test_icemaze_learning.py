@@ -154,3 +154,11 @@ def test_reverse_curriculum_starts_and_the_dry_maze():
         seed_start.close()
     with pytest.raises(ConfigError, match="start_from_goal"):
         IceMazeConfig(start_from_goal=(0.5, 0.2))
+
+
+def test_a_bare_off_in_yaml_switches_the_command_filter_off():
+    """YAML reads `command_filter: off` as false; the env's on/off field takes it back, from a file or the CLI."""
+    cfg = load_config(TrainConfig, overrides=["env=icemaze", "env_config.command_filter=off"])
+    from pipeline.actors.envs import env_entry, resolve_env_config
+
+    assert resolve_env_config(env_entry("icemaze"), cfg.env_config, None)["command_filter"] == "off"
