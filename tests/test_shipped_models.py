@@ -1,0 +1,44 @@
+"""The trained models shipped under models/: small, loadable without pickle, carded, and able to act."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pipeline.envs.icemaze.env import IceMazeConfig, IceMazeEnv
+from pipeline.learn.checkpoint import load_agent
+from pipeline.learn.checkpoint_policy import load_policy
+
+ICEMAZE = Path(__file__).resolve().parents[1] / "models" / "icemaze"
+
+
+def test_icemaze_model_is_small_pickle_free_and_carded():
+    files = {p.name for p in ICEMAZE.iterdir()}
+    assert {"meta.json", "model.safetensors", "README.md", "results.json"} <= files
+    assert not [f for f in files if f.endswith((".pt", ".pth", ".pkl", ".bin"))], files  # nothing pickled
+    assert sum(p.stat().st_size for p in ICEMAZE.iterdir()) <= 5 * 2**20
+    card = (ICEMAZE / "README.md").read_text()
+    assert "navpipe train" in card and "navpipe eval --checkpoint models/icemaze" in card
+    summary = json.loads((ICEMAZE / "results.json").read_text())["summary"]
+    assert {"sr/icy_left", "sr/icy_right", "sr/overall"} <= set(summary)
+
+
+def test_icemaze_model_loads_and_acts_in_the_env():
+    agent, ckpt = load_agent(ICEMAZE)
+    env_config = ckpt.meta["config"]["env_config"]
+    env = IceMazeEnv(IceMazeConfig(**env_config))
+    try:
+        obs, _ = env.reset(seed=0)
+        policy = load_policy(ICEMAZE, env.observation_space, env.action_space, 1)
+        policy.reset(0, seed=0)
+        batched = {k: np.asarray(v)[None] for k, v in obs.items()}
+        out = policy.act(batched, [{}])
+        assert out.actions.shape == (1, 3) and np.isfinite(out.actions).all() and np.isfinite(out.log_probs).all()
+        assert sum(p.numel() for p in agent.parameters()) > 0 and not any(
+            torch.isnan(p).any() for p in agent.parameters()
+        )
+    finally:
+        env.close()
