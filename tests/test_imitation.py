@@ -12,7 +12,7 @@ import torch
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.config import ConfigError, load_config
 from pipeline.learn.checkpoint import load_agent
-from pipeline.learn.imitation import ImitationConfig, imitation_batches, open_label_datasets
+from pipeline.learn.imitation import ImitationConfig, imitation_batches, open_label_datasets, with_labels
 from pipeline.learn.loop import Run, TrainConfig, build_agent
 from pipeline.learn.trainer import Learner
 from pipeline.store import Episode, RolloutDataset
@@ -149,3 +149,33 @@ def test_init_from_and_the_value_warmup_leave_the_policy_as_cloned(tmp_path, ora
     record = json.loads((run.root / "logs.jsonl").read_text().splitlines()[0])
     assert record["value_warmup"] == 1
     assert RolloutDataset.open(run.dataset_root).counts()["episodes"] == 2
+
+
+def test_bc_can_imitate_the_stored_oracle_labels_of_a_random_policys_episodes(tmp_path):
+    """imitation.label=info.oracle_action: ImageNav episodes of the random policy carry the oracle's action at
+    every step; cloning those labels (not the random actions) drives their NLL down."""
+    data = tmp_path / "random"
+    collect(
+        CollectConfig(
+            env="imagenav", policy="random", episodes=4, actors=1, in_process=True, out=str(data),
+            formats=("mcap",), split="train",
+            env_config={"max_steps": 12, "difficulty": "easy", "layout": {"max_rooms": 3}},
+        ),
+        show_progress=False,
+    )  # fmt: skip
+    episodes = list(RolloutDataset.open(data).episodes())
+    labels = with_labels(episodes, "info.oracle_action")
+    assert all(np.array_equal(a.data["action"].ravel(), e.data["info.oracle_action"].ravel())
+               for a, e in zip(labels, episodes, strict=True))  # fmt: skip
+    assert any(not np.array_equal(e.data["action"], a.data["action"]) for a, e in zip(labels, episodes, strict=True))
+    cfg = load_config(
+        TrainConfig,
+        overrides=["model.hidden_size=32", "ppo.learning_rate=3e-3"],
+    )
+    learner = Learner(build_agent(cfg, 64), cfg, {}, "imagenav")
+    first = learner.imitation_step(labels)["bc/nll"]
+    for _ in range(15):
+        last = learner.imitation_step(labels)["bc/nll"]
+    assert last < first - 0.3, (first, last)
+    with pytest.raises(ConfigError, match="imitation.label"):
+        ImitationConfig(label="reward")

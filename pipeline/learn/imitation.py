@@ -13,6 +13,7 @@ an iteration is the same whether the run was resumed or not.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -33,11 +34,32 @@ class ImitationConfig:
     steps_per_iteration: int = 20  # gradient steps between two checkpoints
     batch_episodes: int = 8  # whole episodes per gradient step
     shuffle_buffer: int = 64  # episodes held for shuffling (bounded memory)
+    # The stored field the agent imitates: "action" (what the behaviour policy did: an oracle's episodes), or
+    # "info.oracle_action" (ImageNav's oracle label at every step, whatever policy acted: any episodes, DAgger's).
+    label: str = "action"
 
     def __post_init__(self) -> None:
         for name in ("steps_per_iteration", "batch_episodes", "shuffle_buffer"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"imitation.{name}={getattr(self, name)} must be >= 1")
+        if self.label not in ("action", "info.oracle_action"):
+            raise ConfigError(f"imitation.label={self.label!r} must be 'action' or 'info.oracle_action'")
+
+
+def with_labels(episodes: list[Episode], label: str) -> list[Episode]:
+    """The episodes with ``label``'s values in place of the stored actions (the learner imitates ``action``)."""
+    if label == "action":
+        return episodes
+    missing = [ep.shard for ep in episodes if label not in ep.data]
+    if missing:
+        raise ConfigError(f"imitation.label={label}: episodes of shard {missing[0]} store no such field")
+    return [
+        dataclasses.replace(
+            ep,
+            data={**ep.data, "action": ep.data[label].reshape(ep.data["action"].shape).astype(ep.data["action"].dtype)},
+        )
+        for ep in episodes
+    ]
 
 
 def open_label_datasets(paths: tuple[str, ...], env_id: str) -> list[RolloutDataset]:
@@ -80,4 +102,4 @@ def imitation_batches(
 
     stream = endless()
     for _ in range(cfg.steps_per_iteration):
-        yield [next(stream) for _ in range(cfg.batch_episodes)]
+        yield with_labels([next(stream) for _ in range(cfg.batch_episodes)], cfg.label)
