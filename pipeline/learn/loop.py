@@ -286,7 +286,7 @@ class Run:
 
     def episodes_for(self, version: int) -> list:
         versions = list(range(max(0, version - self.cfg.max_policy_lag), version + 1))
-        roots = sorted({self.dataset_for(v) for v in versions if is_dataset(self.dataset_for(v))})
+        roots = sorted(root for root in {self.dataset_for(v) for v in versions} if is_dataset(root))
         episodes = [ep for root in roots for ep in RolloutDataset.open(root).episodes(policy_version=versions)]
         # In seed order, not shard order: a refilled iteration's shards split its block differently, and
         # episodes finish out of order within a shard; the minibatches must not depend on either.

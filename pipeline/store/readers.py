@@ -201,10 +201,15 @@ def read_shard(path: Path, fmt: str, schema: Schema, fields: Collection[str] | N
     raise StoreError(f"unknown shard format {fmt!r}; known formats: lerobot, mcap")
 
 
+def _label(record: ShardRecord) -> str:
+    """How every reader error names a shard."""
+    return f"shard {record.shard_id} ({record.format})"
+
+
 def verified_shard(root: Path, record: ShardRecord) -> Path:
     """The shard's path once its files match the manifest's checksums; else one StoreError naming it."""
     path = shard_location(root, record)
-    where = f"shard {record.shard_id} ({record.format})"
+    where = _label(record)
     if not path.exists():
         raise StoreError(f"{where}: {record.path} is missing; restore it, or run `navpipe validate {root}`")
     if checksums(path) != record.files:
@@ -217,12 +222,13 @@ def read_record(
 ) -> Iterator[Episode]:
     """Episodes of a committed shard, checked against its manifest record; any damage is one :class:`StoreError`.
 
-    ``verify`` compares every file's sha256 with the record before the first episode is decoded (cheap beside
-    PNG decoding), so a learner never trains on an altered shard; the episode and frame counts are compared at
-    the end, and a failure deep inside pyarrow or mcap is reported as the shard being damaged.
+    ``verify`` compares every file's sha256 with the record before the first episode is decoded (8-13% of a
+    read of panoramas, docs/BENCHMARKS.md), so a learner never trains on an altered shard; the episode and
+    frame counts are compared at the end, and a failure deep inside pyarrow or mcap is reported as the shard
+    being damaged.
     """
     path = verified_shard(root, record) if verify else shard_location(root, record)
-    where = f"shard {record.shard_id} ({record.format})"
+    where = _label(record)
     episodes = frames = 0
     try:
         for episode in read_shard(path, record.format, schema, fields):
