@@ -333,3 +333,17 @@ def test_topdown_map_colours_rooms_by_type(env):
     colour = (np.array(MAP_COLOURS[room.type]) * 255).astype(np.uint8)
     assert (image[apt.room_grid == room.id] == colour).all(axis=1).mean() > 0.4
     assert (image[apt.wall_grid] == 40).all()
+
+
+def test_geodesic_field_of_a_pocket_smaller_than_the_start_circle():
+    """A goal in a navigable pocket of a few cells (seen in scene_split v2's 2000 apartments): fast marching has
+    no level set to start from there, so the pocket's distances are the straight-line ones."""
+    from pipeline.envs.imagenav.geodesic import GeodesicField
+
+    grid = np.zeros((20, 20), bool)
+    grid[5:7, 5:7] = True  # a 2x2 pocket
+    grid[10:18, 2:18] = True  # a room elsewhere, not reachable from the pocket
+    field = GeodesicField(grid, (0.3, 0.3), 0.05)
+    assert field(0.3, 0.3) == pytest.approx(np.hypot(0.025, 0.025), abs=1e-9)
+    assert np.isfinite(field.distance[grid[:, :] & (np.arange(20)[:, None] < 8)]).all()
+    assert np.isinf(field.distance[12, 10])

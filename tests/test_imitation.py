@@ -62,7 +62,7 @@ def test_imitation_batches_are_seeded_per_iteration(oracle_dataset):
     cfg = ImitationConfig(steps_per_iteration=4, batch_episodes=4, shuffle_buffer=3)
 
     def ids(iteration):
-        return [[int(ep.meta["seed_index"]) for ep in g] for g in imitation_batches(ds, cfg, 0, iteration)]
+        return [[int(ep.meta["seed_index"]) for ep in g.episodes] for g in imitation_batches(ds, cfg, 0, iteration)]
 
     first = ids(0)
     assert first == ids(0) and first != ids(1)

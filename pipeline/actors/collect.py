@@ -59,6 +59,9 @@ class CollectConfig:
     # Play the single actor in this process (no spawn, warm imports, GL context and scene caches): what the
     # trainer's loop uses, where spawning an actor per iteration cost more than the iteration's rendering.
     in_process: bool = False
+    # DAgger's mixture (pipeline/actors/policies.py MixturePolicy): at every step the env's oracle acts with this
+    # probability instead of ``policy``. 0: ``policy`` alone.
+    oracle_mix: float = 0.0
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.formats if f not in FORMATS]
@@ -71,6 +74,10 @@ class CollectConfig:
             raise ConfigError(f"in_process=true runs one actor in this process; set actors=1 (got {self.actors})")
         if self.first_index is not None and self.first_index < 0:
             raise ConfigError(f"first_index={self.first_index} must be >= 0")
+        if not 0.0 <= self.oracle_mix <= 1.0:
+            raise ConfigError(f"oracle_mix={self.oracle_mix} must be a probability in [0, 1]")
+        if self.oracle_mix and self.policy == "oracle":
+            raise ConfigError("oracle_mix mixes the oracle into another policy; --policy oracle is the oracle alone")
         if self.split not in (None, "train", "test"):
             raise ConfigError(f"split={self.split!r} must be train or test")
 
@@ -250,6 +257,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
                 num_envs=cfg.envs_per_actor,
                 episodes_per_shard=cfg.episodes_per_shard,
                 parent_pid=0 if cfg.in_process else os.getpid(),
+                oracle_mix=cfg.oracle_mix,
             )
             for k, (offset, count) in enumerate(_split_work(cfg.episodes, cfg.actors))
         ]

@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from pipeline.actors.policies import CheckpointPolicy, OraclePolicy, Policy, RandomPolicy
+from pipeline.actors.policies import CheckpointPolicy, MixturePolicy, OraclePolicy, Policy, RandomPolicy
 from pipeline.config import from_dict, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.store.schema import ICEMAZE_ID, IMAGENAV_ID, SYNTHETIC_ID
@@ -144,10 +144,16 @@ def check_policy_spec(spec: str) -> None:
         raise NavpipeError(f"--policy {spec!r} is neither random, oracle nor an existing checkpoint path")
 
 
-def make_policy(spec: str, entry: EnvEntry, envs: SyncVectorEnv) -> Policy:
+def make_policy(spec: str, entry: EnvEntry, envs: SyncVectorEnv, oracle_mix: float = 0.0) -> Policy:
+    """The policy ``spec`` names (random, oracle or a checkpoint path); with ``oracle_mix`` > 0, DAgger's
+    mixture of it and the env's oracle (:class:`MixturePolicy`)."""
     if spec == "random":
-        return RandomPolicy(envs.single_action_space, envs.num_envs)
-    if spec == "oracle":
-        factory = _load(entry.oracle_class, f"the oracle policy of env {entry.name}")
-        return OraclePolicy(factory, list(envs.envs))
-    return CheckpointPolicy(Path(spec), envs.single_observation_space, envs.single_action_space, envs.num_envs)
+        policy = RandomPolicy(envs.single_action_space, envs.num_envs)
+    elif spec == "oracle":
+        return OraclePolicy(_load(entry.oracle_class, f"the oracle policy of env {entry.name}"), list(envs.envs))
+    else:
+        policy = CheckpointPolicy(Path(spec), envs.single_observation_space, envs.single_action_space, envs.num_envs)
+    if not oracle_mix:
+        return policy
+    oracle = OraclePolicy(_load(entry.oracle_class, f"the oracle policy of env {entry.name}"), list(envs.envs))
+    return MixturePolicy(policy, oracle, oracle_mix, envs.num_envs)

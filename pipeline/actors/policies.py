@@ -95,6 +95,43 @@ class OraclePolicy:
         return PolicyOutput(actions, np.zeros(n, np.float32), np.zeros(n, np.float32))
 
 
+class MixturePolicy:
+    """DAgger's behaviour policy (Ross et al. 2011): at every step the oracle acts with probability ``beta``,
+    else ``learner`` does. Both see every step, so a recurrent learner's state follows the whole episode; the
+    coin flips come from the episode's own policy seed. ``policy.log_prob`` stores the log-probability of the
+    acting component (0 for the deterministic oracle): mixture episodes are labelled data (their
+    ``info.oracle_action``), not on-policy PPO samples."""
+
+    def __init__(self, learner: Policy, oracle: Policy, beta: float, num_envs: int) -> None:
+        if not 0.0 <= beta <= 1.0:
+            raise NavpipeError(f"oracle_mix={beta} must be a probability in [0, 1]")
+        self.learner, self.oracle, self.beta = learner, oracle, float(beta)
+        self._rngs = [np.random.default_rng(i) for i in range(num_envs)]
+
+    @property
+    def name(self) -> str:
+        return f"{self.learner.name}+oracle@{self.beta:g}"
+
+    @property
+    def version(self) -> int:
+        return int(self.learner.version)
+
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
+        self.learner.reset(env_index, seed, augmentation_seed)
+        self.oracle.reset(env_index, seed, augmentation_seed)
+        self._rngs[env_index] = np.random.default_rng([seed, 1])  # not the learner's own draws from ``seed``
+
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
+        mine, expert = self.learner.act(obs, infos), self.oracle.act(obs, infos)
+        take = np.array([rng.random() < self.beta for rng in self._rngs])
+        pick = take.reshape(-1, *([1] * (mine.actions.ndim - 1)))
+        return PolicyOutput(
+            np.where(pick, expert.actions, mine.actions),
+            np.where(take, expert.log_probs, mine.log_probs).astype(np.float32),
+            mine.values,
+        )
+
+
 # A checkpoint loader turns a path into a Policy: (path, observation_space, action_space, num_envs) -> Policy.
 CheckpointLoader = Callable[[Path, gymnasium.Space, gymnasium.Space, int], Policy]
 _loader: CheckpointLoader | None = None

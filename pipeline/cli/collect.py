@@ -28,6 +28,7 @@ FLAGS = {
     "split": "split",
     "seed": "seed",
     "episodes_per_shard": "episodes_per_shard",
+    "oracle_mix": "oracle_mix",
 }
 
 
@@ -42,6 +43,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", help="train | test (default: the env config's)")
     parser.add_argument("--seed", type=int, help="collection seed (default 0)")
     parser.add_argument("--episodes-per-shard", dest="episodes_per_shard", type=int, help="default 16")
+    parser.add_argument(
+        "--oracle-mix",
+        dest="oracle_mix",
+        type=float,
+        help="DAgger's mixture: the env's oracle acts with this probability at each step instead of --policy",
+    )
     parser.add_argument("--config", help="YAML file with collect settings, e.g. configs/collect/imagenav.yaml")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("overrides", nargs="*", help="key=value settings, e.g. resolution=32 max_steps=100")

@@ -36,7 +36,7 @@ class ImageNavCheckpointPolicy:
         self.deterministic = deterministic
         self.num_envs = num_envs
         self.hidden = self.agent.initial_state(num_envs)
-        self.goal = torch.zeros(num_envs, self.agent.feature_dim)
+        self.goal = torch.zeros(num_envs, self.agent.goal_dim)
         self.needs_goal = np.ones(num_envs, bool)
         self.start = torch.ones(num_envs, dtype=torch.bool)
         self.steps = np.zeros(num_envs, np.int64)

@@ -9,12 +9,25 @@ augmentation serve both (PIRLNav's recipe: clone first, then fine-tune with RL, 
 Episodes are streamed from the shards, never all held in memory: each iteration visits the shards of every named
 dataset in an order drawn from (seed, iteration) and passes their episodes through a bounded shuffle buffer, so
 an iteration is the same whether the run was resumed or not.
+
+More learning per stored frame (issue 13), each a config field:
+
+- ``frames_per_episode``: a batch takes that many random frames of each episode instead of all of them (for a
+  feed-forward agent, ``model.memory: none``, whose frames are independent samples): more episodes, scenes and
+  goals per gradient step for the same compute;
+- ``aux_weight``: also regress the goal's distance and bearing in the agent frame, stored at every step
+  (``info.goal_distance``, ``info.goal_bearing``), with the agent's ``aux_head``;
+- ``pairs_per_episode``: pairs of stored panoramas of one episode (so of one scene), the second standing in for
+  the goal, labelled with their relative distance and bearing from the stored poses: unlimited pairs from the
+  stored frames. They train the distance/bearing head only; with ``action_weight: 0`` a run is a pure pair
+  pretraining of the encoder, which ``init_from`` then hands to behaviour cloning.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -22,6 +35,7 @@ import numpy as np
 
 from pipeline.actors.collect import dataset_root
 from pipeline.config import ConfigError
+from pipeline.envs.angles import wrap_angle
 from pipeline.store import Episode, RolloutDataset
 from pipeline.store.batches import shuffled
 
@@ -37,6 +51,18 @@ class ImitationConfig:
     # The stored field the agent imitates: "action" (what the behaviour policy did: an oracle's episodes), or
     # "info.oracle_action" (ImageNav's oracle label at every step, whatever policy acted: any episodes, DAgger's).
     label: str = "action"
+    frames_per_episode: int = 0  # 0: whole episodes; k: k random frames of each (needs model.memory: none)
+    action_weight: float = 1.0  # weight of the action NLL; 0 with pairs_per_episode is a pair pretraining
+    aux_weight: float = 0.0  # weight of the goal distance/bearing regression (needs model.aux_head: true)
+    pairs_per_episode: int = 0  # panorama pairs per batch episode for the distance/bearing head (needs aux_weight)
+    # Held-out labelled episodes (e.g. the oracle on the test split): their label accuracy and NLL are logged
+    # every iteration as bc/val_accuracy and bc/val_nll, a signal far cheaper and less noisy than playing SR.
+    validation_dataset: str | None = None
+    validation_episodes: int = 100
+    # Decode every labelled episode once and keep it in memory (EpisodeCache) instead of streaming the shards
+    # each pass: no decoding in the training loop, and frames_per_episode draws no longer waste the rest of
+    # each decoded episode. Costs the dataset's decoded size in RAM (64 px panoramas: ~50 kB a frame).
+    in_memory: bool = False
 
     def __post_init__(self) -> None:
         for name in ("steps_per_iteration", "batch_episodes", "shuffle_buffer"):
@@ -44,6 +70,13 @@ class ImitationConfig:
                 raise ConfigError(f"imitation.{name}={getattr(self, name)} must be >= 1")
         if self.label not in ("action", "info.oracle_action"):
             raise ConfigError(f"imitation.label={self.label!r} must be 'action' or 'info.oracle_action'")
+        for name in ("frames_per_episode", "action_weight", "aux_weight", "pairs_per_episode"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"imitation.{name}={getattr(self, name)} must be >= 0")
+        if self.pairs_per_episode and not self.aux_weight:
+            raise ConfigError("imitation.pairs_per_episode trains the distance/bearing head: set aux_weight > 0")
+        if not self.action_weight and not self.aux_weight:
+            raise ConfigError("imitation.action_weight and aux_weight are both 0: nothing would be learned")
 
 
 def with_labels(episodes: list[Episode], label: str) -> list[Episode]:
@@ -60,6 +93,66 @@ def with_labels(episodes: list[Episode], label: str) -> list[Episode]:
         )
         for ep in episodes
     ]
+
+
+GOAL_LABELS = ("info.goal_distance", "info.goal_bearing")
+POSE = "observation.state"  # the stored (x, y, yaw) of every frame (schema: ``state_info="pose"``)
+
+
+def _replace_frames(ep: Episode, index: np.ndarray, data: dict[str, np.ndarray] | None = None) -> Episode:
+    """The episode cut to frames ``index`` (per-episode constants stay broadcast views), fields ``data`` set."""
+    k = len(index)
+    out = {
+        name: np.broadcast_to(value[0], (k, *value.shape[1:])) if value.strides[0] == 0 else value[index]
+        for name, value in ep.data.items()
+    }
+    return dataclasses.replace(ep, data={**out, **(data or {})}, meta={**ep.meta, "steps": k})
+
+
+def subsample_frames(episodes: list[Episode], k: int, rng: np.random.Generator) -> list[Episode]:
+    """``k`` distinct random frames of each episode, in time order (all of a shorter one)."""
+    return [
+        ep if len(ep) <= k else _replace_frames(ep, np.sort(rng.choice(len(ep), k, replace=False))) for ep in episodes
+    ]
+
+
+def relative_goal(poses: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance and bearing (radians, counter-clockwise from each heading) of ``target`` (x, y) from ``poses``
+    (N, 3): what ``info.goal_distance`` / ``info.goal_bearing`` store for the goal."""
+    dx, dy = target[0] - poses[:, 0], target[1] - poses[:, 1]
+    bearing = np.array([wrap_angle(math.atan2(y, x) - yaw) for x, y, yaw in zip(dx, dy, poses[:, 2], strict=True)])
+    return np.hypot(dx, dy), bearing
+
+
+def panorama_pairs(episodes: list[Episode], k: int, views: tuple[str, ...], rng: np.random.Generator) -> list[Episode]:
+    """Per episode, ``k`` frames whose goal is the panorama of one other random frame ``b`` of the same episode,
+    labelled with ``b``'s distance and bearing from each frame's stored pose."""
+    out = []
+    for ep in episodes:
+        b = int(rng.integers(len(ep)))
+        index = np.sort(rng.choice(len(ep), min(k, len(ep)), replace=False))
+        poses = ep.data[POSE][index].astype(np.float64)
+        distance, bearing = relative_goal(poses, ep.data[POSE][b].astype(np.float64))
+        shape = ep.data[GOAL_LABELS[0]].shape[1:]
+        goal = {
+            name.replace(".rgb_", ".goal_"): np.broadcast_to(ep.data[name][b], (len(index), *ep.data[name].shape[1:]))
+            for name in views
+        }
+        labels = {
+            GOAL_LABELS[0]: distance.astype(np.float32).reshape(-1, *shape),
+            GOAL_LABELS[1]: bearing.astype(np.float32).reshape(-1, *shape),
+        }
+        out.append(_replace_frames(ep, index, {**goal, **labels}))
+    return out
+
+
+def validation_episodes(cfg: ImitationConfig, env_id: str) -> list[Episode]:
+    """The first ``validation_episodes`` stored episodes of ``validation_dataset`` in seed order, labelled."""
+    if not cfg.validation_dataset:
+        return []
+    (ds,) = open_label_datasets((cfg.validation_dataset,), env_id)
+    episodes = sorted(ds.episodes(), key=lambda ep: (int(ep.meta["seed"]), int(ep.meta["seed_index"])))
+    return with_labels(episodes[: cfg.validation_episodes], cfg.label)
 
 
 def open_label_datasets(paths: tuple[str, ...], env_id: str) -> list[RolloutDataset]:
@@ -90,16 +183,67 @@ def episode_stream(datasets: list[RolloutDataset], seed: tuple[int, ...], buffer
     return shuffled(in_shard_order(), buffer, int(rng.integers(2**31)))
 
 
+class EpisodeCache:
+    """Decoded episodes of labelled datasets, kept in memory shard by shard (``imitation.in_memory``).
+
+    ``refresh`` decodes the shards committed since the last call (DAgger's aggregate grows every iteration);
+    ``episodes`` lists them in a fixed order (dataset, shard id), so draws from it depend on the seed alone."""
+
+    def __init__(self) -> None:
+        self._shards: dict[tuple[str, str], list[Episode]] = {}
+
+    def refresh(self, datasets: list[RolloutDataset]) -> None:
+        for ds in datasets:
+            for record in ds.shards():
+                key = (str(ds.root), record.shard_id)
+                if key not in self._shards:
+                    self._shards[key] = list(ds.episodes(shard_ids=[record.shard_id], format=record.format))
+
+    def episodes(self) -> list[Episode]:
+        return [ep for key in sorted(self._shards) for ep in self._shards[key]]
+
+
+def cached_stream(pool: list[Episode], rng: np.random.Generator) -> Iterator[Episode]:
+    """Passes over ``pool``, each in a fresh random order."""
+    while True:
+        for i in rng.permutation(len(pool)):
+            yield pool[i]
+
+
+@dataclass
+class ImitationBatch:
+    """One gradient step's data: labelled episodes (or frames of them), and panorama pairs (maybe none)."""
+
+    episodes: list[Episode]
+    pairs: list[Episode]
+
+
 def imitation_batches(
-    datasets: list[RolloutDataset], cfg: ImitationConfig, seed: int, iteration: int
-) -> Iterator[list[Episode]]:
-    """Iteration ``iteration``'s ``steps_per_iteration`` groups of ``batch_episodes`` episodes. Its stream is drawn
-    from (seed, iteration) alone, passing over the data as often as needed, so a resumed run sees the same."""
+    datasets: list[RolloutDataset],
+    cfg: ImitationConfig,
+    seed: int,
+    iteration: int,
+    views: tuple[str, ...] = (),
+    cache: EpisodeCache | None = None,
+) -> Iterator[ImitationBatch]:
+    """Iteration ``iteration``'s ``steps_per_iteration`` batches of ``batch_episodes`` episodes. Its stream and
+    draws come from (seed, iteration) alone, passing over the data as often as needed, so a resumed run sees
+    the same. ``views`` names the stored panorama fields that pairs take their goals from; with a ``cache``
+    the episodes come from memory (refreshed with the datasets' new shards first) instead of the shards."""
 
     def endless() -> Iterator[Episode]:
         for p in itertools.count():
             yield from episode_stream(datasets, (seed, iteration, p), cfg.shuffle_buffer)
 
-    stream = endless()
+    rng = np.random.default_rng([seed, iteration, 7])
+    if cache is not None:
+        cache.refresh(datasets)
+        stream = cached_stream(cache.episodes(), np.random.default_rng([seed, iteration, 8]))
+    else:
+        stream = endless()
     for _ in range(cfg.steps_per_iteration):
-        yield with_labels([next(stream) for _ in range(cfg.batch_episodes)], cfg.label)
+        episodes = with_labels([next(stream) for _ in range(cfg.batch_episodes)], cfg.label)
+        pairs = panorama_pairs(episodes, cfg.pairs_per_episode, views, rng) if cfg.pairs_per_episode else []
+        if cfg.frames_per_episode:
+            episodes = subsample_frames(episodes, cfg.frames_per_episode, rng)
+        yield ImitationBatch(episodes, pairs)

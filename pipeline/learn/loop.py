@@ -46,7 +46,14 @@ from pipeline.learn.checkpoint import (
     save_checkpoint,
 )
 from pipeline.learn.evaluate import evaluate_checkpoint
-from pipeline.learn.imitation import ImitationConfig, imitation_batches, open_label_datasets
+from pipeline.learn.imitation import (
+    EpisodeCache,
+    ImitationConfig,
+    imitation_batches,
+    open_label_datasets,
+    validation_episodes,
+)
+from pipeline.learn.tasks import IMAGENAV_VIEWS
 from pipeline.learn.trainer import Learner, LearnerConfig
 from pipeline.metrics import episode_summary
 from pipeline.store import RolloutDataset
@@ -67,6 +74,25 @@ class CurriculumPhase:
 
 
 @dataclass(frozen=True)
+class DaggerConfig:
+    """DAgger's schedule (Ross et al. 2011): iteration k's actors let the oracle act with probability
+    ``beta_k = max(beta_min, beta0 * decay**k)`` at each step, else the policy of checkpoint k."""
+
+    beta0: float = 1.0
+    decay: float = 0.5
+    beta_min: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.beta_min <= 1.0 and 0.0 <= self.beta0 <= 1.0 and 0.0 <= self.decay <= 1.0):
+            raise ConfigError(
+                f"dagger.beta0={self.beta0}, decay={self.decay} and beta_min={self.beta_min} must lie in [0, 1]"
+            )
+
+    def beta(self, iteration: int) -> float:
+        return max(self.beta_min, self.beta0 * self.decay**iteration)
+
+
+@dataclass(frozen=True)
 class TrainConfig(LearnerConfig):
     """A training run. Defaults are a small CPU-scale ImageNav run; configs/train/ holds the paper's rows."""
 
@@ -78,9 +104,12 @@ class TrainConfig(LearnerConfig):
     # The seed's phased training: e.g. a dry maze first, then ice with the swap. Empty: one phase throughout.
     curriculum: tuple[CurriculumPhase, ...] = ()
     # "ppo" (PPO, + SSL when ssl.enabled) collects every iteration; "bc" clones the stored actions of the
-    # datasets named in imitation.datasets (pipeline/learn/imitation.py) and collects nothing.
-    algo: Literal["ppo", "bc"] = "ppo"
+    # datasets named in imitation.datasets (pipeline/learn/imitation.py) and collects nothing; "dagger" plays
+    # the mixture of dagger's schedule into the run's dataset each iteration, then clones the oracle labels of
+    # every episode stored so far (the run's, plus imitation.datasets if any): the store is the aggregate.
+    algo: Literal["ppo", "bc", "dagger"] = "ppo"
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    dagger: DaggerConfig = field(default_factory=DaggerConfig)
     # Start from this checkpoint's weights (and architecture) instead of a new agent: PPO fine-tuning of a BC
     # policy. value_warmup_iterations first train the value head alone (the policy stays as cloned); see also
     # ppo.policy_learning_rate.
@@ -109,6 +138,16 @@ class TrainConfig(LearnerConfig):
             raise ConfigError("max_policy_lag, eval_every and eval_episodes must be >= 0")
         if self.value_warmup_iterations < 0 or (self.value_warmup_iterations and self.algo != "ppo"):
             raise ConfigError("value_warmup_iterations must be >= 0, and is a PPO phase (algo=ppo)")
+        if self.algo == "dagger" and self.imitation.label != "info.oracle_action":
+            raise ConfigError(
+                "algo=dagger learns the oracle's label of every step, whoever acted: set "
+                "imitation.label=info.oracle_action"
+            )
+        if self.imitation.frames_per_episode and self.model.memory != "none":
+            raise ConfigError(
+                "imitation.frames_per_episode samples frames apart from their episodes, which a recurrent agent "
+                "cannot replay: set model.memory=none, or frames_per_episode=0 for whole episodes"
+            )
         starts = [phase.start for phase in self.curriculum]
         if starts and (starts[0] != 0 or any(b <= a for a, b in zip(starts, starts[1:], strict=False))):
             raise ConfigError(
@@ -127,7 +166,7 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
             critic=m.critic,
             value_head=m.value_head,
             init_log_std=m.init_log_std,
-            memory=m.memory,
+            memory=m.memory or "lstm",
             action_head=m.action_head,
             obs_norm=m.obs_norm,
             use_images=m.use_images,
@@ -139,6 +178,9 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
         blind=m.blind,
         value_head=m.value_head,
         stop_logit_bias=m.stop_logit_bias,
+        goal_fusion=m.goal_fusion,
+        memory=m.memory or "gru",
+        aux_head=m.aux_head,
     )
 
 
@@ -182,6 +224,7 @@ class Run:
         self.train_env_values = self.train_env_values_for(0)
         self.train_env_config = resolve_env_config(entry, self.train_env_values, self.train_split)
         self.image_size = int(self.train_env_config.get("resolution", 64))
+        self._cache: EpisodeCache | None = None  # imitation.in_memory: decoded labelled episodes
         self.dataset_root = root / "dataset"
 
     @classmethod
@@ -280,14 +323,17 @@ class Run:
                 seed=self.cfg.seed,  # one seed for the run; each iteration has its own indices, none repeats
                 episodes_per_shard=self.cfg.episodes_per_iteration,
                 env_config=self.train_env_values_for(version),
+                oracle_mix=self.cfg.dagger.beta(version) if self.cfg.algo == "dagger" else 0.0,
             ),
             show_progress=False,
         )
 
-    def episodes_for(self, version: int) -> list:
+    def episodes_for(self, version: int, fields: list[str] | None = None) -> list:
         versions = list(range(max(0, version - self.cfg.max_policy_lag), version + 1))
         roots = sorted(root for root in {self.dataset_for(v) for v in versions} if is_dataset(root))
-        episodes = [ep for root in roots for ep in RolloutDataset.open(root).episodes(policy_version=versions)]
+        episodes = [
+            ep for root in roots for ep in RolloutDataset.open(root).episodes(policy_version=versions, fields=fields)
+        ]
         # In seed order, not shard order: a refilled iteration's shards split its block differently, and
         # episodes finish out of order within a shard; the minibatches must not depend on either.
         return sorted(episodes, key=lambda ep: (int(ep.meta["seed"]), int(ep.meta["seed_index"])))
@@ -369,12 +415,28 @@ class Run:
         self._recover_log(checkpoint, writer)
         bar = tqdm(total=cfg.iterations, initial=version, desc="train", unit="it", disable=not show_progress)
         labels = open_label_datasets(cfg.imitation.datasets, self.entry.gym_id) if cfg.algo == "bc" else []
+        if cfg.algo == "dagger" and cfg.imitation.datasets:
+            labels = open_label_datasets(cfg.imitation.datasets, self.entry.gym_id)
+        held_out = validation_episodes(cfg.imitation, self.entry.gym_id) if cfg.algo in ("bc", "dagger") else []
         while version < cfg.iterations:
             t0 = time.perf_counter()
             if cfg.algo == "bc":  # offline: nothing is collected, the labelled datasets are read instead
                 t1, episodes = t0, []
                 stats = self._imitate(learner, labels, version)
-                record = {}
+                record = {"labelled_frames": sum(ds.counts()["frames"] for ds in labels)}
+                record.update(learner.imitation_validation(held_out) if held_out else {})
+            elif cfg.algo == "dagger":  # play the mixture into the store, then clone everything stored so far
+                self.collect_for(version, checkpoint)
+                t1 = time.perf_counter()
+                episodes = self.episodes_for(version, fields=["action"])
+                aggregate = [*labels, *self._own_datasets(version)]
+                stats = self._imitate(learner, aggregate, version)
+                record = {
+                    "dagger/beta": cfg.dagger.beta(version),
+                    "labelled_frames": sum(ds.counts()["frames"] for ds in aggregate),
+                    **episode_summary(episodes),
+                    **(learner.imitation_validation(held_out) if held_out else {}),
+                }
             else:
                 self.collect_for(version, checkpoint)
                 t1 = time.perf_counter()
@@ -391,6 +453,7 @@ class Run:
                 }
             t2 = time.perf_counter()
             frames_total += stats["frames"]
+            played_frames = sum(len(ep) for ep in episodes if int(ep.meta.get("policy_version", version)) == version)
             record = {
                 "iteration": version,
                 "version": version + 1,
@@ -401,7 +464,7 @@ class Run:
                 "learn_s": t2 - t1,
                 "learn_fps": stats["frames"] / max(t2 - t1, 1e-9),
                 # BC collects nothing: no collection figures then
-                **({"collect_s": t1 - t0, "collect_fps": stats["frames"] / max(t1 - t0, 1e-9)} if episodes else {}),
+                **({"collect_s": t1 - t0, "collect_fps": played_frames / max(t1 - t0, 1e-9)} if episodes else {}),
             }
             # The record rides in the checkpoint, so a kill between checkpoint and log loses no line on resume.
             checkpoint = save_checkpoint(
@@ -424,11 +487,19 @@ class Run:
             writer.close()
         return checkpoint
 
+    def _own_datasets(self, version: int) -> list[RolloutDataset]:
+        """The run's datasets holding iterations up to ``version`` (one per curriculum phase)."""
+        roots = sorted({self.dataset_for(v) for v in range(version + 1)})
+        return [RolloutDataset.open(root) for root in roots if is_dataset(root)]
+
     def _imitate(self, learner: Learner, labels: list[RolloutDataset], version: int) -> dict[str, float]:
         """One behaviour-cloning iteration: ``imitation.steps_per_iteration`` steps on stored oracle episodes."""
+        im = self.cfg.imitation
+        if im.in_memory and self._cache is None:
+            self._cache = EpisodeCache()
         steps = [
-            learner.imitation_step(group)
-            for group in imitation_batches(labels, self.cfg.imitation, self.cfg.seed, version)
+            learner.imitation_step(batch.episodes, batch.pairs, im.action_weight, im.aux_weight)
+            for batch in imitation_batches(labels, im, self.cfg.seed, version, IMAGENAV_VIEWS, self._cache)
         ]
         out = {k: float(np.mean([s[k] for s in steps])) for k in steps[0] if k != "frames"}
         return {**out, "frames": sum(s["frames"] for s in steps)}

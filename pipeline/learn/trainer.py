@@ -31,6 +31,7 @@ from pipeline.learn.ppo import (
 from pipeline.learn.rewards import episode_rewards
 from pipeline.learn.ssl import MomentumContrast, SSLConfig, ssl_loss
 from pipeline.learn.tasks import ImageNavTask, make_task
+from pipeline.models.encoders import to_float_image
 from pipeline.store import Episode
 from pipeline.store.batches import collate
 
@@ -44,10 +45,16 @@ class ModelConfig:
     critic: str = "state_value"  # IceMaze only: or "seed" (goal heuristic, heading and action only)
     stop_logit_bias: float = 0.0  # ImageNav only: initial STOP logit; < 0 makes the first random walks longer
     init_log_std: float = 0.0  # IceMaze only: initial log std of the Gaussian command head
-    # IceMaze only (see pipeline/models/icemaze_agent.py): "none" is the feed-forward ablation of the LSTM;
-    # "bounded" squashes the mean into the command box with one state-independent log std; obs_norm keeps
-    # running statistics of goal delta and IMU in the checkpoint; use_images=false drops the rgb/depth branches.
-    memory: str = "lstm"
+    # The recurrent core: None is each agent's own (IceMaze an LSTM, ImageNav the paper's GRU); "none" is a
+    # feed-forward layer (IceMaze's ablation of memory; ImageNav's frame-level behaviour cloning).
+    memory: str | None = None
+    # ImageNav only (pipeline/models/imagenav_agent.py): "late" is the paper's goal fusion, "mid" adds a
+    # mid-level fusion of goal and observation feature maps; aux_head predicts the goal's distance and bearing.
+    goal_fusion: str = "late"
+    aux_head: bool = False
+    # IceMaze only (see pipeline/models/icemaze_agent.py): "bounded" squashes the mean into the command box with
+    # one state-independent log std; obs_norm keeps running statistics of goal delta and IMU in the checkpoint;
+    # use_images=false drops the rgb/depth branches.
     action_head: str = "seed"
     obs_norm: bool = False
     use_images: bool = True
@@ -125,6 +132,16 @@ def to_rollouts(task, episodes: list[Episode], reward: str | None, env_config: d
         aug_seeds=[int(m.get("augmentation_seed", 0)) for m in batch.meta],
         meta=batch.meta,
     )
+
+
+def padded_field(episodes: list[Episode], name: str, shape: tuple[int, int]) -> torch.Tensor:
+    """A scalar per-step field of B episodes as a zero-padded (B, T) float tensor (no image is copied)."""
+    out = np.zeros(shape, np.float32)
+    for i, ep in enumerate(episodes):
+        if name not in ep.data:
+            raise ConfigError(f"episodes of shard {ep.shard} store no {name}; collect them with this navpipe")
+        out[i, : len(ep)] = ep.data[name].reshape(len(ep))
+    return torch.from_numpy(out)
 
 
 class Learner:
@@ -244,21 +261,62 @@ class Learner:
             if id(param) not in keep:
                 param.grad = None
 
-    def imitation_step(self, episodes: list[Episode]) -> dict[str, float]:
-        """One behaviour-cloning step: the negative log-likelihood of the stored (oracle) actions, whole episodes,
-        the weak augmentation replayed from the stored seeds (pipeline/learn/imitation.py)."""
-        r = to_rollouts(self.task, episodes, None, self.env_config)
+    def imitation_step(
+        self, episodes: list[Episode], pairs: list[Episode] = (), action_weight: float = 1.0, aux_weight: float = 0.0
+    ) -> dict[str, float]:
+        """One behaviour-cloning step: the negative log-likelihood of the stored (oracle) actions, the weak
+        augmentation replayed from the stored seeds, plus ``aux_weight`` times the goal distance/bearing
+        regression on the episodes and on panorama ``pairs`` (pipeline/learn/imitation.py)."""
         self.agent.train()
+        r = to_rollouts(self.task, episodes, None, self.env_config)
         out = self._forward(self._prepare(r), r, torch.arange(len(episodes)))
         nll = -masked_mean(out.log_prob, r.mask)
+        loss = action_weight * nll
+        stats = {"bc/nll": nll.item()}
+        if hasattr(out, "logits"):  # discrete actions (ImageNav): how often the mode is the label
+            stats["bc/accuracy"] = masked_mean((out.logits.argmax(-1) == r.actions).float(), r.mask).item()
+        if aux_weight:
+            aux = self._aux_loss(episodes, out, r.mask)
+            stats["bc/aux"] = aux.item()
+            loss = loss + aux_weight * aux
+        if pairs:
+            rp = to_rollouts(self.task, pairs, None, self.env_config)
+            pair_loss = self._aux_loss(pairs, self._forward(self._prepare(rp), rp, torch.arange(len(pairs))), rp.mask)
+            stats["bc/pair_aux"] = pair_loss.item()
+            loss = loss + aux_weight * pair_loss
         self.optimizer.zero_grad(set_to_none=True)
-        nll.backward()
+        loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self._params(), self.cfg.ppo.max_grad_norm)
         self.optimizer.step()
         self.agent.eval()
         if hasattr(self.agent, "update_obs_norm"):
             self.agent.update_obs_norm(r.inputs, r.mask)
-        return {"bc/nll": nll.item(), "grad_norm": grad_norm.item(), "frames": int(r.mask.sum())}
+        return {**stats, "grad_norm": grad_norm.item(), "frames": int(r.mask.sum())}
+
+    @torch.no_grad()
+    def imitation_validation(self, episodes: list[Episode], batch_episodes: int = 16) -> dict[str, float]:
+        """Label NLL and accuracy of held-out episodes, un-augmented, frame-weighted over all of them."""
+        nll, hits, frames = 0.0, 0.0, 0
+        for start in range(0, len(episodes), batch_episodes):
+            group = episodes[start : start + batch_episodes]
+            r = to_rollouts(self.task, group, None, self.env_config)
+            goal = self.agent.encode_goal(to_float_image(r.inputs["goal"]))
+            out = self.agent.evaluate_actions(to_float_image(r.inputs["rgb"]), goal, r.actions, r.mask)
+            nll -= float(out.log_prob.sum())
+            hits += float(((out.logits.argmax(-1) == r.actions) & r.mask).sum())
+            frames += int(r.mask.sum())
+        return {"bc/val_nll": nll / max(frames, 1), "bc/val_accuracy": hits / max(frames, 1)}
+
+    def _aux_loss(self, episodes: list[Episode], out, mask: torch.Tensor) -> torch.Tensor:
+        """Smooth-L1 on the goal distance (m) plus squared error on (cos, sin) of its bearing, real steps only."""
+        if out.aux is None:
+            raise ConfigError("imitation.aux_weight > 0 needs the agent's distance/bearing head: model.aux_head=true")
+        distance = padded_field(episodes, "info.goal_distance", mask.shape)
+        bearing = padded_field(episodes, "info.goal_bearing", mask.shape)
+        target = torch.stack([distance, torch.cos(bearing), torch.sin(bearing)], dim=-1)
+        err = torch.nn.functional.smooth_l1_loss(out.aux[..., 0], target[..., 0], reduction="none")
+        err = err + ((out.aux[..., 1:] - target[..., 1:]) ** 2).sum(-1)
+        return masked_mean(err, mask)
 
     def _params(self):
         yield from self.agent.parameters()

@@ -97,11 +97,13 @@ class ResNet18Half(nn.Module):
             if isinstance(module, nn.Conv2d):
                 nn.init.kaiming_normal_(module.weight, mode="fan_out", nonlinearity="relu")
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
+    def feature_maps(self, images: torch.Tensor) -> torch.Tensor:
+        """(N, 3, H, W) -> the last feature map (N, d, h, w), before pooling (mid-level goal fusion reads it)."""
         _check_images(images, "ResNet18Half")
-        x = self.stem(to_float_image(images))
-        x = self.layers(x)
-        return self.pool(x).flatten(1)
+        return self.layers(self.stem(to_float_image(images)))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.pool(self.feature_maps(images)).flatten(1)
 
 
 class SmallCNN(nn.Module):
@@ -122,10 +124,13 @@ class SmallCNN(nn.Module):
         )
         self.pool = nn.AdaptiveAvgPool2d(1)
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
+    def feature_maps(self, images: torch.Tensor) -> torch.Tensor:
+        """(N, 3, H, W) -> the last feature map (N, d, h, w), before pooling (mid-level goal fusion reads it)."""
         _check_images(images, "SmallCNN")
-        x = to_float_image(images) - 0.5  # centre pixels around 0; there is no norm layer to do it
-        return self.pool(self.convs(x)).flatten(1)
+        return self.convs(to_float_image(images) - 0.5)  # centre pixels around 0; there is no norm layer to do it
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.pool(self.feature_maps(images)).flatten(1)
 
 
 ENCODERS: dict[str, type[nn.Module]] = {"resnet18_half": ResNet18Half, "small_cnn": SmallCNN}

@@ -5,6 +5,18 @@
     h_t  = GRU([V_t, G], h_{t-1})               a single-layer GRU (equation 1)
     pi   = softmax(W h_t),  V = value_head(h_t)
 
+Options beyond the paper (issue 13, learning from stored oracle labels with little data):
+
+- ``goal_fusion="mid"`` adds a mid-level fusion of goal and observation feature maps to the late fusion above:
+  every cell of each view's last feature map is compared with each goal view's pooled descriptor (cosine
+  similarity, max and mean over goal views: invariant to the goal's random yaw), and a 3x3 conv over
+  ``[map, pooled goal, similarities]`` gives a goal-aware feature per view; each view's pooled similarity to
+  the goal views (max and mean) goes in too. The late features stay, so the encoder is still probed per single view.
+- ``memory="none"``: a feed-forward layer instead of the GRU, so frames are independent samples (frame-level
+  batches for behaviour cloning).
+- ``aux_head=True``: a linear head that predicts the goal's distance and bearing (cos, sin) in the agent frame
+  from the core's output; trained on the stored ``info.goal_distance`` / ``info.goal_bearing`` labels.
+
 Two ways to run it, which must agree to within 1e-5 (tested):
 - actors call :meth:`ImageNavAgent.act` one step at a time with a carried hidden state, after encoding the
   goal once per episode with :meth:`ImageNavAgent.encode_goal`;
@@ -39,6 +51,35 @@ class EvalOutput(NamedTuple):
     value: torch.Tensor  # (B, T) scalar value, 0 on padding
     value_out: torch.Tensor  # (B, T) for the scalar head, (B, T, bins) logits for HL-Gauss
     logits: torch.Tensor  # (B, T, num_actions)
+    aux: torch.Tensor | None = None  # (B, T, 3) goal distance, cos and sin of its bearing (aux_head=True)
+
+
+GOAL_FUSIONS = ("late", "mid")
+MEMORIES = ("gru", "none")
+FUSED_DIM = 64  # channels of the mid-level fusion conv, per view
+
+
+class MidFusion(nn.Module):
+    """Goal-aware features from the views' feature maps (module docstring): (N, V, C, h, w) maps and the goal
+    descriptors -> (N, V * FUSED_DIM + V * 2)."""
+
+    def __init__(self, channels: int, num_views: int) -> None:
+        super().__init__()
+        self.num_views = num_views
+        self.conv = layer_init(nn.Conv2d(2 * channels + 2, FUSED_DIM, kernel_size=3, padding=1))
+        self.out_dim = num_views * FUSED_DIM + num_views * 2
+
+    def forward(self, maps: torch.Tensor, goal_mean: torch.Tensor, goal_views: torch.Tensor) -> torch.Tensor:
+        """maps (N, V, C, h, w); goal_mean (N, C); goal_views (N, V, C) unit-normalised."""
+        n, v, c, h, w = maps.shape
+        unit = nn.functional.normalize(maps, dim=2)
+        sim = torch.einsum("nvchw,ngc->nvghw", unit, goal_views)  # (N, V, G, h, w) cosine similarities
+        stats = torch.stack([sim.amax(dim=2), sim.mean(dim=2)], dim=2)  # invariant to the goal views' order
+        x = torch.cat([maps, goal_mean.view(n, 1, c, 1, 1).expand(n, v, c, h, w), stats], dim=2)
+        fused = torch.relu(self.conv(x.flatten(0, 1))).mean(dim=(2, 3)).view(n, v * FUSED_DIM)
+        view_sim = torch.einsum("nvc,ngc->nvg", nn.functional.normalize(maps.mean(dim=(3, 4)), dim=2), goal_views)
+        view_stats = torch.stack([view_sim.amax(dim=2), view_sim.mean(dim=2)], dim=2)  # (N, V, 2)
+        return torch.cat([fused, view_stats.flatten(1)], dim=1)
 
 
 class ImageNavAgent(nn.Module):
@@ -56,6 +97,9 @@ class ImageNavAgent(nn.Module):
         value_head_kwargs: dict[str, Any] | None = None,
         encoder_kwargs: dict[str, Any] | None = None,
         stop_logit_bias: float = 0.0,
+        goal_fusion: str = "late",
+        memory: str = "gru",
+        aux_head: bool = False,
     ) -> None:
         """``stop_logit_bias`` < 0 starts the policy with a rarer STOP: uniform odds end a random episode after
         about 4 steps, too few to ever reach a goal, so short runs see no success to learn from."""
@@ -64,6 +108,11 @@ class ImageNavAgent(nn.Module):
             raise ConfigError(f"num_views={num_views} must be >= 1; the paper's panorama has 4 views")
         if hidden_size < 1:
             raise ConfigError(f"hidden_size={hidden_size} must be >= 1; habitat's agents use 512")
+        if goal_fusion not in GOAL_FUSIONS or memory not in MEMORIES:
+            raise ConfigError(
+                f"goal_fusion={goal_fusion!r} / memory={memory!r}: pick goal_fusion from {GOAL_FUSIONS} "
+                f"(the paper's is late) and memory from {MEMORIES} (the paper's is a GRU)"
+            )
         # Everything needed to rebuild the agent from a checkpoint (probes load the encoder by this name).
         self.kwargs: dict[str, Any] = {
             "encoder": encoder,
@@ -76,19 +125,32 @@ class ImageNavAgent(nn.Module):
             "value_head_kwargs": dict(value_head_kwargs or {}),
             "encoder_kwargs": dict(encoder_kwargs or {}),
             "stop_logit_bias": stop_logit_bias,
+            "goal_fusion": goal_fusion,
+            "memory": memory,
+            "aux_head": aux_head,
         }
         self.num_views = num_views
         self.hidden_size = hidden_size
         self.blind = blind
+        self.goal_fusion = goal_fusion
+        self.memory = memory
         self.encoder = build_encoder(encoder, image_size=image_size, **(encoder_kwargs or {}))
         self.feature_dim: int = self.encoder.feature_dim
-        gru_in = (num_views + 1) * self.feature_dim  # [V_t (4d), G (d)], equation 1
-        self.gru = nn.GRU(gru_in, hidden_size, num_layers=1, batch_first=True)
-        for name, param in self.gru.named_parameters():
-            if "weight" in name:
-                nn.init.orthogonal_(param, 1.0)
-            else:
-                nn.init.constant_(param, 0.0)
+        d = self.feature_dim
+        # What encode_goal returns per episode: G (d), then for mid fusion the unit goal view descriptors (V*d).
+        self.goal_dim = d if goal_fusion == "late" else d + num_views * d
+        self.fusion = MidFusion(d, num_views) if goal_fusion == "mid" else None
+        core_in = (num_views + 1) * d + (self.fusion.out_dim if self.fusion else 0)  # [V_t (4d), G (d)], eq. 1
+        if memory == "gru":
+            self.gru = nn.GRU(core_in, hidden_size, num_layers=1, batch_first=True)
+            for name, param in self.gru.named_parameters():
+                if "weight" in name:
+                    nn.init.orthogonal_(param, 1.0)
+                else:
+                    nn.init.constant_(param, 0.0)
+        else:
+            self.core = nn.Sequential(layer_init(nn.Linear(core_in, hidden_size)), nn.ReLU())
+        self.aux = layer_init(nn.Linear(hidden_size, 3), std=0.01) if aux_head else None
         self.actor = layer_init(nn.Linear(hidden_size, num_actions), std=0.01)  # CleanRL: near-uniform start
         with torch.no_grad():
             self.actor.bias[STOP] = stop_logit_bias
@@ -105,12 +167,37 @@ class ImageNavAgent(nn.Module):
         return self.encoder(images.flatten(0, 1)).view(n, v, self.feature_dim)
 
     def encode_goal(self, goal_images: torch.Tensor) -> torch.Tensor:
-        """(N, V, 3, H, W) goal panoramas -> (N, d), averaged over views. Once per episode (section 4.1)."""
-        return self._encode_views(goal_images).mean(dim=1)
+        """(N, V, 3, H, W) goal panoramas -> (N, goal_dim): G, the view features averaged (section 4.1), and for
+        mid fusion each view's unit descriptor after it. Once per episode."""
+        views = self._encode_views(goal_images)
+        if self.fusion is None:
+            return views.mean(dim=1)
+        return torch.cat([views.mean(dim=1), nn.functional.normalize(views, dim=2).flatten(1)], dim=1)
 
     def encode_observation(self, images: torch.Tensor) -> torch.Tensor:
         """(N, V, 3, H, W) panoramas -> (N, V*d), the view features concatenated (section 4.1)."""
         return self._encode_views(images).flatten(1)
+
+    def core_inputs(self, images: torch.Tensor, goal_features: torch.Tensor) -> torch.Tensor:
+        """(N, V, 3, H, W) panoramas and their episodes' (N, goal_dim) goal features -> the core's input."""
+        d = self.feature_dim
+        if self.fusion is None:
+            return torch.cat([self.encode_observation(images), goal_features], dim=-1)
+        n, v = images.shape[:2]
+        if self.blind:
+            maps = torch.zeros(n, v, d, 1, 1, device=images.device)
+        else:
+            maps = self.encoder.feature_maps(images.flatten(0, 1))
+            maps = maps.view(n, v, *maps.shape[1:])
+        late = self.encoder.pool(maps.flatten(0, 1)).view(n, v * d) if not self.blind else maps.view(n, v * d)
+        goal_mean, goal_views = goal_features[:, :d], goal_features[:, d:].view(n, v, d)
+        return torch.cat([late, goal_mean, self.fusion(maps, goal_mean, goal_views)], dim=-1)
+
+    def _core(self, x: torch.Tensor, hidden: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, T, in) -> (B, T, hidden_size) and the next state; a feed-forward core passes the state on."""
+        if self.memory == "gru":
+            return self.gru(x, hidden)
+        return self.core(x), hidden
 
     def initial_state(self, batch_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
         """Zero GRU state (1, N, hidden) for the first step of an episode."""
@@ -131,8 +218,7 @@ class ImageNavAgent(nn.Module):
         """
         keep = (~episode_start.bool()).float().view(1, -1, 1)
         hidden = hidden * keep
-        x = torch.cat([self.encode_observation(images), goal_features], dim=-1)
-        out, hidden = self.gru(x.unsqueeze(1), hidden)
+        out, hidden = self._core(self.core_inputs(images, goal_features).unsqueeze(1), hidden)
         h = out.squeeze(1)
         logits = self.actor(h)
         if deterministic:
@@ -159,12 +245,13 @@ class ImageNavAgent(nn.Module):
         earlier GRU outputs; padded frames are not encoded at all."""
         b, t = mask.shape
         mask = mask.bool()
-        feats = torch.zeros(b, t, self.num_views * self.feature_dim, device=images.device)
-        feats[mask] = self.encode_observation(images[mask])  # only real frames go through the CNN
-        x = torch.cat([feats, goal_features.unsqueeze(1).expand(b, t, -1)], dim=-1)
+        rows = torch.arange(b, device=images.device).unsqueeze(1).expand(b, t)[mask]
+        real = self.core_inputs(images[mask], goal_features[rows])  # only real frames go through the CNN
+        x = real.new_zeros(b, t, real.shape[-1])
+        x[mask] = real
         if initial_hidden is None:
             initial_hidden = self.initial_state(b, images.device)
-        out, _ = self.gru(x, initial_hidden)
+        out, _ = self._core(x, initial_hidden)
         logits = self.actor(out)
         dist = Categorical(logits=logits)
         maskf = mask.float()
@@ -172,4 +259,5 @@ class ImageNavAgent(nn.Module):
         entropy = dist.entropy() * maskf
         value_out = self.value_head(out)
         value = self.value_head.value(value_out) * maskf
-        return EvalOutput(log_prob, entropy, value, value_out, logits)
+        aux = self.aux(out) if self.aux is not None else None
+        return EvalOutput(log_prob, entropy, value, value_out, logits, aux)

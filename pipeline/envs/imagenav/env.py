@@ -40,6 +40,10 @@ from pipeline.envs.rendering import FAST_VISUAL_XML, MultiCameraRenderer
 
 ROOM_TYPES = rooms.ROOM_TYPES
 BUILTIN_EPISODE_SETS = {"test-v1": "imagenav_test_v1.json.gz"}
+# Versioned scene splits: how many training scenes each adds after the test block. The test scenes are the same
+# ids in every version, so test-v1 and every evaluation stay comparable; v1 is the paper's 72 + 14, v2 draws
+# training episodes from 2000 procedural apartments (issue 13: scene variety, not steps, limited imitation).
+SCENE_SPLITS: dict[str, int] = {"v1": 0, "v2": 2000 - 72}
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,7 @@ class ImageNavConfig:
     scene_seed: int = 0
     num_train_scenes: int = 72  # paper: 72 Gibson training scenes, 14 test scenes
     num_test_scenes: int = 14
+    scene_split: Literal["v1", "v2"] = "v1"  # SCENE_SPLITS: v2 adds training scenes after the test block
     episode_set: str | None = None  # "test-v1" or a path: play a fixed episode set in order
     success_reward: float = 2.5
     slack_reward: float = -0.01
@@ -98,6 +103,8 @@ class ImageNavConfig:
                 raise ConfigError(message)
         if self.reward not in ("dense", "sparse"):
             raise ConfigError(f"reward={self.reward!r} is not one of ['dense', 'sparse']")
+        if self.scene_split not in SCENE_SPLITS:
+            raise ConfigError(f"scene_split={self.scene_split!r} is not one of {list(SCENE_SPLITS)}")
         if self.split not in ("train", "test"):
             raise ConfigError(f"split={self.split!r} is not one of ['train', 'test']")
         if self.difficulty not in (*DIFFICULTIES, "any"):
@@ -111,12 +118,15 @@ class ImageNavConfig:
                 )
             object.__setattr__(self, "start_distance", (float(band[0]), float(band[1])))
 
-    def scene_ids(self, split: str | None = None) -> range:
-        """Train and test scenes are disjoint ranges of ids, both derived from ``scene_seed``."""
+    def scene_ids(self, split: str | None = None) -> tuple[int, ...]:
+        """Train and test scenes are disjoint sets of ids, both derived from ``scene_seed``: test is the block
+        after the first ``num_train_scenes``, and a later split version adds training ids after that block."""
         split = split or self.split
+        test_end = self.num_train_scenes + self.num_test_scenes
         if split == "train":
-            return range(self.num_train_scenes)
-        return range(self.num_train_scenes, self.num_train_scenes + self.num_test_scenes)
+            extra = range(test_end, test_end + SCENE_SPLITS[self.scene_split])
+            return (*range(self.num_train_scenes), *extra)
+        return tuple(range(self.num_train_scenes, test_end))
 
 
 def make_config(config: ImageNavConfig | dict | None = None, **overrides: Any) -> ImageNavConfig:

@@ -41,11 +41,14 @@ def geodesic_distance_grid(navigable: np.ndarray, goal_xy: tuple[float, float], 
     euclid = np.hypot(xs[None, :] - goal_xy[0], ys[:, None] - goal_xy[1])
     # The zero level set is a small circle around the goal, so the march starts at the exact goal point.
     r0 = 1.5 * resolution
+    out = np.full((rows, cols), np.inf)
+    inside = euclid <= r0
+    if not (reachable & ~inside).any():  # a pocket no larger than that circle: no level set to march from
+        out[reachable] = euclid[reachable]
+        return out
     phi = np.ma.MaskedArray(euclid - r0, mask=~reachable)
     marched = skfmm.distance(phi, dx=resolution)
-    out = np.full((rows, cols), np.inf)
     values = np.asarray(marched.filled(np.inf)) + r0
-    inside = euclid <= r0
     values[inside] = euclid[inside]
     out[reachable] = values[reachable]
     return out
