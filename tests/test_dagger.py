@@ -14,7 +14,15 @@ from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.policies import MixturePolicy, PolicyOutput
 from pipeline.config import ConfigError, load_config
 from pipeline.envs.imagenav.oracle import goal_in_agent_frame
-from pipeline.learn.imitation import ImitationConfig, panorama_pairs, relative_goal, subsample_frames
+from pipeline.learn.imitation import (
+    EpisodeCache,
+    ImitationConfig,
+    imitation_batches,
+    open_label_datasets,
+    panorama_pairs,
+    relative_goal,
+    subsample_frames,
+)
 from pipeline.learn.loop import DaggerConfig, Run, TrainConfig, build_agent
 from pipeline.learn.tasks import IMAGENAV_VIEWS
 from pipeline.learn.trainer import Learner
@@ -198,3 +206,32 @@ def test_mid_fusion_agent_steps_as_it_is_replayed_and_ignores_the_goal_view_orde
     torch.testing.assert_close(rolled.logits, replay.logits, atol=1e-5, rtol=1e-5)  # goal views in any order
     with pytest.raises(ConfigError, match="goal_fusion"):
         ImageNavAgent(goal_fusion="early")
+
+
+def test_in_memory_batches_are_seeded_and_the_cache_picks_up_new_shards(tmp_path):
+    out = tmp_path / "oracle"
+
+    def add(episodes: int) -> None:
+        collect(
+            CollectConfig(env="imagenav", policy="oracle", episodes=episodes, actors=1, in_process=True, out=str(out),
+                          formats=("mcap",), split="train", episodes_per_shard=2, env_config=ENV),
+            show_progress=False,
+        )  # fmt: skip
+
+    add(2)
+    cfg = ImitationConfig(steps_per_iteration=3, batch_episodes=2, in_memory=True)
+    cache = EpisodeCache()
+    ds = open_label_datasets((str(out),), "navpipe/ImageNav-v0")
+
+    def ids(iteration: int) -> list[list[int]]:
+        batches = imitation_batches(ds, cfg, 0, iteration, IMAGENAV_VIEWS, cache)
+        return [[int(ep.meta["seed_index"]) for ep in b.episodes] for b in batches]
+
+    assert ids(0) == ids(0) and sorted(i for g in ids(0)[:1] for i in g) == [0, 1]
+    add(2)  # DAgger's aggregate grows: the next iteration's batches draw from the new shard too
+    ds = open_label_datasets((str(out),), "navpipe/ImageNav-v0")
+    assert {i for g in ids(1) for i in g} == {0, 1, 2, 3} and len(cache.episodes()) == 4
+    small = load_config(TrainConfig, overrides=["model.hidden_size=32"])
+    val = Learner(build_agent(small, 64), small, {}, "imagenav").imitation_validation(cache.episodes(), 3)
+    # An untrained agent's near-uniform policy: accuracy is some share, the NLL that of 4 equal actions.
+    assert 0.0 <= val["bc/val_accuracy"] <= 1.0 and val["bc/val_nll"] == pytest.approx(np.log(4), abs=0.05)

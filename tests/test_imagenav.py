@@ -18,6 +18,7 @@ from pipeline.envs.imagenav.env import (
     ImageNavConfig,
     ImageNavEnv,
     load_apartment,
+    make_config,
 )
 from pipeline.envs.imagenav.episodes import DIFFICULTIES, EpisodeSpec, read_episode_set
 from pipeline.envs.imagenav.scripted import GeodesicFollower, RandomWalker
@@ -347,3 +348,15 @@ def test_geodesic_field_of_a_pocket_smaller_than_the_start_circle():
     assert field(0.3, 0.3) == pytest.approx(np.hypot(0.025, 0.025), abs=1e-9)
     assert np.isfinite(field.distance[grid[:, :] & (np.arange(20)[:, None] < 8)]).all()
     assert np.isinf(field.distance[12, 10])
+
+
+def test_fields_added_later_leave_the_resolved_config_at_their_old_meaning():
+    """scene_split and renderer came after datasets were written: at v1 / gl a resolved config is what it was
+    before (so an old dataset's compatibility hash still matches), and other values are kept."""
+    from pipeline.actors.envs import env_entry, resolve_env_config
+
+    entry = env_entry("imagenav")
+    plain = resolve_env_config(entry, {"resolution": 64}, "train")
+    assert "scene_split" not in plain and "renderer" not in plain and plain["resolution"] == 64
+    assert resolve_env_config(entry, {"scene_split": "v2"}, "train")["scene_split"] == "v2"
+    assert make_config(plain).scene_split == "v1" and make_config(plain).renderer == "gl"

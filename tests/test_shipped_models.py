@@ -42,3 +42,33 @@ def test_icemaze_model_loads_and_acts_in_the_env():
         )
     finally:
         env.close()
+
+
+IMAGENAV = Path(__file__).resolve().parents[1] / "models" / "imagenav"
+
+
+def test_imagenav_model_is_small_pickle_free_and_carded():
+    files = {p.name for p in IMAGENAV.iterdir()}
+    assert {"meta.json", "model.safetensors", "README.md", "results.json"} <= files
+    assert not [f for f in files if f.endswith((".pt", ".pth", ".pkl", ".bin"))], files
+    assert sum(p.stat().st_size for p in IMAGENAV.iterdir()) <= 10 * 2**20  # issue 13's limit
+    card = (IMAGENAV / "README.md").read_text()
+    assert "navpipe train" in card and "navpipe eval --checkpoint models/imagenav" in card
+    summary = json.loads((IMAGENAV / "results.json").read_text())["summary"]
+    assert {"sr/easy", "spl/easy", "sr/overall"} <= set(summary)
+
+
+def test_imagenav_model_loads_and_acts_in_the_env():
+    from pipeline.envs.imagenav.env import ImageNavEnv
+
+    agent, ckpt = load_agent(IMAGENAV)
+    env = ImageNavEnv({**ckpt.meta["config"]["env_config"], "split": "test"})
+    try:
+        obs, _ = env.reset(seed=0)
+        policy = load_policy(IMAGENAV, env.observation_space, env.action_space, 1)
+        policy.reset(0, seed=0)
+        out = policy.act({k: np.asarray(v)[None] for k, v in obs.items()}, [{}])
+        assert out.actions.shape == (1,) and 0 <= int(out.actions[0]) < 4 and np.isfinite(out.log_probs).all()
+        assert agent.kwargs["goal_fusion"] in ("late", "mid")
+    finally:
+        env.close()

@@ -13,6 +13,7 @@ earlier, killed collector still holds it, so no seed index can be played and sto
 
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import multiprocessing as mp
 import os
@@ -62,6 +63,14 @@ class CollectConfig:
     # DAgger's mixture (pipeline/actors/policies.py MixturePolicy): at every step the env's oracle acts with this
     # probability instead of ``policy``. 0: ``policy`` alone.
     oracle_mix: float = 0.0
+    # Actors as Ray actors (pipeline/actors/ray_actors.py): "local" starts a Ray cluster for this command, "auto"
+    # joins the running one, HOST:PORT is a head node. None: local actor processes. The dataset folder must be
+    # at the same path on every node; the driver (this process) is the only writer of its manifest.
+    ray: str | None = None
+    # GPUs each Ray actor reserves instead of one CPU; 0: one GPU for env_config.renderer=warp on a cluster with
+    # GPUs, one CPU otherwise.
+    ray_gpus: float = 0.0
+    ray_replacements: int = 3  # times a block's Ray actor may die and be replaced before the block fails
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.formats if f not in FORMATS]
@@ -80,6 +89,10 @@ class CollectConfig:
             raise ConfigError("oracle_mix mixes the oracle into another policy; --policy oracle is the oracle alone")
         if self.split not in (None, "train", "test"):
             raise ConfigError(f"split={self.split!r} must be train or test")
+        if self.ray is not None and (self.in_process or not self.ray.strip()):
+            raise ConfigError(f"ray={self.ray!r}: give local, auto or HOST:PORT, and no in_process=true with it")
+        if self.ray_gpus < 0 or self.ray_replacements < 0:
+            raise ConfigError(f"ray_gpus={self.ray_gpus} and ray_replacements={self.ray_replacements} must be >= 0")
 
 
 @dataclass
@@ -228,6 +241,18 @@ def _run_actors(tasks: list[ActorTask], total: int, show_progress: bool) -> tupl
     return episodes, frames, failures
 
 
+def _run_ray(
+    cfg: CollectConfig, ds: RolloutDataset, tasks: list[ActorTask], show_progress: bool
+) -> tuple[int, int, dict[int, str]]:
+    """The tasks on Ray actors (absolute paths: a Ray worker's working folder is not ours)."""
+    from pipeline.actors.ray_actors import ray_cluster, run_ray_actors
+
+    policy = str(Path(cfg.policy).resolve()) if cfg.policy not in ("random", "oracle") else cfg.policy
+    tasks = [dataclasses.replace(t, policy=policy, parent_pid=0) for t in tasks]
+    with ray_cluster(cfg.ray, num_cpus=cfg.actors):
+        return run_ray_actors(ds, tasks, cfg.episodes, show_progress, cfg.ray_gpus, cfg.ray_replacements)
+
+
 def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
     """Run a collection into ``cfg.out``; raises NavpipeError with one clear message on bad input or failure."""
     entry = env_entry(cfg.env)
@@ -265,6 +290,8 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
         if cfg.in_process:
             frames = play(tasks[0])  # errors propagate as they are; play() aborts its pending shards first
             episodes, failures = tasks[0].episodes, {}
+        elif cfg.ray is not None:
+            episodes, frames, failures = _run_ray(cfg, ds, tasks, show_progress)
         else:
             episodes, frames, failures = _run_actors(tasks, cfg.episodes, show_progress)
         seconds = time.perf_counter() - start

@@ -112,7 +112,8 @@ def _load(loader: Callable[[], Any], what: str) -> Any:
 
 
 def resolve_env_config(entry: EnvEntry, values: dict[str, Any], split: str | None) -> dict[str, Any]:
-    """Every field of the env's config dataclass, defaults filled in and validated (ConfigError if bad)."""
+    """Every field of the env's config dataclass, defaults filled in and validated (ConfigError if bad); fields
+    the class lists in ``LATER_FIELDS`` are left out while they hold the value that means "as before them"."""
     import pipeline  # noqa: F401  (registers the envs with Gymnasium)
 
     cls = _load(entry.config_class, f"the config of env {entry.name}")
@@ -121,7 +122,9 @@ def resolve_env_config(entry: EnvEntry, values: dict[str, Any], split: str | Non
         if "split" not in {f.name for f in dataclasses.fields(cls)}:
             raise NavpipeError(f"env {entry.name} has no train/test split; drop --split")
         values["split"] = split
-    return to_dict(from_dict(cls, values, prefix="env_config."))
+    resolved = to_dict(from_dict(cls, values, prefix="env_config."))
+    later = getattr(cls, "LATER_FIELDS", {})
+    return {k: v for k, v in resolved.items() if k not in later or v != later[k]}
 
 
 def make_env(entry: EnvEntry, env_config: dict[str, Any]) -> gymnasium.Env:

@@ -3,6 +3,7 @@
 Examples:
   navpipe collect --env imagenav --policy oracle --episodes 16 --actors 2 --format lerobot,mcap --out demo
   navpipe collect --config configs/collect/smoke.yaml resolution=32 episodes_per_shard=4
+  navpipe collect --env imagenav --policy oracle --episodes 64 --actors 16 --ray auto --out /shared/datasets/oracle
 
 Trailing key=value overrides set fields of the collect config (see configs/collect/*.yaml) when the first key
 is one of them, and fields of the env's config otherwise (``resolution=32`` is ``env_config.resolution=32``).
@@ -29,6 +30,7 @@ FLAGS = {
     "seed": "seed",
     "episodes_per_shard": "episodes_per_shard",
     "oracle_mix": "oracle_mix",
+    "ray": "ray",
 }
 
 
@@ -48,6 +50,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         dest="oracle_mix",
         type=float,
         help="DAgger's mixture: the env's oracle acts with this probability at each step instead of --policy",
+    )
+    parser.add_argument(
+        "--ray",
+        metavar="local|auto|HOST:PORT",
+        help="actors as Ray actors, one per CPU: local starts a Ray cluster for this command, auto joins the "
+        "running one, HOST:PORT is its head node; the --out folder must be on storage every node sees",
     )
     parser.add_argument("--config", help="YAML file with collect settings, e.g. configs/collect/imagenav.yaml")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -5,6 +5,11 @@ Examples (configs/train/ holds the runs of Table 1, the CPU-scale ones prefixed 
   navpipe train --config configs/train/cpu_row8_sparse_ssl.yaml --run runs/sparse_ssl iterations=40 ssl.weight=0.5
   navpipe train --config configs/train/icemaze_cpu_learns.yaml --run runs/icemaze
   navpipe train --resume runs/dense          # after a kill: goes on from the last checkpoint
+  navpipe train --config configs/train/cpu_row4_baseline.yaml --run /shared/runs/dense --ray auto
+  torchrun --nproc-per-node 2 -m pipeline.cli train --config configs/train/cpu_row4_baseline.yaml --run-dir runs/ddp
+
+Under torchrun every rank learns from its own part of each iteration's episodes and gradients are summed over
+ranks (DDP); rank 0 collects, evaluates and writes checkpoints and logs.
 """
 
 from __future__ import annotations
@@ -17,27 +22,52 @@ HELP = "train PPO (+SSL) from stored shards: actors play checkpoint k, the learn
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="YAML file under configs/train/ (defaults: a small CPU run)")
-    parser.add_argument("--run", help="run folder to create (default runs/<config name>)")
+    parser.add_argument(
+        "--run",
+        "--run-dir",  # the spelling to use under torchrun, whose own parser takes --run for its --run-path
+        dest="run",
+        help="run folder to create (default runs/<config name>)",
+    )
     parser.add_argument("--resume", metavar="RUN", help="continue the run in this folder from its last checkpoint")
+    parser.add_argument(
+        "--ray",
+        metavar="local|auto|HOST:PORT",
+        help="the training actors as Ray actors, as for collect (the config's ray=; with --resume, for this session)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. iterations=20 ppo.learning_rate=3e-4")
 
 
 def run(args: argparse.Namespace) -> int:
+    import contextlib
+    import dataclasses
     from pathlib import Path
 
+    from pipeline.actors.ray_actors import ray_cluster
     from pipeline.config import load_config
     from pipeline.errors import NavpipeError
     from pipeline.learn.loop import Run, TrainConfig
+    from pipeline.learn.ranks import torchrun_world_size
 
     if args.resume:
         if args.config or args.overrides:
             raise NavpipeError("--resume continues a run with its saved config; drop --config and overrides")
-        run_ = Run.resume(args.resume)
+        root, cfg = Path(args.resume), None
     else:
-        cfg = load_config(TrainConfig, args.config, args.overrides)
-        name = Path(args.config).stem if args.config else "train"
-        run_ = Run.create(args.run or f"runs/{name}", cfg)
-    checkpoint = run_.train(show_progress=not args.quiet)
-    print(f"run {run_.root}: latest checkpoint {checkpoint}; logs in {run_.root / 'logs.jsonl'}")
+        overrides = [*args.overrides, *([f"ray={args.ray}"] if args.ray else [])]
+        cfg = load_config(TrainConfig, args.config, overrides)
+        root = Path(args.run or f"runs/{Path(args.config).stem if args.config else 'train'}")
+    if torchrun_world_size() > 1:
+        from pipeline.learn.distributed_run import train_on_ranks
+
+        main, checkpoint = train_on_ranks(root, cfg, args.ray, show_progress=not args.quiet)
+    else:
+        run_ = Run.resume(root) if cfg is None else Run.create(root, cfg)
+        if args.ray:
+            run_.cfg = dataclasses.replace(run_.cfg, ray=args.ray)
+        actors = ray_cluster(run_.cfg.ray, run_.cfg.actors) if run_.cfg.ray else contextlib.nullcontext()
+        with actors:
+            main, checkpoint = True, run_.train(show_progress=not args.quiet)
+    if main:
+        print(f"run {root}: latest checkpoint {checkpoint}; logs in {root / 'logs.jsonl'}")
     return 0

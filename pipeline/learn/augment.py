@@ -301,8 +301,8 @@ class ImageAugment:
         against (B, T, V)). Each image is processed on its own, so results do not depend on the batch around
         it. ``mask`` (a leading part of ``lead``, e.g. (B, T)) skips padded frames; they come back as zeros.
 
-        What each image gets is :meth:`augment_one` with its own draw; this path only batches it: images that
-        share a draw share one crop-resize call, and the pixel ops run on cache-sized chunks."""
+        What each image gets is :meth:`augment_one` with its own draw; this path only batches it: one
+        crop-resize for the whole batch (:func:`resized_crops`), and the pixel ops on cache-sized chunks."""
         x = to_float_image(images)
         if params is None:
             return x if mask is None else x * _expand_mask(mask, x.shape[:-3]).to(x.dtype)[..., None, None, None]
@@ -359,23 +359,14 @@ class ImageAugment:
         return x[0]
 
     def _crop_resize(self, x: torch.Tensor, draw: torch.Tensor, crops: torch.Tensor) -> torch.Tensor:
-        """Crop each draw's box and resize it back to image_size (bilinear, antialias, as torchvision's
-        resized_crop). All images of one draw go through one interpolate call: the episodic speed-up."""
+        """Crop each image's box and resize it back to image_size, all images in one call (per-image boxes;
+        SSL draws one per image). Images whose box is the whole image are left bit-for-bit as they are."""
         size = self.image_size
-        out = torch.empty_like(x)
-        order = torch.argsort(draw, stable=True)
-        counts = torch.bincount(draw, minlength=crops.shape[0]).tolist()
-        for d, idx in enumerate(torch.split(order, counts)):
-            if idx.numel() == 0:
-                continue
-            top, left, h, w = crops[d].tolist()
-            idx = idx.to(x.device)
-            if h == size and w == size:
-                out[idx] = x[idx]
-                continue
-            patch = x[idx, :, top : top + h, left : left + w]
-            out[idx] = F.interpolate(patch, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
-        return out
+        boxes = crops[draw].to(x.device)
+        idx = ((boxes[:, 2] != size) | (boxes[:, 3] != size)).nonzero().squeeze(1)
+        if idx.numel() == 0:
+            return x
+        return x.index_copy(0, idx, resized_crops(x[idx], boxes[idx], size))
 
     def _pixel_ops(self, x: torch.Tensor, p: AugParams) -> torch.Tensor:
         """Everything after the crop, in MoCo v2's order (Chen et al. 2020b): colour jitter, grayscale, blur,
@@ -396,16 +387,45 @@ class ImageAugment:
     def _color_jitter(
         self, x: torch.Tensor, jitter: torch.Tensor, factors: torch.Tensor, order: torch.Tensor
     ) -> torch.Tensor:
-        """torchvision's ColorJitter with a random order per image: images that share an order run together."""
-        perm_id = order[:, 0] * 64 + order[:, 1] * 16 + order[:, 2] * 4 + order[:, 3]
-        for pid in torch.unique(perm_id[jitter]).tolist():
-            idx = (jitter & (perm_id == pid)).nonzero().squeeze(1)
-            y = x[idx]
-            for j in order[idx[0]].tolist():
-                if self.strengths[j] > 0:  # torchvision skips an op whose strength is 0
-                    y = COLOR_OPS[j](y, factors[idx, j])
-            x = x.index_copy(0, idx, y)
+        """torchvision's ColorJitter with a random order per image, in 4 stages: at stage k every jittered image
+        applies its k-th op, so each op is one call per stage over all images that take it then (at most 16
+        calls, whatever mix of the 24 orders the batch holds)."""
+        for stage in range(4):
+            for j in range(4):
+                if self.strengths[j] == 0:  # torchvision skips an op whose strength is 0
+                    continue
+                idx = (jitter & (order[:, stage] == j)).nonzero().squeeze(1)
+                if idx.numel():
+                    x.index_copy_(0, idx, COLOR_OPS[j](x[idx], factors[idx, j]))  # in place: a chunk of ours
         return x
+
+
+def _interpolation_matrices(start: torch.Tensor, length: torch.Tensor, size: int, full: int) -> torch.Tensor:
+    """(n, size, full) matrices that resample each span ``[start, start + length)`` of a ``full``-sample axis
+    to ``size`` samples, bilinear with align_corners=False, with the source indices and weights of PyTorch's
+    upsampling. Spans are never longer than ``size`` here, so this is an upsampling, where antialiasing changes
+    nothing."""
+    scale = length.double() / size
+    o = torch.arange(size, dtype=torch.float64, device=start.device)
+    src = ((o[None] + 0.5) * scale[:, None] - 0.5).clamp(min=0)
+    last = (length - 1)[:, None]
+    i0 = torch.minimum(src.floor().long(), last)
+    i1 = torch.minimum(i0 + 1, last)
+    w1 = (src - i0).float()
+    m = torch.zeros(len(start), size, full, device=start.device)
+    m.scatter_add_(2, (start[:, None] + i0)[..., None], (1 - w1)[..., None])
+    return m.scatter_add_(2, (start[:, None] + i1)[..., None], w1[..., None])
+
+
+def resized_crops(x: torch.Tensor, boxes: torch.Tensor, size: int) -> torch.Tensor:
+    """torchvision's ``resized_crop`` (bilinear, antialias) of (n, C, H, W) images, each with its own (top,
+    left, h, w) box no larger than ``size``, as two batched matrix products (rows @ image @ columns^T): one call
+    for the whole batch instead of one ``F.interpolate`` per image, with the same pixels (tests/test_augment.py)."""
+    _, _, height, width = x.shape
+    top, left, h, w = boxes.long().to(x.device).unbind(1)
+    cols = _interpolation_matrices(left, w, size, width).to(x.dtype)  # (n, size, W)
+    rows = _interpolation_matrices(top, h, size, height).to(x.dtype)  # (n, size, H)
+    return torch.matmul(rows[:, None], torch.matmul(x, cols.transpose(1, 2)[:, None]))
 
 
 def adjust_hue_turns(x: torch.Tensor, hue: torch.Tensor) -> torch.Tensor:
@@ -448,11 +468,12 @@ def _expand_mask(mask: torch.Tensor, lead: tuple[int, ...] | torch.Size) -> torc
 def _apply_to(
     x: torch.Tensor, selected: torch.Tensor, op: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 ) -> torch.Tensor:
-    """x with ``op(x[idx], idx)`` written at the selected images; the others stay bit-for-bit as they were."""
+    """x with ``op(x[idx], idx)`` written, in place, at the selected images; the others stay bit-for-bit as they
+    were. ``x`` is always the augmentation's own working copy, never a caller's tensor."""
     idx = selected.nonzero().squeeze(1)
     if idx.numel() == 0:
         return x
-    return x.index_copy(0, idx, op(x[idx], idx))
+    return x.index_copy_(0, idx, op(x[idx], idx))
 
 
 class WeakAugment(ImageAugment):

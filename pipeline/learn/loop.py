@@ -124,6 +124,9 @@ class TrainConfig(LearnerConfig):
     eval_every: int = 5  # iterations between evaluations on held-out test episodes (0: only at the end)
     eval_episodes: int = 24
     threads: int = 2  # torch threads for the learner
+    # The training actors as Ray actors, as `navpipe collect --ray`: local | auto | HOST:PORT; None: local actor
+    # processes. Under torchrun, rank 0 drives them. Evaluation always plays on local actor processes.
+    ray: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("iterations", "episodes_per_iteration", "actors", "envs_per_actor", "threads"):
@@ -134,6 +137,8 @@ class TrainConfig(LearnerConfig):
                 f"episodes_per_iteration={self.episodes_per_iteration} is below ppo.num_minibatches="
                 f"{self.ppo.num_minibatches}; minibatches are sets of whole episodes"
             )
+        if self.ray is not None and not str(self.ray).strip():
+            raise ConfigError("ray= needs local (a Ray cluster for this run), auto (the running one) or HOST:PORT")
         if self.max_policy_lag < 0 or self.eval_every < 0 or self.eval_episodes < 0:
             raise ConfigError("max_policy_lag, eval_every and eval_episodes must be >= 0")
         if self.value_warmup_iterations < 0 or (self.value_warmup_iterations and self.algo != "ppo"):
@@ -315,7 +320,8 @@ class Run:
                 episodes=count,
                 first_index=first,
                 actors=1 if self.cfg.actors == 1 else min(self.cfg.actors, count),
-                in_process=self.cfg.actors == 1,
+                in_process=self.cfg.actors == 1 and self.cfg.ray is None,
+                ray=self.cfg.ray,
                 envs_per_actor=self.cfg.envs_per_actor,
                 formats=self.cfg.formats,
                 out=str(self.dataset_for(version)),
@@ -398,14 +404,12 @@ class Run:
         checkpoint = latest_checkpoint(self.root)
         if checkpoint is None:
             agent = load_agent(cfg.init_from)[0] if cfg.init_from else build_agent(cfg, self.image_size)
-            learner = Learner(agent, cfg, self.train_env_config, cfg.env)
-            checkpoint = save_checkpoint(
-                self.root, 0, agent, config=to_dict(cfg), trainer_state=learner.trainer_state()
-            )
+            learner = self.make_learner(agent)
+            checkpoint = self.write_checkpoint(0, agent, config=to_dict(cfg), trainer_state=learner.trainer_state())
             frames_total = 0
         else:
             agent, ckpt = load_agent(checkpoint)
-            learner = Learner(agent, cfg, self.train_env_config, cfg.env)
+            learner = self.make_learner(agent)
             state = load_trainer_state(checkpoint)
             if state is not None:
                 learner.load_trainer_state(state)
@@ -424,7 +428,6 @@ class Run:
                 t1, episodes = t0, []
                 stats = self._imitate(learner, labels, version)
                 record = {"labelled_frames": sum(ds.counts()["frames"] for ds in labels)}
-                record.update(learner.imitation_validation(held_out) if held_out else {})
             elif cfg.algo == "dagger":  # play the mixture into the store, then clone everything stored so far
                 self.collect_for(version, checkpoint)
                 t1 = time.perf_counter()
@@ -435,7 +438,6 @@ class Run:
                     "dagger/beta": cfg.dagger.beta(version),
                     "labelled_frames": sum(ds.counts()["frames"] for ds in aggregate),
                     **episode_summary(episodes),
-                    **(learner.imitation_validation(held_out) if held_out else {}),
                 }
             else:
                 self.collect_for(version, checkpoint)
@@ -452,6 +454,8 @@ class Run:
                     **episode_summary(played),
                 }
             t2 = time.perf_counter()
+            if held_out:  # after the clock: validation is not learning time
+                record.update(learner.imitation_validation(held_out))
             frames_total += stats["frames"]
             played_frames = sum(len(ep) for ep in episodes if int(ep.meta.get("policy_version", version)) == version)
             record = {
@@ -467,8 +471,7 @@ class Run:
                 **({"collect_s": t1 - t0, "collect_fps": played_frames / max(t1 - t0, 1e-9)} if episodes else {}),
             }
             # The record rides in the checkpoint, so a kill between checkpoint and log loses no line on resume.
-            checkpoint = save_checkpoint(
-                self.root,
+            checkpoint = self.write_checkpoint(
                 version + 1,
                 agent,
                 config=to_dict(cfg),
@@ -486,6 +489,14 @@ class Run:
         if writer is not None:
             writer.close()
         return checkpoint
+
+    def make_learner(self, agent: torch.nn.Module) -> Learner:
+        """The run's learner (a torchrun run's DistributedRun makes a DistributedLearner instead)."""
+        return Learner(agent, self.cfg, self.train_env_config, self.cfg.env)
+
+    def write_checkpoint(self, version: int, agent: torch.nn.Module, **fields: Any) -> Path:
+        """Write checkpoint ``version`` (a torchrun run writes it on rank 0 only)."""
+        return save_checkpoint(self.root, version, agent, **fields)
 
     def _own_datasets(self, version: int) -> list[RolloutDataset]:
         """The run's datasets holding iterations up to ``version`` (one per curriculum phase)."""

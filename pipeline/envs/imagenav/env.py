@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import mujoco
@@ -50,6 +50,11 @@ SCENE_SPLITS: dict[str, int] = {"v1": 0, "v2": 2000 - 72}
 class ImageNavConfig:
     """Everything that defines the task. Defaults follow the paper except the 64 px views (paper: 128)."""
 
+    # Fields added after datasets were first written, with the value that means what a config meant before the
+    # field existed. Resolved configs leave them out at that value, so older datasets stay appendable and their
+    # runs resumable (the store hashes the resolved config: pipeline/actors/envs.py resolve_env_config).
+    LATER_FIELDS: ClassVar[dict[str, Any]] = {"scene_split": "v1", "renderer": "gl"}
+
     resolution: int = 64  # pixels per side of each of the 4 square views
     reward: Literal["dense", "sparse"] = "dense"
     split: Literal["train", "test"] = "train"
@@ -72,6 +77,9 @@ class ImageNavConfig:
     success_reward: float = 2.5
     slack_reward: float = -0.01
     layout: LayoutConfig = field(default_factory=LayoutConfig)
+    # "gl": MuJoCo's OpenGL renderer, one panorama per call; "warp": MuJoCo Warp's batch ray caster
+    # (pipeline/envs/warp_rendering.py), which renders a vector env's worlds in one launch, on CPU or CUDA.
+    renderer: Literal["gl", "warp"] = "gl"
 
     def __post_init__(self) -> None:
         checks = [
@@ -101,6 +109,8 @@ class ImageNavConfig:
         for ok, message in checks:
             if not ok:
                 raise ConfigError(message)
+        if self.renderer not in ("gl", "warp"):
+            raise ConfigError(f"renderer={self.renderer!r} is not one of ['gl', 'warp']")
         if self.reward not in ("dense", "sparse"):
             raise ConfigError(f"reward={self.reward!r} is not one of ['dense', 'sparse']")
         if self.scene_split not in SCENE_SPLITS:
@@ -188,23 +198,40 @@ class Scene:
     """One apartment made ready to play: its grids, MuJoCo model and renderer.
 
     ``views``: how many of the panorama's cameras to render, from view 0 (which looks along the heading); the
-    env renders all 4, the probe set (:mod:`probes.dataset`) view 0 alone.
+    env renders all 4, the probe set (:mod:`probes.dataset`) view 0 alone. ``cfg.renderer`` picks GL or Warp;
+    ``device`` is where Warp renders (``cpu`` or ``cuda``; GL ignores it).
     """
 
-    def __init__(self, scene_id: int, apt: Apartment, cfg: ImageNavConfig, views: int = 4):
+    def __init__(self, scene_id: int, apt: Apartment, cfg: ImageNavConfig, views: int = 4, device: str = "cpu"):
         self.id = scene_id
         self.apartment = apt
         self.navigable = apt.navigable_grid(cfg.agent_radius)
-        self.model = mujoco.MjModel.from_xml_string(
-            apartment_mjcf(apt, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML)
-        )
+        mjcf = apartment_mjcf(apt, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML)
+        self.model = mujoco.MjModel.from_xml_string(mjcf)
         self.data = mujoco.MjData(self.model)
         cams = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, f"view{k}") for k in range(views)]
         self.renderer = MultiCameraRenderer(self.model, cams, cfg.resolution, cfg.resolution)
+        self.batch_renderer = None  # the Warp renderer, when cfg.renderer is "warp"
+        if cfg.renderer == "warp":
+            from pipeline.envs.warp_rendering import WarpMultiCameraRenderer
+
+            names = [f"view{k}" for k in range(views)]
+            self.batch_renderer = WarpMultiCameraRenderer(mjcf, names, cfg.resolution, cfg.resolution, device)
         self._ray_steps = ray_steps(apt)
+
+    def render_poses(self, poses: np.ndarray, eye_height: float) -> np.ndarray:
+        """The views from each (x, y, yaw) row of ``poses``: (k, views, H, W, 3) uint8; one launch with Warp."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        if self.batch_renderer is None:
+            return np.stack([self.render(x, y, yaw, eye_height) for x, y, yaw in poses])
+        from pipeline.envs.warp_rendering import mocap_poses
+
+        return self.batch_renderer.render(*mocap_poses(poses, eye_height))
 
     def render(self, x: float, y: float, yaw: float, eye_height: float) -> np.ndarray:
         """The views from (x, y) at heading ``yaw``: (views, H, W, 3) uint8."""
+        if self.batch_renderer is not None:
+            return self.render_poses(np.array([[x, y, yaw]]), eye_height)[0]
         self.data.mocap_pos[0] = (x, y, eye_height)
         self.data.mocap_quat[0] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         mujoco.mj_kinematics(self.model, self.data)
@@ -224,6 +251,8 @@ class Scene:
 
     def close(self) -> None:
         self.renderer.close()
+        if self.batch_renderer is not None:
+            self.batch_renderer.close()
 
 
 class ImageNavEnv(gym.Env):

@@ -1,0 +1,61 @@
+"""Issue-13 curves: held-out label accuracy and held-out SR of ImageNav imitation runs against frames.
+
+Reads each run's ``logs.jsonl`` (and, for SR points evaluated outside the run, ``--point LABEL=FRAMES:SR``) and
+draws two panels: ``bc/val_accuracy`` against labelled frames seen by the learner (gradient-step samples), and
+``eval/sr/overall`` against the labelled frames stored (the dataset a BC run reads; the oracle dataset plus
+DAgger's own episodes for DAgger). Prints the table behind the figure.
+
+    .venv/bin/python experiments/imagenav_curves.py runs/imagenav_bc_mid runs/imagenav_bc_late \\
+        runs/imagenav_bc_gru runs/imagenav_dagger --out docs/img/imagenav_issue13_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def read_log(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "logs.jsonl").read_text().splitlines() if line.strip()]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    fig, (acc_ax, sr_ax) = plt.subplots(1, 2, figsize=(11, 4))
+    print("| run | iteration | samples seen | labelled frames stored | val accuracy | held-out SR |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for run in args.runs:
+        log = read_log(run)
+        seen = [r["frames_total"] for r in log]
+        acc_ax.plot(seen, [r.get("bc/val_accuracy") for r in log], label=run.name)
+        evals = [r for r in log if "eval/sr/overall" in r]
+        sr_ax.plot([r["labelled_frames"] for r in evals], [r["eval/sr/overall"] for r in evals], "o-", label=run.name)
+        for r in log:
+            if "eval/sr/overall" in r or r is log[-1]:
+                sr = r.get("eval/sr/overall")
+                print(
+                    f"| {run.name} | {r['iteration'] + 1} | {r['frames_total']:,} | {r.get('labelled_frames', 0):,} "
+                    f"| {r.get('bc/val_accuracy', float('nan')):.3f} | {'' if sr is None else f'{sr:.2f}'} |"
+                )
+    acc_ax.set(xlabel="labelled frames seen by the learner", ylabel="held-out label accuracy", title="imitation")
+    sr_ax.set(xlabel="labelled frames stored", ylabel="held-out SR (100 EASY test episodes)", title="navigation")
+    for ax in (acc_ax, sr_ax):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=110)
+    print(f"\nwrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

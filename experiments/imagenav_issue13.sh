@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Issue 13, end to end: ImageNav imitation from stored oracle labels on the CPU-scale task (2-3 rooms, EASY,
+# 100-step episodes, 64 px). What docs/RESULTS.md ("ImageNav from stored oracle labels") reports, step by step.
+# Each step is resumable; the run folders are git-ignored. Roughly 2 hours on 2 cores, collection included.
+#
+#   bash experiments/imagenav_issue13.sh            # all steps
+#   STEP=dagger bash experiments/imagenav_issue13.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
+NAVPIPE=(.venv/bin/python -m pipeline.cli)
+TASK=(resolution=64 difficulty=easy max_steps=100 layout.min_rooms=2 layout.max_rooms=3)
+STEP=${STEP:-all}
+
+step() { [[ $STEP == all || $STEP == "$1" ]]; }
+
+if step collect; then
+  # 8000 oracle episodes from 2000 training apartments (scene_split v2), and 200 held-out ones for label accuracy
+  "${NAVPIPE[@]}" collect --env imagenav --policy oracle --episodes 8000 --actors 2 --format mcap \
+    --out datasets/imagenav_oracle_v2 --seed 1 --episodes-per-shard 100 "${TASK[@]}" scene_split=v2
+  "${NAVPIPE[@]}" collect --env imagenav --policy oracle --episodes 200 --actors 2 --format mcap \
+    --out datasets/imagenav_oracle_test --split test --seed 2 --episodes-per-shard 100 "${TASK[@]}"
+fi
+if step bc; then  # behaviour cloning: the issue-13 recipe, and the ablations beside it
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc.yaml --run runs/imagenav_bc_mid iterations=20
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc_late.yaml --run runs/imagenav_bc_late iterations=12
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc_gru.yaml --run runs/imagenav_bc_gru iterations=5
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc_blind.yaml --run runs/imagenav_bc_blind iterations=4
+  "${NAVPIPE[@]}" eval --checkpoint runs/imagenav_bc_blind --split test --episodes 100 --seed 0 \
+    --out runs/imagenav_bc_blind/eval-test-v4
+fi
+if step dagger; then
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_dagger.yaml --run runs/imagenav_dagger \
+    init_from=runs/imagenav_bc_mid/checkpoints/ckpt_000020
+fi
+if step ppo; then
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc_ppo.yaml --run runs/imagenav_dagger_ppo \
+    init_from=runs/imagenav_dagger
+fi
+if step baselines; then  # the random policy on the evaluation's 100 episodes (collect seed 0, test split)
+  "${NAVPIPE[@]}" collect --env imagenav --policy random --episodes 100 --actors 1 --format mcap \
+    --out runs/imagenav_random_test --split test --seed 0 --episodes-per-shard 100 "${TASK[@]}" scene_split=v2
+  "${NAVPIPE[@]}" validate runs/imagenav_random_test
+fi

@@ -1,0 +1,346 @@
+"""``navpipe/ImageNav-v0``'s native vector env: N worlds stepped as arrays, their panoramas rendered in one
+batch per scene.
+
+    envs = gym.make_vec("navpipe/ImageNav-v0", num_envs=32, vectorization_mode="vector_entry_point",
+                        config={"renderer": "warp"}, device="cpu")
+
+It plays what a :class:`gymnasium.vector.SyncVectorEnv` of single envs plays, seeded the same way (sub-env i
+gets ``seed + i``): the same episodes, rewards, terminations and info keys (tests/test_vector_env.py). What
+differs is how: episodes are drawn by the single env's own code (:meth:`ImageNavEnv._next_episode` on one small
+state object per world), kinematics, collisions, geodesic look-ups, the oracle's action and the room labels are
+array operations over all worlds (:mod:`.world_grids`), and the panoramas of every world in one scene are one
+render call (one Warp launch with ``renderer: warp``; GL renders them one by one). Observations are uint8
+``(N, 4, H, W, 3)`` arrays, or torch tensors on ``device`` when it is CUDA (``tensors=True`` asks for tensors on
+the CPU too). Autoreset: ``next_step`` (Gymnasium's default) or ``disabled`` (reset finished worlds with
+``reset(options={"reset_mask": ...})``, as the actors do).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from pipeline.config import ConfigError
+from pipeline.envs.angles import wrap_angle
+from pipeline.envs.imagenav.actions import ACTION_NAMES, MOVE_FORWARD, NUM_ACTIONS, STOP, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav.env import ImageNavEnv, Scene, load_apartment, ray_steps
+from pipeline.envs.imagenav.geodesic import GeodesicField
+from pipeline.envs.imagenav.world_grids import WorldGrids
+
+SCENE_CACHE = 256  # compiled scenes kept; each holds an MjModel and its renderer's buffers
+AUTORESET_MODES = {"next_step": AutoresetMode.NEXT_STEP, "disabled": AutoresetMode.DISABLED}
+
+
+def _exact(fn, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``fn`` (math.hypot, math.atan2) elementwise, bit for bit as the single env's scalar code computes it; numpy's
+    versions differ in the last bit now and then. Cheap: one C call per world."""
+    return np.fromiter(map(fn, a.tolist(), b.tolist()), np.float64, len(a))
+
+
+class _WorldEpisodes:
+    """What :meth:`ImageNavEnv._next_episode` reads of an env, for one world: config, random generator,
+    episode-set cursor and a scene loader (the vector env's shared cache). The method itself is the single
+    env's, unchanged, so a world draws exactly the episodes a single env seeded the same way draws."""
+
+    _next_episode = ImageNavEnv._next_episode
+
+    def __init__(self, config, episode_set, load_scene):
+        self.config = config
+        self._episode_set = episode_set
+        self._episode_cursor = 0
+        self._load_scene = load_scene
+        self._np_random: np.random.Generator | None = None
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        if self._np_random is None:  # gym.Env's rule: unseeded, a random seed on first use
+            self._np_random, _ = seeding.np_random()
+        return self._np_random
+
+    def seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self._np_random, _ = seeding.np_random(seed)
+
+
+class ImageNavVectorEnv(gym.vector.VectorEnv):
+    """N ImageNav worlds as one vector env (see the module docstring)."""
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: dict | None = None,
+        device: str = "cpu",
+        tensors: bool | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        **overrides: Any,
+    ):
+        if num_envs < 1:
+            raise ConfigError(f"num_envs={num_envs} must be at least 1")
+        self._template = ImageNavEnv(config, **overrides)  # parses and checks the config and the episode set
+        self.config = cfg = self._template.config
+        self.num_envs = num_envs
+        self.device = str(device)
+        self.tensors = self.device != "cpu" if tensors is None else bool(tensors)
+        self.autoreset_mode = self._autoreset_mode(autoreset_mode)
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.render_mode = None
+        self.single_observation_space = self._template.observation_space
+        self.single_action_space = self._template.action_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._scenes: OrderedDict[int, Scene] = OrderedDict()
+        episode_set = self._template._episode_set
+        self._worlds = [_WorldEpisodes(cfg, episode_set, self._scene) for _ in range(num_envs)]
+        self._grids = WorldGrids(num_envs, cfg.layout.grid_resolution)
+        self._episodes: list[Any] = [None] * num_envs
+        self._scene_of = np.full(num_envs, -1, np.int64)
+        self._pose = np.zeros((num_envs, 3))
+        self._steps = np.zeros(num_envs, np.int64)
+        self._path_length = np.zeros(num_envs)
+        self._distance = np.zeros(num_envs)
+        self._ended = np.zeros(num_envs, bool)
+        res = cfg.resolution
+        self._goal = np.zeros((num_envs, 4, res, res, 3), np.uint8)
+        self._episode_arrays = {
+            "start_pose": np.zeros((num_envs, 3)),
+            "goal_pose": np.zeros((num_envs, 3)),
+            "d0": np.zeros(num_envs),
+        }
+
+    @staticmethod
+    def _autoreset_mode(mode: str | AutoresetMode) -> AutoresetMode:
+        if isinstance(mode, AutoresetMode):
+            mode = {v: k for k, v in AUTORESET_MODES.items()}.get(mode, mode.value)
+        if mode not in AUTORESET_MODES:
+            raise ConfigError(
+                f"autoreset_mode={mode!r} is not supported by the native ImageNav vector env; use one of "
+                f"{list(AUTORESET_MODES)} (or a SyncVectorEnv for same_step)"
+            )
+        return AUTORESET_MODES[mode]
+
+    # ---- scenes -------------------------------------------------------------------------------------------
+    def _scene(self, scene_id: int) -> Scene:
+        """The compiled scene, shared by every world that plays in it."""
+        if scene_id in self._scenes:
+            self._scenes.move_to_end(scene_id)
+            return self._scenes[scene_id]
+        apt = load_apartment(self.config.scene_seed, scene_id, self.config.layout)
+        self._scenes[scene_id] = Scene(scene_id, apt, self.config, device=self.device)
+        excess = len(self._scenes) - SCENE_CACHE
+        if excess > 0:  # least recently used first, never a scene a world plays in
+            in_use = {*self._scene_of.tolist(), scene_id}
+            for old_id in [s for s in self._scenes if s not in in_use][:excess]:
+                self._scenes.pop(old_id).close()
+        return self._scenes[scene_id]
+
+    def _render(self, poses: np.ndarray, scene_ids: np.ndarray, tensors: bool):
+        """Panoramas (k, 4, H, W, 3) of ``poses``, one batched render per distinct scene."""
+        res, eye = self.config.resolution, self.config.eye_height
+        if tensors:
+            import torch
+
+            out = torch.empty((len(poses), 4, res, res, 3), dtype=torch.uint8, device=self.device)
+        else:
+            out = np.empty((len(poses), 4, res, res, 3), np.uint8)
+        for scene_id in np.unique(scene_ids):
+            idx = np.flatnonzero(scene_ids == scene_id)
+            scene = self._scenes[int(scene_id)]
+            if tensors:
+                out[idx] = self._render_tensor(scene, poses[idx], eye)
+            else:
+                out[idx] = scene.render_poses(poses[idx], eye)
+        return out
+
+    def _render_tensor(self, scene: Scene, poses: np.ndarray, eye: float):
+        import torch
+
+        if scene.batch_renderer is None:  # GL renders on the host
+            return torch.from_numpy(scene.render_poses(poses, eye)).to(self.device)
+        from pipeline.envs.warp_rendering import mocap_poses
+
+        return scene.batch_renderer.render_torch(*mocap_poses(poses, eye)).to(self.device)
+
+    # ---- reset --------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(self.num_envs, bool)
+        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_envs,)):
+            raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape ({self.num_envs},)")
+        seeds = self._seeds(seed)
+        worlds = np.flatnonzero(mask)
+        for i in worlds:
+            self._worlds[i].seed(seeds[i])
+        self._start_episodes(worlds, options)
+        self._ended[worlds] = False
+        none = np.zeros(self.num_envs, bool)
+        info = self._infos(none, none, none)
+        for key in [k for k in info if not k.startswith("_")]:
+            info[f"_{key}"] = mask.copy()  # Gymnasium's layout: only the reset worlds' entries are marked
+        return self._observe(), info
+
+    def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
+        """SyncVectorEnv's rule: an int seeds sub-env i with seed + i; a list gives each its own."""
+        if seed is None:
+            return [None] * self.num_envs
+        if isinstance(seed, int | np.integer):
+            return [int(seed) + i for i in range(self.num_envs)]
+        if len(seed) != self.num_envs:
+            raise ValueError(f"got {len(seed)} seeds for num_envs={self.num_envs}; give one per env or one int")
+        return list(seed)
+
+    def _start_episodes(self, worlds: np.ndarray, options: dict) -> None:
+        """ImageNavEnv.reset for each of ``worlds``, then their goal panoramas in one render per scene."""
+        for i in worlds:
+            self._start_episode(int(i), options)
+        if len(worlds):
+            goals = self._episode_arrays["goal_pose"][worlds]
+            self._goal[worlds] = self._render(goals, self._scene_of[worlds], tensors=False)
+
+    def _start_episode(self, i: int, options: dict) -> None:
+        """World i's part of ImageNavEnv.reset: draw the episode, load its scene and its goal's field."""
+        episode, field_ = self._worlds[i]._next_episode(options)
+        scene = self._scene(episode.scene_id)
+        field_ = field_ or GeodesicField(scene.navigable, episode.goal[:2], scene.apartment.resolution)
+        self._grids.set_world(i, scene, field_, ray_steps(scene.apartment))
+        self._episodes[i] = episode
+        self._scene_of[i] = episode.scene_id
+        self._pose[i] = episode.start
+        self._steps[i] = 0
+        self._path_length[i] = 0.0
+        self._distance[i] = field_(*self._pose[i, :2])
+        self._episode_arrays["start_pose"][i] = episode.start
+        self._episode_arrays["goal_pose"][i] = episode.goal
+        self._episode_arrays["d0"][i] = episode.geodesic_distance
+
+    # ---- step ---------------------------------------------------------------------------------------------
+    def step(self, actions):
+        actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        bad = (actions < 0) | (actions >= NUM_ACTIONS)
+        if bad.any():
+            names = ", ".join(f"{i} {n}" for i, n in enumerate(ACTION_NAMES))
+            raise ValueError(f"actions {actions[bad].tolist()} are not among {names}")
+        restart = self._ended.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros_like(self._ended)
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._ended.any():
+            raise RuntimeError(
+                f"worlds {np.flatnonzero(self._ended).tolist()} ended; with autoreset_mode=disabled reset them "
+                "with reset(options={'reset_mask': ...}) before stepping"
+            )
+        act = np.where(restart, -1, actions)
+        previous = self._distance.copy()
+        self._steps += ~restart
+        collided = self._move(act == MOVE_FORWARD)
+        turn = math.radians(self.config.turn_degrees)
+        sign = np.where(act == TURN_LEFT, 1.0, np.where(act == TURN_RIGHT, -1.0, 0.0))
+        turning = sign != 0
+        self._pose[turning, 2] = wrap_angle(self._pose[turning, 2] + sign[turning] * turn)
+        w = np.arange(self.num_envs)
+        self._distance = self._grids.geodesic_at(self._pose[:, 0], self._pose[:, 1], w)
+        terminated = act == STOP
+        success = terminated & (self._distance <= self.config.success_distance)
+        truncated = ~terminated & ~restart & (self._steps >= self.config.max_steps)
+        reward = self.config.success_reward * success + self.config.slack_reward
+        if self.config.reward == "dense":
+            reward = reward - (self._distance - previous)
+        self._start_episodes(np.flatnonzero(restart), {})  # NEXT_STEP: finished worlds start anew instead
+        reward[restart] = 0.0
+        self._ended = terminated | truncated
+        info = self._infos(success, collided, self._ended)
+        return self._observe(), reward.astype(np.float64), terminated, truncated, info
+
+    def _move(self, moving: np.ndarray) -> np.ndarray:
+        """ImageNavEnv._move_forward for the moving worlds; returns who collided (a slide counts)."""
+        collided = np.zeros(self.num_envs, bool)
+        idx = np.flatnonzero(moving)
+        if idx.size == 0:
+            return collided
+        fs = self.config.forward_step
+        x, y, yaw = self._pose[idx, 0], self._pose[idx, 1], self._pose[idx, 2]
+        dx, dy = fs * np.cos(yaw), fs * np.sin(yaw)
+        candidates = [(dx, dy)]
+        if self.config.slide:  # the larger free component first, as the single env sorts them
+            zero = np.zeros_like(dx)
+            first_x = -np.abs(dx + zero) <= -np.abs(zero + dy)
+            candidates.append((np.where(first_x, dx, zero), np.where(first_x, zero, dy)))
+            candidates.append((np.where(first_x, zero, dx), np.where(first_x, dy, zero)))
+        pending = np.ones(idx.size, bool)
+        for rank, (mx, my) in enumerate(candidates):
+            try_ = pending & ((mx != 0) | (my != 0))
+            if not try_.any():
+                continue
+            t = np.flatnonzero(try_)
+            nx, ny = x[t] + mx[t], y[t] + my[t]
+            ok = self._grids.segment_free(x[t], y[t], nx, ny, idx[t])
+            done = t[ok]
+            self._pose[idx[done], 0], self._pose[idx[done], 1] = nx[ok], ny[ok]
+            self._path_length[idx[done]] += _exact(math.hypot, mx[done], my[done])
+            collided[idx[done]] = rank > 0
+            pending[done] = False
+        collided[idx[pending]] = True
+        return collided
+
+    # ---- observations and info ----------------------------------------------------------------------------
+    def _observe(self) -> dict[str, Any]:
+        rgb = self._render(self._pose, self._scene_of, self.tensors)
+        if self.tensors:
+            import torch
+
+            goal = torch.from_numpy(self._goal.copy()).to(self.device)
+        else:
+            goal = self._goal.copy()
+        return {"rgb": rgb, "goal": goal}
+
+    def _infos(self, success: np.ndarray, collided: np.ndarray, done: np.ndarray) -> dict[str, Any]:
+        """The single env's info keys, each an array over worlds with its ``_key`` mask (Gymnasium's layout)."""
+        cfg, pose, ep = self.config, self._pose, self._episode_arrays
+        goal = ep["goal_pose"]
+        dx, dy = goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1]
+        d0 = ep["d0"]
+        spl = np.where(done, success * d0 / np.maximum(d0, self._path_length), 0.0)
+        oracle = self._grids.oracle_actions(
+            pose,
+            cfg.forward_step,
+            cfg.turn_degrees,
+            cfg.success_distance,
+            cfg.success_distance - cfg.forward_step,
+        )
+        episodes = self._episodes
+        info = {
+            "geodesic_distance": self._distance.copy(),
+            "oracle_action": oracle,
+            "goal_distance": _exact(math.hypot, dx, dy),
+            "goal_bearing": wrap_angle(_exact(math.atan2, dy, dx) - pose[:, 2]),
+            "success": success.astype(bool),
+            "spl": spl.astype(np.float64),
+            "path_length": self._path_length.copy(),
+            "collided": collided.astype(bool),
+            "room_type": self._grids.view_room_types(pose),
+            "pose": pose.copy(),
+            "scene_id": self._scene_of.copy(),
+            "split": np.array([e.split for e in episodes], dtype=object),
+            "difficulty": np.array([e.difficulty for e in episodes], dtype=object),
+            "episode_id": np.array([e.episode_id for e in episodes], dtype=object),
+            "episode_seed": np.array([e.seed for e in episodes], np.int64),
+            "start_pose": ep["start_pose"].copy(),
+            "goal_pose": goal.copy(),
+            "geodesic_start_distance": d0.copy(),
+            "steps": self._steps.copy(),
+        }
+        mask = np.ones(self.num_envs, bool)
+        return {**info, **{f"_{k}": mask.copy() for k in info}}
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for scene in self._scenes.values():
+            scene.close()
+        self._scenes.clear()
+        self._template.close()

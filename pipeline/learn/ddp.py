@@ -1,0 +1,199 @@
+"""Data-parallel PPO on R ranks: :class:`DistributedLearner` steps exactly as one :class:`Learner` would.
+
+Every rank holds the iteration's global episode list in seed order, its own episodes in full and the others' as
+stubs (``pipeline/learn/rank_episodes.py``), and the same generator, so every rank draws the same global
+minibatches of whole episodes as one process. For each minibatch a rank computes the loss on its own episodes
+of it, a mean over its F_r real frames, and back-propagates that loss times F_r / F (F: the minibatch's frames
+over all ranks). Summing those gradients over ranks gives the gradient of the loss over all F frames, which is
+what one process computes, so clipping, Adam and the EMA see the same numbers on every rank and as on one
+(up to float rounding). This is DistributedDataParallel's all-reduce with a frame-weighted average instead of a
+plain one; it is written out because the agents are driven through several methods (``task.forward``), not
+one ``forward``, which DDP's hooks need.
+
+Advantages are normalised with statistics of all ranks' frames, the IceMaze observation statistics merge all
+ranks' frames, and the logged losses are frame-weighted over all ranks. SSL draws its panoramas and
+augmentations from a generator of its own per rank, seeded from the shared one, and contrasts each rank's
+frames among themselves (in-batch negatives per rank, as in DD-PPO's per-worker batches), so an SSL run is
+valid but not bit-equal to one process.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.config import ConfigError
+from pipeline.learn.ppo import (
+    compute_gae,
+    episode_minibatches,
+    explained_variance,
+    head_value_loss,
+    masked_mean,
+    policy_loss,
+    total_loss,
+)
+from pipeline.learn.rank_episodes import EpisodeStub
+from pipeline.learn.ranks import Ranks
+from pipeline.learn.ssl import ssl_loss
+from pipeline.learn.trainer import Learner, LearnerConfig, to_rollouts
+from pipeline.store import Episode
+
+ADVANTAGE_EPS = 1e-8  # ppo.normalize_advantages' eps
+NORM_INPUTS = ("goal_delta", "imu")  # what IceMazeAgent.update_obs_norm keeps statistics of
+STATS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
+
+
+class DistributedLearner(Learner):
+    """A :class:`Learner` whose ``update`` runs on every rank at once; use it only under torchrun."""
+
+    def __init__(
+        self, agent: torch.nn.Module, cfg: LearnerConfig, env_config: dict[str, Any], env: str, ranks: Ranks
+    ) -> None:
+        super().__init__(agent, cfg, env_config, env)
+        self.ranks = ranks
+        self.ssl_generator = torch.Generator()
+        modules = [agent, *((self.ssl,) if self.ssl else ())]  # the SSL module holds its projection and EMA branch
+        ranks.broadcast_tensors([t for m in modules for t in m.state_dict().values()])
+
+    def imitation_step(self, *args: Any, **kwargs: Any) -> dict[str, float]:
+        raise ConfigError("algo=bc and algo=dagger train on one process: launch them without torchrun")
+
+    # --------------------------------------------------------------------------------------------- update
+    def update(self, episodes: list[Episode], value_only: bool = False) -> dict[str, float]:
+        """One PPO update over all ranks' episodes; ``episodes`` is the global list (own ones full, others stubs)."""
+        cfg = self.cfg.ppo
+        own = [i for i, ep in enumerate(episodes) if not isinstance(ep, EpisodeStub)]
+        if not own:
+            raise ConfigError(f"rank {self.ranks.rank} holds none of the {len(episodes)} episodes; collect more")
+        slot = torch.full((len(episodes),), -1, dtype=torch.long)
+        slot[own] = torch.arange(len(own))
+        r = to_rollouts(self.task, [episodes[i] for i in own], self.cfg.reward, self.env_config)
+        prepared = self._prepare(r)
+        with torch.no_grad():
+            values = self._forward(prepared, r, torch.arange(len(own))).value
+        last = (r.mask.sum(dim=1) - 1).clamp(min=0)
+        final_values = values[torch.arange(len(own)), last]
+        advantages, returns = compute_gae(
+            r.rewards, values, r.terminated, r.truncated, r.mask, final_values, cfg.gamma, cfg.gae_lambda
+        )
+        if cfg.normalize_advantages:
+            advantages = self._normalize(advantages, r.mask)
+        if self.ssl is not None:  # one draw of the shared generator, so it stays in step on every rank
+            base = int(torch.randint(0, 2**62, (1,), generator=self.generator))
+            self.ssl_generator.manual_seed(base + self.ranks.rank)
+        stats: dict[str, list[float]] = {}
+        self.agent.train()
+        for _epoch in range(cfg.update_epochs):
+            for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
+                local = slot[idx]
+                local = local[local >= 0]
+                losses, grad_norm, ssl_stats = self._step(prepared, r, local, values, advantages, returns, value_only)
+                for name, value in zip(STATS, losses.tolist(), strict=True):
+                    stats.setdefault(name, []).append(value)
+                stats.setdefault("grad_norm", []).append(grad_norm)
+                for name, value in ssl_stats.items():
+                    stats.setdefault(name, []).append(value)
+            if cfg.target_kl is not None and np.mean(stats["approx_kl"][-cfg.num_minibatches :]) > cfg.target_kl:
+                break
+        self.agent.eval()
+        if hasattr(self.agent, "update_obs_norm"):
+            self._update_obs_norm(r)
+        out = {k: float(np.mean(v)) for k, v in stats.items()}
+        out.update(self._batch_stats(values, returns, r))
+        return out
+
+    def _step(self, prepared, r, local, values, advantages, returns, value_only) -> tuple[torch.Tensor, float, dict]:
+        """One gradient step on a global minibatch: this rank's part of it is ``local`` (rows of ``r``, maybe none).
+
+        Returns the frame-weighted losses over all ranks (policy, value, entropy, KL, clip fraction), the norm
+        of the summed gradient before clipping, and this rank's SSL statistics.
+        """
+        cfg = self.cfg.ppo
+        frames = r.mask[local].sum().to(torch.float64)
+        weight = float(frames / self.ranks.all_sum(frames))  # every rank joins the sum, with or without frames
+        self.optimizer.zero_grad(set_to_none=True)
+        parts = torch.zeros(len(STATS), dtype=torch.float64)
+        ssl_stats: dict[str, float] = {}
+        if len(local):
+            mask = r.mask[local]
+            out = self._forward(prepared, r, local)
+            pg_loss, approx_kl, clip_fraction = policy_loss(
+                out.log_prob, r.old_log_prob[local], advantages[local], mask, cfg.clip_coef
+            )
+            v_loss = head_value_loss(self.agent.value_head, out.value_out, values[local], returns[local], mask, cfg)
+            entropy = masked_mean(out.entropy, mask)
+            loss = cfg.vf_coef * v_loss if value_only else total_loss(pg_loss, v_loss, entropy, cfg)
+            ssl_out = self._ssl_step(r.inputs["rgb"], r.mask, local) if self.ssl and not value_only else None
+            if ssl_out is not None:
+                loss = loss + self.cfg.ssl.weight * ssl_out.loss
+                ssl_stats = {"ssl_loss": ssl_out.loss.item(), "ssl_accuracy": float(ssl_out.accuracy)}
+            (loss * weight).backward()
+            parts = (
+                torch.tensor(
+                    [t.item() for t in (pg_loss, v_loss, entropy, approx_kl, clip_fraction)], dtype=torch.float64
+                )
+                * weight
+            )
+        if value_only:
+            self._keep_only_value_grads()
+        self._sum_gradients()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self._params(), cfg.max_grad_norm).item()
+        self.optimizer.step()
+        if self.ssl is not None and not value_only:
+            self.ssl.update_target(self.agent.encoder)
+        return self.ranks.all_sum(parts), grad_norm, ssl_stats
+
+    def _sum_gradients(self) -> None:
+        """Sum every parameter's gradient over ranks in one all-reduce; a gradient no rank has stays None (Adam
+        skips it, as on one process), one that only some ranks have counts as zero on the others."""
+        params = list(self._params())
+        present = self.ranks.all_sum(torch.tensor([p.grad is not None for p in params], dtype=torch.float32))
+        used = [p for p, n in zip(params, present.tolist(), strict=True) if n > 0]
+        if not used:
+            return
+        flat = torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(-1) for p in used])
+        flat = self.ranks.all_sum(flat)
+        offset = 0
+        for p in used:
+            p.grad = flat[offset : offset + p.numel()].view_as(p).clone()
+            offset += p.numel()
+
+    def _ssl_step(self, panoramas: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+        """Learner._ssl_step on this rank's frames, drawing from the rank's own generator."""
+        frames = panoramas[idx][mask[idx]]
+        if frames.shape[0] < 2:
+            return None
+        pick = torch.randperm(frames.shape[0], generator=self.ssl_generator)[: self.cfg.ssl.batch_size]
+        return ssl_loss(
+            frames[pick], self.agent.encoder, self.ssl, self.ssl_augment, self.ssl_generator, self.cfg.ssl.temperature
+        )
+
+    # ---------------------------------------------------------------------------------- global statistics
+    def _normalize(self, advantages: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """ppo.normalize_advantages with the mean and variance of every rank's real frames."""
+        real = mask.bool()
+        count, total = self.ranks.all_sum(torch.stack([real.sum().to(advantages.dtype), advantages[real].sum()]))
+        mean = total / count
+        var = self.ranks.all_sum(((advantages[real] - mean) ** 2).sum()) / count
+        return (advantages - mean) / (var.sqrt() + ADVANTAGE_EPS) * mask.to(advantages.dtype)
+
+    def _update_obs_norm(self, r) -> None:
+        """Merge every rank's real frames into the observation statistics, identically on every rank."""
+        real = r.mask.bool()
+        parts = self.ranks.gather({k: r.inputs[k][real] for k in NORM_INPUTS if k in r.inputs})
+        frames = {k: torch.cat([p[k] for p in parts]).unsqueeze(1) for k in parts[0]}
+        self.agent.update_obs_norm(frames, torch.ones(next(iter(frames.values())).shape[:2], dtype=torch.bool))
+
+    def _batch_stats(self, values: torch.Tensor, returns: torch.Tensor, r) -> dict[str, float]:
+        """Explained variance, mean reward and frames of the whole iteration, as one process logs them."""
+        real = r.mask.bool()
+        parts = self.ranks.gather((values[real], returns[real], r.rewards[real]))
+        v, g, rewards = (torch.cat([p[i] for p in parts]) for i in range(3))
+        ones = torch.ones_like(v, dtype=torch.bool)
+        return {
+            "explained_variance": explained_variance(v, g, ones),
+            "mean_reward": float(rewards.mean()) if len(rewards) else 0.0,
+            "frames": len(v),
+        }

@@ -1,0 +1,135 @@
+"""The learner under torchrun (issue 15): 2 CPU ranks (gloo, 127.0.0.1) write the checkpoints 1 process writes.
+
+A tiny IceMaze run without images whose episodes end at different steps (starts near the goal), with the LSTM,
+observation normalisation and advantage normalisation on, so padding, recurrence and every statistic the ranks
+must share are exercised. Each rank uses one thread.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from pipeline.store import RolloutDataset
+
+TINY = [
+    "env=icemaze",
+    "reward=progress",
+    "episodes_per_iteration=6",
+    "actors=1",
+    "envs_per_actor=2",
+    "eval_episodes=0",
+    "env_config.max_steps=10",
+    "env_config.render_images=false",
+    "env_config.start_from_goal=[0.0,0.1]",
+    "model.hidden_size=32",
+    "model.use_images=false",
+    "model.obs_norm=true",
+    "ppo.normalize_advantages=true",
+    "threads=1",
+    "iterations=2",
+]
+ENV = {**os.environ, "GLOO_SOCKET_IFNAME": "lo", "OMP_NUM_THREADS": "1"}
+TORCHRUN = [str(Path(sys.executable).with_name("torchrun")), "--standalone", "--nproc-per-node", "2"]
+
+
+def _train(*args: str, ranks: int, **popen) -> subprocess.Popen:
+    launcher = [*TORCHRUN, "-m"] if ranks > 1 else [sys.executable, "-m"]
+    cmd = [*launcher, "pipeline.cli", "train", "--quiet", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV, **popen)
+
+
+def _finish(proc: subprocess.Popen, timeout: float = 120) -> str:
+    out, _ = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, out
+    return out
+
+
+def _weights(run: Path, version: int) -> dict[str, torch.Tensor]:
+    return load_file(str(run / "checkpoints" / f"ckpt_{version:06d}" / "model.safetensors"))
+
+
+def _assert_same_checkpoint(a: Path, b: Path, version: int) -> None:
+    wa, wb = _weights(a, version), _weights(b, version)
+    assert wa.keys() == wb.keys()
+    worst = max((wa[k].double() - wb[k].double()).abs().max().item() for k in wa)
+    assert worst < 1e-5, f"checkpoint {version} differs by {worst}"
+
+
+def _played(run: Path) -> tuple[list[int], np.ndarray]:
+    """Seed indices, and actions and behaviour log-probs of every stored step, in seed order."""
+    episodes = RolloutDataset.open(run / "dataset").episodes(fields=["action", "policy.log_prob"])
+    episodes = sorted(episodes, key=lambda ep: int(ep.meta["seed_index"]))
+    steps = [np.column_stack([ep.data["action"], ep.data["policy.log_prob"]]) for ep in episodes]
+    return [int(ep.meta["seed_index"]) for ep in episodes], np.concatenate(steps)
+
+
+@pytest.fixture(scope="module")
+def one_rank(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("one") / "run"
+    _finish(_train("--run", str(root), *TINY, ranks=1))
+    return root
+
+
+def test_two_ranks_write_the_checkpoints_of_one_process(one_rank, tmp_path):
+    """Same global minibatches, same steps: every checkpoint within 1e-5, the same dataset, one log line per
+    iteration (rank 0 writes), and the same logged losses."""
+    root = tmp_path / "run"
+    out = _finish(_train("--run-dir", str(root), *TINY, ranks=2))
+    assert out.count("latest checkpoint") == 1  # only rank 0 reports
+    for version in (1, 2):
+        _assert_same_checkpoint(one_rank, root, version)
+    (indices, steps), (indices_1, steps_1) = _played(root), _played(one_rank)  # rank 0 played what one process did
+    assert indices == indices_1 and np.allclose(steps, steps_1, atol=1e-5)
+    logs = [[json.loads(line) for line in (run / "logs.jsonl").read_text().splitlines()] for run in (one_rank, root)]
+    assert [r["version"] for r in logs[1]] == [1, 2]
+    for single, ranked in zip(*logs, strict=True):
+        assert single["frames"] == ranked["frames"] and single["episodes"] == ranked["episodes"]
+        for key in ("policy_loss", "value_loss", "entropy", "grad_norm", "explained_variance", "mean_reward"):
+            assert ranked[key] == pytest.approx(single[key], rel=1e-4, abs=1e-6), key
+
+
+def test_resume_under_torchrun_goes_on_like_an_unkilled_run(one_rank, tmp_path):
+    """Kill both ranks once checkpoint 1 exists, resume under torchrun: checkpoint 2 is one process's. A second
+    start on the same folder fails on rank 0 and stops rank 1 with rank 0's message."""
+    root = tmp_path / "run"
+    proc = _train("--run-dir", str(root), *TINY, ranks=2, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not (root / "checkpoints" / "ckpt_000001").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (root / "checkpoints" / "ckpt_000002").exists()
+
+    again = _train("--run-dir", str(root), *TINY, ranks=2)
+    out, _ = again.communicate(timeout=120)
+    assert again.returncode != 0 and "already holds a run" in out and "rank 0 failed" in out
+
+    _finish(_train("--resume", str(root), ranks=2))
+    _assert_same_checkpoint(one_rank, root, 2)
+    assert [json.loads(line)["version"] for line in (root / "logs.jsonl").read_text().splitlines()] == [1, 2]
+
+
+def test_a_torchrun_restart_goes_on_with_the_run_it_created(tmp_path, monkeypatch):
+    """torchrun --max-restarts reruns the same `--config ... --run-dir RUN`: on a restart, the run folder holding
+    this very config is taken up again; a first start, or another config, is not."""
+    from pipeline.config import load_config
+    from pipeline.learn.distributed_run import _restarted_with
+    from pipeline.learn.loop import Run, TrainConfig
+
+    cfg = load_config(TrainConfig, overrides=TINY)
+    Run.create(tmp_path / "run", cfg)
+    assert not _restarted_with(tmp_path / "run", cfg)
+    monkeypatch.setenv("TORCHELASTIC_RESTART_COUNT", "1")
+    assert _restarted_with(tmp_path / "run", cfg)
+    assert not _restarted_with(tmp_path / "run", load_config(TrainConfig, overrides=[*TINY, "iterations=3"]))
+    assert not _restarted_with(tmp_path / "other", cfg)
