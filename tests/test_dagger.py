@@ -180,10 +180,11 @@ def test_frame_level_bc_with_aux_and_pairs_lowers_both_losses(oracle_episodes):
         Learner(build_agent(plain, 64), plain, {}, "imagenav").imitation_step(oracle_episodes, (), 1.0, 1.0)
 
 
-@pytest.mark.parametrize("memory", ["gru", "none"])
-def test_mid_fusion_agent_steps_as_it_is_replayed_and_ignores_the_goal_view_order(memory):
+@pytest.mark.parametrize("memory,prev_action", [("gru", False), ("none", False), ("none", True), ("gru", True)])
+def test_mid_fusion_agent_steps_as_it_is_replayed_and_ignores_the_goal_view_order(memory, prev_action):
     torch.manual_seed(0)
-    agent = ImageNavAgent(hidden_size=32, goal_fusion="mid", memory=memory, aux_head=True).eval()
+    agent = ImageNavAgent(hidden_size=32, goal_fusion="mid", memory=memory, aux_head=True, prev_action=prev_action)
+    agent.eval()
     torch.nn.init.normal_(agent.actor.weight, std=1.0)  # logits of order 1, so the comparisons below mean something
     b, t = 2, 5
     obs = torch.randint(0, 255, (b, t, 4, 3, 64, 64), dtype=torch.uint8)
@@ -193,9 +194,10 @@ def test_mid_fusion_agent_steps_as_it_is_replayed_and_ignores_the_goal_view_orde
     with torch.no_grad():
         g = agent.encode_goal(goal)
         hidden, actions, log_probs = agent.initial_state(b), [], []
+        prev = torch.full((b,), 3)  # a stale action from "another episode": the start must reset it
         for k in range(t):  # the actor's path: one step at a time, the state carried
-            out = agent.act(obs[:, k], g, hidden, torch.full((b,), k == 0), generator=generator)
-            hidden = out.hidden
+            out = agent.act(obs[:, k], g, hidden, torch.full((b,), k == 0), generator=generator, prev_action=prev)
+            hidden, prev = out.hidden, out.action
             actions.append(out.action)
             log_probs.append(out.log_prob)
         actions = torch.stack(actions, 1)
@@ -206,6 +208,9 @@ def test_mid_fusion_agent_steps_as_it_is_replayed_and_ignores_the_goal_view_orde
     torch.testing.assert_close(rolled.logits, replay.logits, atol=1e-5, rtol=1e-5)  # goal views in any order
     with pytest.raises(ConfigError, match="goal_fusion"):
         ImageNavAgent(goal_fusion="early")
+    if prev_action:  # the previous action is an input: changing it changes the policy
+        other = agent.evaluate_actions(obs, g, actions, mask, prev_actions=torch.zeros_like(actions))
+        assert not torch.allclose(other.logits[:, 1:], replay.logits[:, 1:])
 
 
 def test_in_memory_batches_are_seeded_and_the_cache_picks_up_new_shards(tmp_path):

@@ -40,6 +40,7 @@ class ImageNavCheckpointPolicy:
         self.needs_goal = np.ones(num_envs, bool)
         self.start = torch.ones(num_envs, dtype=torch.bool)
         self.steps = np.zeros(num_envs, np.int64)
+        self.prev = torch.full((num_envs,), -1, dtype=torch.long)  # each env's last action (-1: episode start)
         self.aug_seeds = [0] * num_envs
         self.generators = [make_generator(i) for i in range(num_envs)]
 
@@ -70,8 +71,10 @@ class ImageNavCheckpointPolicy:
                 self.start[i : i + 1],
                 generator=self.generators[i],
                 deterministic=self.deterministic,
+                prev_action=self.prev[i : i + 1],
             )
             self.hidden[:, i : i + 1] = out.hidden
+            self.prev[i] = out.action[0]
             actions.append(int(out.action))
             log_probs.append(float(out.log_prob))
             values.append(float(out.value))

@@ -79,6 +79,17 @@ class ImitationConfig:
             raise ConfigError("imitation.action_weight and aux_weight are both 0: nothing would be learned")
 
 
+def with_prev_actions(episodes: list[Episode]) -> list[Episode]:
+    """The episodes with ``prev_action``: the action the behaviour policy took before each step (-1 at the first),
+    added before labels replace the actions and before frames are drawn apart from their episode."""
+    out = []
+    for ep in episodes:
+        acted = ep.data["action"].reshape(len(ep)).astype(np.int64)
+        prev = np.concatenate([[-1], acted[:-1]]).reshape(len(ep), 1)
+        out.append(dataclasses.replace(ep, data={**ep.data, "prev_action": prev}))
+    return out
+
+
 def with_labels(episodes: list[Episode], label: str) -> list[Episode]:
     """The episodes with ``label``'s values in place of the stored actions (the learner imitates ``action``)."""
     if label == "action":
@@ -152,7 +163,7 @@ def validation_episodes(cfg: ImitationConfig, env_id: str) -> list[Episode]:
         return []
     (ds,) = open_label_datasets((cfg.validation_dataset,), env_id)
     episodes = sorted(ds.episodes(), key=lambda ep: (int(ep.meta["seed"]), int(ep.meta["seed_index"])))
-    return with_labels(episodes[: cfg.validation_episodes], cfg.label)
+    return with_labels(with_prev_actions(episodes[: cfg.validation_episodes]), cfg.label)
 
 
 def open_label_datasets(paths: tuple[str, ...], env_id: str) -> list[RolloutDataset]:
@@ -242,7 +253,7 @@ def imitation_batches(
     else:
         stream = endless()
     for _ in range(cfg.steps_per_iteration):
-        episodes = with_labels([next(stream) for _ in range(cfg.batch_episodes)], cfg.label)
+        episodes = with_labels(with_prev_actions([next(stream) for _ in range(cfg.batch_episodes)]), cfg.label)
         pairs = panorama_pairs(episodes, cfg.pairs_per_episode, views, rng) if cfg.pairs_per_episode else []
         if cfg.frames_per_episode:
             episodes = subsample_frames(episodes, cfg.frames_per_episode, rng)

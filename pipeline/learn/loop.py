@@ -186,6 +186,7 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
         goal_fusion=m.goal_fusion,
         memory=m.memory or "gru",
         aux_head=m.aux_head,
+        prev_action=m.prev_action,
     )
 
 

@@ -43,7 +43,10 @@ class ImageNavTask:
         goal = np.stack(
             [batch.constants[k] if k in batch.constants else batch.data[k][:, 0] for k in IMAGENAV_GOALS], 1
         )
-        return {"rgb": images_to_tensor(obs), "goal": images_to_tensor(goal)}
+        out = {"rgb": images_to_tensor(obs), "goal": images_to_tensor(goal)}
+        if "prev_action" in batch.data:  # imitation batches carry it (frames may be drawn apart from their episode)
+            out["prev_action"] = torch.from_numpy(batch.data["prev_action"].reshape(batch.mask.shape).astype(np.int64))
+        return out
 
     def prepare(self, inputs: dict[str, torch.Tensor], mask: torch.Tensor, aug_seeds: list[int]) -> dict:
         """Augment every frame and goal once per update; epochs reuse the result (the draws do not change)."""
@@ -51,12 +54,13 @@ class ImageNavTask:
         rgb = aug.apply(inputs["rgb"], aug.params_for_episodes(aug_seeds, mask.shape[1]), mask)
         goal_params = [aug.params_for_goal(seed) for seed in aug_seeds]
         goal = aug.apply(inputs["goal"], None if goal_params[0] is None else AugParams.stack(goal_params))
-        return {"rgb": rgb, "goal": goal}
+        return {"rgb": rgb, "goal": goal, **({"prev_action": inputs["prev_action"]} if "prev_action" in inputs else {})}
 
     def forward(self, agent, prepared: dict, actions: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
         """The minibatch forward pass: log-probs, entropy and values of episodes ``idx``'s stored actions."""
         goal_features = agent.encode_goal(prepared["goal"][idx])  # once per episode (section 4.1)
-        return agent.evaluate_actions(prepared["rgb"][idx], goal_features, actions[idx], mask[idx])
+        prev = prepared["prev_action"][idx] if "prev_action" in prepared else None  # else: the stored actions, shifted
+        return agent.evaluate_actions(prepared["rgb"][idx], goal_features, actions[idx], mask[idx], prev_actions=prev)
 
 
 ICEMAZE_FIELDS = {

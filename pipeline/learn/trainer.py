@@ -52,6 +52,7 @@ class ModelConfig:
     # mid-level fusion of goal and observation feature maps; aux_head predicts the goal's distance and bearing.
     goal_fusion: str = "late"
     aux_head: bool = False
+    prev_action: bool = False  # ImageNav only: habitat's previous-action embedding as a core input
     # IceMaze only (see pipeline/models/icemaze_agent.py): "bounded" squashes the mean into the command box with
     # one state-independent log std; obs_norm keeps running statistics of goal delta and IMU in the checkpoint;
     # use_images=false drops the rgb/depth branches.
@@ -301,7 +302,8 @@ class Learner:
             group = episodes[start : start + batch_episodes]
             r = to_rollouts(self.task, group, None, self.env_config)
             goal = self.agent.encode_goal(to_float_image(r.inputs["goal"]))
-            out = self.agent.evaluate_actions(to_float_image(r.inputs["rgb"]), goal, r.actions, r.mask)
+            rgb, prev = to_float_image(r.inputs["rgb"]), r.inputs.get("prev_action")
+            out = self.agent.evaluate_actions(rgb, goal, r.actions, r.mask, prev_actions=prev)
             nll -= float(out.log_prob.sum())
             hits += float(((out.logits.argmax(-1) == r.actions) & r.mask).sum())
             frames += int(r.mask.sum())

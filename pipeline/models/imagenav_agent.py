@@ -14,6 +14,9 @@ Options beyond the paper (issue 13, learning from stored oracle labels with litt
   the goal views (max and mean) goes in too. The late features stay, so the encoder is still probed per single view.
 - ``memory="none"``: a feed-forward layer instead of the GRU, so frames are independent samples (frame-level
   batches for behaviour cloning).
+- ``prev_action=True``: the previous action (habitat's ``prev_action`` embedding; "none" at an episode's first
+  step) goes into the core too, so a feed-forward policy can keep turning the way it started instead of
+  dithering left and right.
 - ``aux_head=True``: a linear head that predicts the goal's distance and bearing (cos, sin) in the agent frame
   from the core's output; trained on the stored ``info.goal_distance`` / ``info.goal_bearing`` labels.
 
@@ -57,6 +60,12 @@ class EvalOutput(NamedTuple):
 GOAL_FUSIONS = ("late", "mid")
 MEMORIES = ("gru", "none")
 FUSED_DIM = 64  # channels of the mid-level fusion conv, per view
+PREV_ACTION_DIM = 32  # habitat's prev_action embedding width
+
+
+def previous_actions(actions: torch.Tensor) -> torch.Tensor:
+    """(B, T) actions -> the action before each step, -1 at the first (what ``act`` sees at each step)."""
+    return torch.cat([torch.full_like(actions[:, :1], -1), actions[:, :-1]], dim=1)
 
 
 class MidFusion(nn.Module):
@@ -100,6 +109,7 @@ class ImageNavAgent(nn.Module):
         goal_fusion: str = "late",
         memory: str = "gru",
         aux_head: bool = False,
+        prev_action: bool = False,
     ) -> None:
         """``stop_logit_bias`` < 0 starts the policy with a rarer STOP: uniform odds end a random episode after
         about 4 steps, too few to ever reach a goal, so short runs see no success to learn from."""
@@ -128,6 +138,7 @@ class ImageNavAgent(nn.Module):
             "goal_fusion": goal_fusion,
             "memory": memory,
             "aux_head": aux_head,
+            "prev_action": prev_action,
         }
         self.num_views = num_views
         self.hidden_size = hidden_size
@@ -141,6 +152,9 @@ class ImageNavAgent(nn.Module):
         self.goal_dim = d if goal_fusion == "late" else d + num_views * d
         self.fusion = MidFusion(d, num_views) if goal_fusion == "mid" else None
         core_in = (num_views + 1) * d + (self.fusion.out_dim if self.fusion else 0)  # [V_t (4d), G (d)], eq. 1
+        # Index 0 is "no previous action" (an episode's first step), a + 1 the action a.
+        self.prev_action_embed = nn.Embedding(num_actions + 1, PREV_ACTION_DIM) if prev_action else None
+        core_in += PREV_ACTION_DIM if prev_action else 0
         if memory == "gru":
             self.gru = nn.GRU(core_in, hidden_size, num_layers=1, batch_first=True)
             for name, param in self.gru.named_parameters():
@@ -178,8 +192,19 @@ class ImageNavAgent(nn.Module):
         """(N, V, 3, H, W) panoramas -> (N, V*d), the view features concatenated (section 4.1)."""
         return self._encode_views(images).flatten(1)
 
-    def core_inputs(self, images: torch.Tensor, goal_features: torch.Tensor) -> torch.Tensor:
-        """(N, V, 3, H, W) panoramas and their episodes' (N, goal_dim) goal features -> the core's input."""
+    def core_inputs(
+        self, images: torch.Tensor, goal_features: torch.Tensor, prev_actions: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(N, V, 3, H, W) panoramas, their episodes' (N, goal_dim) goal features and (N,) previous actions (-1:
+        none; needed with ``prev_action=True``) -> the core's input."""
+        x = self._visual_inputs(images, goal_features)
+        if self.prev_action_embed is None:
+            return x
+        if prev_actions is None:
+            raise ValueError("this agent takes the previous action (prev_action=True): pass prev_actions")
+        return torch.cat([x, self.prev_action_embed(prev_actions.long().clamp(min=-1) + 1)], dim=-1)
+
+    def _visual_inputs(self, images: torch.Tensor, goal_features: torch.Tensor) -> torch.Tensor:
         d = self.feature_dim
         if self.fusion is None:
             return torch.cat([self.encode_observation(images), goal_features], dim=-1)
@@ -212,13 +237,16 @@ class ImageNavAgent(nn.Module):
         episode_start: torch.Tensor,
         generator: torch.Generator | None = None,
         deterministic: bool = False,
+        prev_action: torch.Tensor | None = None,
     ) -> ActOutput:
         """One step for N actors. images (N, V, 3, H, W); goal_features (N, d) from :meth:`encode_goal`;
         hidden (1, N, hidden); episode_start (N,) bool resets the hidden state, like CleanRL's ``1 - done``.
         """
         keep = (~episode_start.bool()).float().view(1, -1, 1)
         hidden = hidden * keep
-        out, hidden = self._core(self.core_inputs(images, goal_features).unsqueeze(1), hidden)
+        if prev_action is not None:
+            prev_action = torch.where(episode_start.bool(), torch.full_like(prev_action, -1), prev_action)
+        out, hidden = self._core(self.core_inputs(images, goal_features, prev_action).unsqueeze(1), hidden)
         h = out.squeeze(1)
         logits = self.actor(h)
         if deterministic:
@@ -238,6 +266,7 @@ class ImageNavAgent(nn.Module):
         actions: torch.Tensor,
         mask: torch.Tensor,
         initial_hidden: torch.Tensor | None = None,
+        prev_actions: torch.Tensor | None = None,
     ) -> EvalOutput:
         """Whole padded episodes at once. images (B, T, V, 3, H, W); goal_features (B, d); actions (B, T);
         mask (B, T) true on real steps. Rows start at their episode's first step (hidden from zeros) unless
@@ -246,7 +275,10 @@ class ImageNavAgent(nn.Module):
         b, t = mask.shape
         mask = mask.bool()
         rows = torch.arange(b, device=images.device).unsqueeze(1).expand(b, t)[mask]
-        real = self.core_inputs(images[mask], goal_features[rows])  # only real frames go through the CNN
+        if prev_actions is None and self.prev_action_embed is not None:
+            prev_actions = previous_actions(actions)  # whole episodes: the stored actions, shifted
+        prev = prev_actions[mask] if prev_actions is not None else None
+        real = self.core_inputs(images[mask], goal_features[rows], prev)  # only real frames go through the CNN
         x = real.new_zeros(b, t, real.shape[-1])
         x[mask] = real
         if initial_hidden is None:

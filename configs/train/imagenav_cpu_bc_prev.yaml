@@ -1,0 +1,34 @@
+# Issue 13: ImageNav that learns on this CPU, step 1 (behaviour cloning from stored oracle labels), with the
+# previous action as an input (habitat's prev_action embedding): imagenav_cpu_bc.yaml's policy dithers, reversing
+# 45% of its turns (the oracle: never), and a feed-forward core cannot remember which way it was turning.
+# Data: `navpipe collect --env imagenav --policy oracle --episodes 8000 --actors 2 --format mcap
+#   --out datasets/imagenav_oracle_v2 --seed 1 --episodes-per-shard 100 resolution=64 difficulty=easy max_steps=100
+#   layout.min_rooms=2 layout.max_rooms=3 scene_split=v2`  (2000 training apartments; the test scenes are v1's)
+# Held-out labels: the same with --policy oracle --episodes 200 --split test --seed 2 --out datasets/imagenav_oracle_test
+# The agent: small CNN, mid-level goal fusion, a feed-forward core (frames are independent samples), and a
+# goal distance/bearing head trained on the stored labels and on panorama pairs.
+algo: bc
+iterations: 14
+eval_every: 7
+eval_episodes: 100
+actors: 2
+threads: 2
+env_config:
+  resolution: 64
+  difficulty: easy
+  max_steps: 100
+  layout: {min_rooms: 2, max_rooms: 3}
+  scene_split: v2
+model: {encoder: small_cnn, hidden_size: 256, memory: none, goal_fusion: mid, aux_head: true, prev_action: true}
+augment: {mode: none}
+imitation:
+  datasets: [datasets/imagenav_oracle_v2]
+  validation_dataset: datasets/imagenav_oracle_test
+  validation_episodes: 200
+  in_memory: true
+  steps_per_iteration: 100
+  batch_episodes: 32
+  frames_per_episode: 8
+  aux_weight: 0.5
+  pairs_per_episode: 4
+ppo: {learning_rate: 5.0e-4}
