@@ -240,3 +240,19 @@ def test_in_memory_batches_are_seeded_and_the_cache_picks_up_new_shards(tmp_path
     val = Learner(build_agent(small, 64), small, {}, "imagenav").imitation_validation(cache.episodes(), 3)
     # An untrained agent's near-uniform policy: accuracy is some share, the NLL that of 4 equal actions.
     assert 0.0 <= val["bc/val_accuracy"] <= 1.0 and val["bc/val_nll"] == pytest.approx(np.log(4), abs=0.05)
+
+
+def test_a_prev_action_policy_in_the_mixture_sees_the_action_the_env_took():
+    class Recorder(Constant):
+        def __init__(self) -> None:
+            super().__init__(1, -1.0)
+            self.told: list[int] = []
+
+        def executed(self, actions) -> None:
+            self.told.append(int(actions[0]))
+
+    learner = Recorder()
+    mix = MixturePolicy(learner, Constant(0, 0.0), 0.5, num_envs=1)
+    mix.reset(0, 3)
+    taken = [int(mix.act({}, [{}]).actions[0]) for _ in range(20)]
+    assert learner.told == taken and set(taken) == {0, 1}

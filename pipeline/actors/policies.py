@@ -125,8 +125,11 @@ class MixturePolicy:
         mine, expert = self.learner.act(obs, infos), self.oracle.act(obs, infos)
         take = np.array([rng.random() < self.beta for rng in self._rngs])
         pick = take.reshape(-1, *([1] * (mine.actions.ndim - 1)))
+        actions = np.where(pick, expert.actions, mine.actions)
+        if hasattr(self.learner, "executed"):  # a policy that reads its previous action must see the one taken
+            self.learner.executed(actions)
         return PolicyOutput(
-            np.where(pick, expert.actions, mine.actions),
+            actions,
             np.where(take, expert.log_probs, mine.log_probs).astype(np.float32),
             mine.values,
         )
@@ -192,3 +195,8 @@ class CheckpointPolicy:
 
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
         return self.policy.act(obs, infos)
+
+    def executed(self, actions: np.ndarray) -> None:
+        """The actions the envs took (another policy's in a mixture), for a policy that reads its last action."""
+        if hasattr(self.policy, "executed"):
+            self.policy.executed(actions)

@@ -51,6 +51,11 @@ class ImageNavCheckpointPolicy:
         self.needs_goal[env_index] = True
         self.start[env_index] = True
 
+    def executed(self, actions: np.ndarray) -> None:
+        """What the envs did at the last step, when another policy chose (DAgger's mixture): the next step's
+        previous action (``prev_action`` agents)."""
+        self.prev = torch.as_tensor(np.asarray(actions), dtype=torch.long).reshape(self.num_envs).clone()
+
     @torch.no_grad()
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
         rgb = images_to_tensor(obs["rgb"])  # (N, V, 3, H, W)
