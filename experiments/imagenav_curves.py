@@ -1,9 +1,9 @@
 """Issue-13 curves: held-out label accuracy and held-out SR of ImageNav imitation runs against frames.
 
 Reads each run's ``logs.jsonl`` (and, for SR points evaluated outside the run, ``--point LABEL=FRAMES:SR``) and
-draws two panels: ``bc/val_accuracy`` against labelled frames seen by the learner (gradient-step samples), and
-``eval/sr/overall`` against the labelled frames stored (the dataset a BC run reads; the oracle dataset plus
-DAgger's own episodes for DAgger). Prints the table behind the figure.
+draws two panels against the labelled frames the learner has seen (gradient-step samples): ``bc/val_accuracy``
+and ``eval/sr/overall``. The table behind the figure, which it prints, also gives the labelled frames stored
+(the dataset a BC run reads; the oracle dataset plus DAgger's own episodes for DAgger).
 
     .venv/bin/python experiments/imagenav_curves.py runs/imagenav_bc_mid runs/imagenav_bc_late \\
         runs/imagenav_bc_gru runs/imagenav_dagger --out docs/img/imagenav_issue13_curves.png
@@ -34,11 +34,11 @@ def main() -> None:
     print("| run | iteration | samples seen | labelled frames stored | val accuracy | held-out SR |")
     print("|---|---:|---:|---:|---:|---:|")
     for run in args.runs:
-        log = read_log(run)
+        log = [r for r in read_log(run) if "bc/val_accuracy" in r]  # imitation iterations (not PPO's)
         seen = [r["frames_total"] for r in log]
         acc_ax.plot(seen, [r.get("bc/val_accuracy") for r in log], label=run.name)
         evals = [r for r in log if "eval/sr/overall" in r]
-        sr_ax.plot([r["labelled_frames"] for r in evals], [r["eval/sr/overall"] for r in evals], "o-", label=run.name)
+        sr_ax.plot([r["frames_total"] for r in evals], [r["eval/sr/overall"] for r in evals], "o-", label=run.name)
         for r in log:
             if "eval/sr/overall" in r or r is log[-1]:
                 sr = r.get("eval/sr/overall")
@@ -46,8 +46,8 @@ def main() -> None:
                     f"| {run.name} | {r['iteration'] + 1} | {r['frames_total']:,} | {r.get('labelled_frames', 0):,} "
                     f"| {r.get('bc/val_accuracy', float('nan')):.3f} | {'' if sr is None else f'{sr:.2f}'} |"
                 )
-    acc_ax.set(xlabel="labelled frames seen by the learner", ylabel="held-out label accuracy", title="imitation")
-    sr_ax.set(xlabel="labelled frames stored", ylabel="held-out SR (100 EASY test episodes)", title="navigation")
+    acc_ax.set(xlabel="labelled frames seen by the learner", ylabel="held-out label accuracy (200 test episodes)")
+    sr_ax.set(xlabel="labelled frames seen by the learner", ylabel="held-out SR (100 EASY test episodes)")
     for ax in (acc_ax, sr_ax):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)

@@ -2,6 +2,8 @@
 SPL by difficulty (table.md and results.json).
 
 Example: navpipe eval --checkpoint runs/dense --split test --episodes 60 --out runs/dense/eval-final
+Trailing key=value pairs change the env config the checkpoint was trained with, for this evaluation only (e.g.
+``difficulty=medium`` plays an EASY-trained agent on MEDIUM episodes).
 """
 
 from __future__ import annotations
@@ -19,11 +21,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--actors", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="output folder (default <checkpoint>/eval-<split>)")
+    parser.add_argument("overrides", nargs="*", help="key=value env config fields, e.g. difficulty=medium")
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from pipeline.config import apply_overrides
     from pipeline.errors import NavpipeError
     from pipeline.learn.checkpoint import load_checkpoint, resolve_checkpoint
     from pipeline.learn.evaluate import evaluate_checkpoint
@@ -32,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
         raise NavpipeError(f"--episodes={args.episodes} must be at least 1")
     checkpoint = resolve_checkpoint(args.checkpoint)
     run_config = load_checkpoint(checkpoint).meta.get("config", {})
-    env_config = run_config.get("env_config", {})
+    env_config = apply_overrides(dict(run_config.get("env_config", {})), args.overrides)
     out = Path(args.out) if args.out else checkpoint / f"eval-{args.split}"
     if (out / "dataset").exists():
         raise NavpipeError(f"{out} already holds an evaluation; pass another --out")
