@@ -16,13 +16,22 @@ import json
 from pathlib import Path
 
 import matplotlib
+import yaml
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
 def read_log(run: Path) -> list[dict]:
-    return [json.loads(line) for line in (run / "logs.jsonl").read_text().splitlines() if line.strip()]
+    """The run's log lines, with ``frames_total`` counted from the start of the chain: a run made with
+    ``init_from`` adds the frames its starting checkpoint had seen (meta.json ``frames``)."""
+    log = [json.loads(line) for line in (run / "logs.jsonl").read_text().splitlines() if line.strip()]
+    start = 0
+    config = run / "config.yaml"
+    init = yaml.safe_load(config.read_text()).get("init_from") if config.is_file() else None
+    if init and (Path(init) / "meta.json").is_file():
+        start = int(json.loads((Path(init) / "meta.json").read_text()).get("frames", 0))
+    return [{**r, "frames_total": r["frames_total"] + start} for r in log]
 
 
 def main() -> None:

@@ -84,7 +84,11 @@ def with_prev_actions(episodes: list[Episode]) -> list[Episode]:
     added before labels replace the actions and before frames are drawn apart from their episode."""
     out = []
     for ep in episodes:
-        acted = ep.data["action"].reshape(len(ep)).astype(np.int64)
+        action = ep.data["action"]
+        if action.size != len(ep) or not np.issubdtype(action.dtype, np.integer):
+            out.append(ep)  # continuous commands (IceMaze): no previous-action input exists for them
+            continue
+        acted = action.reshape(len(ep)).astype(np.int64)
         prev = np.concatenate([[-1], acted[:-1]]).reshape(len(ep), 1)
         out.append(dataclasses.replace(ep, data={**ep.data, "prev_action": prev}))
     return out
