@@ -87,6 +87,18 @@ def hold_actor_lock(root: str) -> IO[str]:
     return handle
 
 
+def contiguous_runs(indices: list[int]) -> list[tuple[int, int]]:
+    """(first, count) of each run of consecutive values in sorted ``indices``: one collection (or
+    replacement actor) per run of missing seed indices."""
+    runs: list[tuple[int, int]] = []
+    for index in indices:
+        if runs and runs[-1][0] + runs[-1][1] == index:
+            runs[-1] = (runs[-1][0], runs[-1][1] + 1)
+        else:
+            runs.append((index, 1))
+    return runs
+
+
 def episode_seeds(seed: int, index: int) -> tuple[int, int, int]:
     """(env, policy, augmentation) seeds of episode ``index`` of a collection seeded ``seed``."""
     env_seed, policy_seed, aug_seed = np.random.SeedSequence([seed, index]).generate_state(3)

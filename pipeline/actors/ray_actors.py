@@ -32,7 +32,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from pipeline.actors.actor import ActorTask, play
+from pipeline.actors.actor import ActorTask, contiguous_runs, play
 from pipeline.actors.staging import Staging, adopt, discard, open_staging
 from pipeline.errors import NavpipeError
 from pipeline.store.dataset import RolloutDataset
@@ -175,17 +175,6 @@ def _pool_for(gpus: float, env_config: dict[str, Any]) -> tuple[_Pool, bool]:
     return _session_pools[key], False
 
 
-def _runs(indices: list[int]) -> list[tuple[int, int]]:
-    """(first, count) of each run of consecutive seed indices: one replacement task per run."""
-    runs: list[tuple[int, int]] = []
-    for index in indices:
-        if runs and runs[-1][0] + runs[-1][1] == index:
-            runs[-1] = (runs[-1][0], runs[-1][1] + 1)
-        else:
-            runs.append((index, 1))
-    return runs
-
-
 def _task_message(exc: Exception) -> str:
     """What a failed ``play`` said: a NavpipeError's one line, or Ray's traceback of anything else."""
     cause = getattr(exc, "cause", None)
@@ -277,7 +266,7 @@ class _Driver:
             f"indices {missing[0]}..{missing[-1]} go to a new one",
             file=sys.stderr,
         )
-        for first, count in _runs(missing):  # to the front: a replacement goes before blocks not yet started
+        for first, count in contiguous_runs(missing):  # to the front: a replacement goes before blocks not yet started
             self.waiting.appendleft((dataclasses.replace(task, first_index=first, episodes=count), attempt.deaths + 1))
 
     def abort(self) -> None:

@@ -29,10 +29,6 @@ from pipeline.learn.ppo import (
     compute_gae,
     episode_minibatches,
     explained_variance,
-    head_value_loss,
-    masked_mean,
-    policy_loss,
-    total_loss,
 )
 from pipeline.learn.rank_episodes import EpisodeStub
 from pipeline.learn.ranks import Ranks
@@ -117,25 +113,11 @@ class DistributedLearner(Learner):
         parts = torch.zeros(len(STATS), dtype=torch.float64)
         ssl_stats: dict[str, float] = {}
         if len(local):
-            mask = r.mask[local]
-            out = self._forward(prepared, r, local)
-            pg_loss, approx_kl, clip_fraction = policy_loss(
-                out.log_prob, r.old_log_prob[local], advantages[local], mask, cfg.clip_coef
-            )
-            v_loss = head_value_loss(self.agent.value_head, out.value_out, values[local], returns[local], mask, cfg)
-            entropy = masked_mean(out.entropy, mask)
-            loss = cfg.vf_coef * v_loss if value_only else total_loss(pg_loss, v_loss, entropy, cfg)
-            ssl_out = self._ssl_step(r.inputs["rgb"], r.mask, local) if self.ssl and not value_only else None
+            loss, losses, ssl_out = self._minibatch_loss(prepared, r, local, values, advantages, returns, value_only)
             if ssl_out is not None:
-                loss = loss + self.cfg.ssl.weight * ssl_out.loss
                 ssl_stats = {"ssl_loss": ssl_out.loss.item(), "ssl_accuracy": float(ssl_out.accuracy)}
             (loss * weight).backward()
-            parts = (
-                torch.tensor(
-                    [t.item() for t in (pg_loss, v_loss, entropy, approx_kl, clip_fraction)], dtype=torch.float64
-                )
-                * weight
-            )
+            parts = torch.tensor([t.item() for t in losses], dtype=torch.float64) * weight
         if value_only:
             self._keep_only_value_grads()
         self._sum_gradients()

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -35,7 +34,7 @@ import numpy as np
 
 from pipeline.actors.collect import dataset_root
 from pipeline.config import ConfigError
-from pipeline.envs.angles import wrap_angle
+from pipeline.envs.imagenav.oracle import goal_in_agent_frame
 from pipeline.store import Episode, RolloutDataset
 from pipeline.store.batches import shuffled
 
@@ -133,10 +132,9 @@ def subsample_frames(episodes: list[Episode], k: int, rng: np.random.Generator) 
 
 def relative_goal(poses: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance and bearing (radians, counter-clockwise from each heading) of ``target`` (x, y) from ``poses``
-    (N, 3): what ``info.goal_distance`` / ``info.goal_bearing`` store for the goal."""
-    dx, dy = target[0] - poses[:, 0], target[1] - poses[:, 1]
-    bearing = np.array([wrap_angle(math.atan2(y, x) - yaw) for x, y, yaw in zip(dx, dy, poses[:, 2], strict=True)])
-    return np.hypot(dx, dy), bearing
+    (N, 3): the env's own ``goal_in_agent_frame``, which ``info.goal_distance`` / ``info.goal_bearing`` store."""
+    distance, bearing = np.array([goal_in_agent_frame(pose, target) for pose in poses]).reshape(-1, 2).T
+    return distance, bearing
 
 
 def panorama_pairs(episodes: list[Episode], k: int, views: tuple[str, ...], rng: np.random.Generator) -> list[Episode]:

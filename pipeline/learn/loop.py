@@ -33,6 +33,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from pipeline.actors.actor import contiguous_runs
 from pipeline.actors.collect import CollectConfig, collect, covered_seed_indices
 from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_config, to_dict
@@ -188,17 +189,6 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
         aux_head=m.aux_head,
         prev_action=m.prev_action,
     )
-
-
-def contiguous_runs(indices: list[int]) -> list[tuple[int, int]]:
-    """(first, count) of each run of consecutive values in sorted ``indices``: one collection per run."""
-    runs: list[tuple[int, int]] = []
-    for index in indices:
-        if runs and runs[-1][0] + runs[-1][1] == index:
-            runs[-1] = (runs[-1][0], runs[-1][1] + 1)
-        else:
-            runs.append((index, 1))
-    return runs
 
 
 @contextlib.contextmanager
@@ -419,9 +409,9 @@ class Run:
         writer = self._tensorboard()
         self._recover_log(checkpoint, writer)
         bar = tqdm(total=cfg.iterations, initial=version, desc="train", unit="it", disable=not show_progress)
-        labels = open_label_datasets(cfg.imitation.datasets, self.entry.gym_id) if cfg.algo == "bc" else []
-        if cfg.algo == "dagger" and cfg.imitation.datasets:
-            labels = open_label_datasets(cfg.imitation.datasets, self.entry.gym_id)
+        # BC reads its named datasets; DAgger reads them too (if any) beside its own aggregate.
+        reads_labels = cfg.algo == "bc" or (cfg.algo == "dagger" and bool(cfg.imitation.datasets))
+        labels = open_label_datasets(cfg.imitation.datasets, self.entry.gym_id) if reads_labels else []
         held_out = validation_episodes(cfg.imitation, self.entry.gym_id) if cfg.algo in ("bc", "dagger") else []
         while version < cfg.iterations:
             t0 = time.perf_counter()

@@ -214,17 +214,9 @@ class Learner:
         self.agent.train()
         for _epoch in range(cfg.update_epochs):
             for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
-                mask = r.mask[idx]
-                out = self._forward(prepared, r, idx)
-                pg_loss, approx_kl, clip_fraction = policy_loss(
-                    out.log_prob, r.old_log_prob[idx], advantages[idx], mask, cfg.clip_coef
-                )
-                v_loss = head_value_loss(self.agent.value_head, out.value_out, values[idx], returns[idx], mask, cfg)
-                entropy = masked_mean(out.entropy, mask)
-                loss = cfg.vf_coef * v_loss if value_only else total_loss(pg_loss, v_loss, entropy, cfg)
-                ssl_out = self._ssl_step(r.inputs["rgb"], r.mask, idx) if self.ssl and not value_only else None
+                loss, parts, ssl_out = self._minibatch_loss(prepared, r, idx, values, advantages, returns, value_only)
+                pg_loss, v_loss, entropy, approx_kl, clip_fraction = parts
                 if ssl_out is not None:
-                    loss = loss + self.cfg.ssl.weight * ssl_out.loss
                     stats.setdefault("ssl_loss", []).append(ssl_out.loss.item())
                     stats.setdefault("ssl_accuracy", []).append(float(ssl_out.accuracy))
                 self.optimizer.zero_grad(set_to_none=True)
@@ -254,6 +246,23 @@ class Learner:
         out["mean_reward"] = float(masked_mean(r.rewards, r.mask))
         out["frames"] = int(r.mask.sum())
         return out
+
+    def _minibatch_loss(self, prepared, r: Rollouts, idx, values, advantages, returns, value_only: bool):
+        """The PPO (+ SSL) loss of episodes ``idx`` with its parts (policy, value, entropy, KL, clip fraction) and
+        the SSL output (None without SSL): one definition for one process and for every DDP rank."""
+        cfg = self.cfg.ppo
+        mask = r.mask[idx]
+        out = self._forward(prepared, r, idx)
+        pg_loss, approx_kl, clip_fraction = policy_loss(
+            out.log_prob, r.old_log_prob[idx], advantages[idx], mask, cfg.clip_coef
+        )
+        v_loss = head_value_loss(self.agent.value_head, out.value_out, values[idx], returns[idx], mask, cfg)
+        entropy = masked_mean(out.entropy, mask)
+        loss = cfg.vf_coef * v_loss if value_only else total_loss(pg_loss, v_loss, entropy, cfg)
+        ssl_out = self._ssl_step(r.inputs["rgb"], r.mask, idx) if self.ssl and not value_only else None
+        if ssl_out is not None:
+            loss = loss + self.cfg.ssl.weight * ssl_out.loss
+        return loss, (pg_loss, v_loss, entropy, approx_kl, clip_fraction), ssl_out
 
     def _keep_only_value_grads(self) -> None:
         """Drop every gradient but the value head's (Adam skips parameters whose grad is None)."""

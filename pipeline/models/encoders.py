@@ -27,6 +27,16 @@ def layer_init(layer: nn.Module, std: float = math.sqrt(2), bias_const: float = 
     return layer
 
 
+def recurrent_init(rnn: nn.Module) -> nn.Module:
+    """Orthogonal weights, zero biases for a GRU or LSTM: CleanRL's recurrent initialisation."""
+    for name, param in rnn.named_parameters():
+        if "weight" in name:
+            nn.init.orthogonal_(param, 1.0)
+        else:
+            nn.init.constant_(param, 0.0)
+    return rnn
+
+
 def to_float_image(images: torch.Tensor) -> torch.Tensor:
     """uint8 in [0, 255] -> float in [0, 1]; float input is taken to be in [0, 1] already (augmented)."""
     if images.dtype == torch.uint8:

@@ -32,7 +32,7 @@ from torch import nn
 from torch.distributions import Normal
 
 from pipeline.config import ConfigError
-from pipeline.models.encoders import layer_init, to_float_image
+from pipeline.models.encoders import layer_init, recurrent_init, to_float_image
 from pipeline.models.normalization import RunningNorm
 from pipeline.models.value_heads import build_value_head
 
@@ -161,12 +161,7 @@ class IceMazeAgent(nn.Module):
         self.obs_norm = RunningNorm(goal_dim + imu_dim, enabled=obs_norm)
         core_in = (3 if use_images else 1) * branch_dim + goal_dim + imu_dim
         if memory == "lstm":
-            self.lstm = nn.LSTM(core_in, hidden_size, num_layers=lstm_layers, batch_first=True)
-            for name, param in self.lstm.named_parameters():
-                if "weight" in name:
-                    nn.init.orthogonal_(param, 1.0)
-                else:
-                    nn.init.constant_(param, 0.0)
+            self.lstm = recurrent_init(nn.LSTM(core_in, hidden_size, num_layers=lstm_layers, batch_first=True))
         else:
             self.feedforward = nn.Sequential(layer_init(nn.Linear(core_in, hidden_size)), nn.Tanh())
         if action_head == "seed":

@@ -37,7 +37,7 @@ from torch.distributions import Categorical
 
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav.actions import NUM_ACTIONS, STOP  # the env's action ids (section 3), env not loaded
-from pipeline.models.encoders import build_encoder, layer_init
+from pipeline.models.encoders import build_encoder, layer_init, recurrent_init
 from pipeline.models.value_heads import build_value_head
 
 
@@ -156,12 +156,7 @@ class ImageNavAgent(nn.Module):
         self.prev_action_embed = nn.Embedding(num_actions + 1, PREV_ACTION_DIM) if prev_action else None
         core_in += PREV_ACTION_DIM if prev_action else 0
         if memory == "gru":
-            self.gru = nn.GRU(core_in, hidden_size, num_layers=1, batch_first=True)
-            for name, param in self.gru.named_parameters():
-                if "weight" in name:
-                    nn.init.orthogonal_(param, 1.0)
-                else:
-                    nn.init.constant_(param, 0.0)
+            self.gru = recurrent_init(nn.GRU(core_in, hidden_size, num_layers=1, batch_first=True))
         else:
             self.core = nn.Sequential(layer_init(nn.Linear(core_in, hidden_size)), nn.ReLU())
         self.aux = layer_init(nn.Linear(hidden_size, 3), std=0.01) if aux_head else None
