@@ -32,7 +32,7 @@ import torch
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.config import load_config
-from pipeline.learn.imitation import EpisodeCache, imitation_batches, open_label_datasets
+from pipeline.learn.imitation import EpisodeCache, imitation_batches, label_shards, open_label_datasets
 from pipeline.learn.loop import TrainConfig, build_agent
 from pipeline.learn.tasks import IMAGENAV_VIEWS
 from pipeline.learn.trainer import Learner
@@ -86,7 +86,7 @@ def main() -> None:
         counts = labels[0].counts()
         t0 = time.perf_counter()
         cache = EpisodeCache()
-        cache.refresh(labels)
+        cache.refresh(label_shards(labels))
         load_s = time.perf_counter() - t0
         cases = {}
         for recipe, overrides in RECIPES.items():

@@ -42,3 +42,34 @@ if step baselines; then  # the random policy on the evaluation's 100 episodes (c
     --out runs/imagenav_random_test --split test --seed 0 --episodes-per-shard 100 "${TASK[@]}" scene_split=v2
   "${NAVPIPE[@]}" validate runs/imagenav_random_test
 fi
+
+# The levers measured apart (second session). BC runs of configs/train/imagenav_cpu_bc.yaml, 10 iterations each.
+# Two chains ran side by side, one learner thread each: STEP=scenes then STEP=subsets, and STEP=pairs then
+# STEP=medium.
+BC10=(iterations=10 threads=1)
+if step scenes; then  # 1000 labelled episodes from v1's 72 training apartments against 1000 from v2's 2000
+  "${NAVPIPE[@]}" collect --env imagenav --policy oracle --episodes 1000 --actors 2 --format mcap \
+    --out datasets/imagenav_oracle_v1 --seed 1 --episodes-per-shard 100 "${TASK[@]}" scene_split=v1
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc.yaml --run runs/imagenav_bc_v2_1000 "${BC10[@]}" \
+    imitation.max_episodes=1000
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc.yaml --run runs/imagenav_bc_v1_1000 "${BC10[@]}" \
+    "imitation.datasets=[datasets/imagenav_oracle_v1]" env_config.scene_split=v1
+fi
+if step subsets; then  # SR against the size of the labelled set: 1000 (above), 3000, and all 7800 episodes
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc.yaml --run runs/imagenav_bc_v2_3000 "${BC10[@]}" \
+    imitation.max_episodes=3000
+fi
+if step pairs; then  # geometry first (no action loss), then the same BC
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_pairs.yaml --run runs/imagenav_pairs threads=1
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc.yaml --run runs/imagenav_bc_from_pairs \
+    "${BC10[@]}" init_from=runs/imagenav_pairs/checkpoints/ckpt_000005
+fi
+if step medium; then  # the same recipe on MEDIUM
+  "${NAVPIPE[@]}" collect --env imagenav --policy oracle --episodes 3000 --actors 2 --format mcap \
+    --out datasets/imagenav_oracle_medium_v2 --seed 3 --episodes-per-shard 100 resolution=64 difficulty=medium \
+    max_steps=100 layout.min_rooms=2 layout.max_rooms=3 scene_split=v2
+  "${NAVPIPE[@]}" collect --env imagenav --policy oracle --episodes 200 --actors 2 --format mcap \
+    --out datasets/imagenav_oracle_medium_test --split test --seed 2 --episodes-per-shard 100 resolution=64 \
+    difficulty=medium max_steps=100 layout.min_rooms=2 layout.max_rooms=3
+  "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc_medium.yaml --run runs/imagenav_bc_medium threads=1
+fi

@@ -12,7 +12,15 @@ import torch
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.config import ConfigError, load_config
 from pipeline.learn.checkpoint import load_agent
-from pipeline.learn.imitation import ImitationConfig, imitation_batches, open_label_datasets, with_labels
+from pipeline.learn.imitation import (
+    EpisodeCache,
+    ImitationConfig,
+    imitation_batches,
+    label_shards,
+    labelled_frames,
+    open_label_datasets,
+    with_labels,
+)
 from pipeline.learn.loop import Run, TrainConfig, build_agent
 from pipeline.learn.trainer import Learner
 from pipeline.store import Episode, RolloutDataset
@@ -71,6 +79,27 @@ def test_imitation_batches_are_seeded_per_iteration(oracle_dataset):
     assert len(drawn) == 6 and set(drawn.values()) <= {2, 3}
     with pytest.raises(ConfigError, match="imitation.datasets"):
         open_label_datasets((), "navpipe/IceMaze-v0")
+
+
+def test_max_episodes_reads_the_first_whole_shards_only(oracle_dataset):
+    ds = open_label_datasets((str(oracle_dataset),), "navpipe/IceMaze-v0")  # 3 shards of 2 episodes
+    first = sorted(r.shard_id for r in ds[0].shards())[:2]
+    assert [r.shard_id for _, r in label_shards(ds, 5)] == first  # 2 whole shards fit in 5 episodes, not 3
+    assert labelled_frames(label_shards(ds, 4)) < labelled_frames(label_shards(ds)) == ds[0].counts()["frames"]
+    for cache in (None, EpisodeCache()):
+        cfg = ImitationConfig(steps_per_iteration=3, batch_episodes=4, max_episodes=4, in_memory=cache is not None)
+        drawn = {int(ep.meta["seed_index"]) for it in (0, 1) for b in imitation_batches(ds, cfg, 0, it, (), cache)
+                 for ep in b.episodes}  # fmt: skip
+        held = {
+            int(ep.meta["seed_index"]) for _, r in label_shards(ds, 4) for ep in ds[0].episodes(shard_ids=[r.shard_id])
+        }
+        assert drawn == held and len(held) == 4
+    with pytest.raises(ConfigError, match="smaller than any whole shard"):
+        label_shards(ds, 1)
+    with pytest.raises(ConfigError, match="DAgger reads every episode"):
+        load_config(
+            TrainConfig, overrides=["algo=dagger", "imitation.label=info.oracle_action", "imitation.max_episodes=4"]
+        )
 
 
 def test_bc_fits_a_separable_toy():

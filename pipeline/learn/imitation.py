@@ -37,6 +37,7 @@ from pipeline.config import ConfigError
 from pipeline.envs.imagenav.oracle import goal_in_agent_frame
 from pipeline.store import Episode, RolloutDataset
 from pipeline.store.batches import shuffled
+from pipeline.store.manifest import ShardRecord
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,9 @@ class ImitationConfig:
     # each pass: no decoding in the training loop, and frames_per_episode draws no longer waste the rest of
     # each decoded episode. Costs the dataset's decoded size in RAM (64 px panoramas: ~50 kB a frame).
     in_memory: bool = False
+    # Read only the first whole shards of ``datasets`` (in dataset, shard id order) whose episodes add up to at
+    # most this many; 0 reads every shard. The size of the labelled set, for curves of SR against labelled frames.
+    max_episodes: int = 0
 
     def __post_init__(self) -> None:
         for name in ("steps_per_iteration", "batch_episodes", "shuffle_buffer"):
@@ -69,7 +73,7 @@ class ImitationConfig:
                 raise ConfigError(f"imitation.{name}={getattr(self, name)} must be >= 1")
         if self.label not in ("action", "info.oracle_action"):
             raise ConfigError(f"imitation.label={self.label!r} must be 'action' or 'info.oracle_action'")
-        for name in ("frames_per_episode", "action_weight", "aux_weight", "pairs_per_episode"):
+        for name in ("frames_per_episode", "action_weight", "aux_weight", "pairs_per_episode", "max_episodes"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"imitation.{name}={getattr(self, name)} must be >= 0")
         if self.pairs_per_episode and not self.aux_weight:
@@ -183,9 +187,35 @@ def open_label_datasets(paths: tuple[str, ...], env_id: str) -> list[RolloutData
     return out
 
 
-def episode_stream(datasets: list[RolloutDataset], seed: tuple[int, ...], buffer: int) -> Iterator[Episode]:
-    """Every stored episode of ``datasets`` once: shards in an order drawn from ``seed``, then a shuffle buffer."""
-    shards = [(ds, record) for ds in datasets for record in ds.shards()]
+LabelShard = tuple[RolloutDataset, ShardRecord]
+
+
+def label_shards(datasets: list[RolloutDataset], max_episodes: int = 0) -> list[LabelShard]:
+    """The shards imitation reads, in (dataset, shard id) order: all of them, or the first whole shards whose
+    episodes add up to at most ``max_episodes`` (the same shards in every run and iteration)."""
+    out: list[LabelShard] = []
+    total = 0
+    for ds in datasets:
+        for record in sorted(ds.shards(), key=lambda r: r.shard_id):
+            if max_episodes and total + record.episodes > max_episodes:
+                break
+            out.append((ds, record))
+            total += record.episodes
+    if max_episodes and not out:
+        first = min(r.episodes for ds in datasets for r in ds.shards())
+        raise ConfigError(
+            f"imitation.max_episodes={max_episodes} is smaller than any whole shard ({first} episodes): raise it"
+        )
+    return out
+
+
+def labelled_frames(shards: list[LabelShard]) -> int:
+    """Frames stored in ``shards``: the size of the labelled set a run reads."""
+    return sum(record.frames for _, record in shards)
+
+
+def episode_stream(shards: list[LabelShard], seed: tuple[int, ...], buffer: int) -> Iterator[Episode]:
+    """Every episode of ``shards`` once: the shards in an order drawn from ``seed``, then a shuffle buffer."""
     rng = np.random.default_rng(list(seed))
 
     def in_shard_order() -> Iterator[Episode]:
@@ -205,12 +235,11 @@ class EpisodeCache:
     def __init__(self) -> None:
         self._shards: dict[tuple[str, str], list[Episode]] = {}
 
-    def refresh(self, datasets: list[RolloutDataset]) -> None:
-        for ds in datasets:
-            for record in ds.shards():
-                key = (str(ds.root), record.shard_id)
-                if key not in self._shards:
-                    self._shards[key] = list(ds.episodes(shard_ids=[record.shard_id], format=record.format))
+    def refresh(self, shards: list[LabelShard]) -> None:
+        for ds, record in shards:
+            key = (str(ds.root), record.shard_id)
+            if key not in self._shards:
+                self._shards[key] = list(ds.episodes(shard_ids=[record.shard_id], format=record.format))
 
     def episodes(self) -> list[Episode]:
         return [ep for key in sorted(self._shards) for ep in self._shards[key]]
@@ -242,15 +271,17 @@ def imitation_batches(
     """Iteration ``iteration``'s ``steps_per_iteration`` batches of ``batch_episodes`` episodes. Its stream and
     draws come from (seed, iteration) alone, passing over the data as often as needed, so a resumed run sees
     the same. ``views`` names the stored panorama fields that pairs take their goals from; with a ``cache``
-    the episodes come from memory (refreshed with the datasets' new shards first) instead of the shards."""
+    the episodes come from memory (refreshed with the datasets' new shards first) instead of the shards.
+    ``imitation.max_episodes`` limits which shards are read (``label_shards``)."""
+    shards = label_shards(datasets, cfg.max_episodes)
 
     def endless() -> Iterator[Episode]:
         for p in itertools.count():
-            yield from episode_stream(datasets, (seed, iteration, p), cfg.shuffle_buffer)
+            yield from episode_stream(shards, (seed, iteration, p), cfg.shuffle_buffer)
 
     rng = np.random.default_rng([seed, iteration, 7])
     if cache is not None:
-        cache.refresh(datasets)
+        cache.refresh(shards)
         stream = cached_stream(cache.episodes(), np.random.default_rng([seed, iteration, 8]))
     else:
         stream = endless()

@@ -51,6 +51,8 @@ from pipeline.learn.imitation import (
     EpisodeCache,
     ImitationConfig,
     imitation_batches,
+    label_shards,
+    labelled_frames,
     open_label_datasets,
     validation_episodes,
 )
@@ -149,6 +151,8 @@ class TrainConfig(LearnerConfig):
                 "algo=dagger learns the oracle's label of every step, whoever acted: set "
                 "imitation.label=info.oracle_action"
             )
+        if self.algo == "dagger" and self.imitation.max_episodes:
+            raise ConfigError("imitation.max_episodes sizes BC's labelled set; DAgger reads every episode it stored")
         if self.imitation.frames_per_episode and self.model.memory != "none":
             raise ConfigError(
                 "imitation.frames_per_episode samples frames apart from their episodes, which a recurrent agent "
@@ -418,7 +422,7 @@ class Run:
             if cfg.algo == "bc":  # offline: nothing is collected, the labelled datasets are read instead
                 t1, episodes = t0, []
                 stats = self._imitate(learner, labels, version)
-                record = {"labelled_frames": sum(ds.counts()["frames"] for ds in labels)}
+                record = {"labelled_frames": labelled_frames(label_shards(labels, cfg.imitation.max_episodes))}
             elif cfg.algo == "dagger":  # play the mixture into the store, then clone everything stored so far
                 self.collect_for(version, checkpoint)
                 t1 = time.perf_counter()
@@ -427,7 +431,7 @@ class Run:
                 stats = self._imitate(learner, aggregate, version)
                 record = {
                     "dagger/beta": cfg.dagger.beta(version),
-                    "labelled_frames": sum(ds.counts()["frames"] for ds in aggregate),
+                    "labelled_frames": labelled_frames(label_shards(aggregate)),
                     **episode_summary(episodes),
                 }
             else:
