@@ -16,6 +16,9 @@ split (shard ``train`` and shard ``val``), one episode per scene, with per-frame
 ``label``, ``scene_id``, ``split`` (0 train, 1 val) and ``observation.state`` (x, y, yaw, for analysis). The whole
 folder is built under a temporary name and renamed into place, so a reader never sees half a probe set.
 ``probe.json`` next to the manifest records the config, the class names and the class balance.
+
+``renderer`` picks MuJoCo's GL renderer (one view per call) or MuJoCo Warp's ray caster (each scene's views in
+one launch, :mod:`pipeline.envs.warp_rendering`). The poses and labels do not depend on it, only the pixels do.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -44,11 +47,18 @@ SPLITS = ("train", "val")
 SPLIT_CODES = {"train": 0, "val": 1}
 SCENE_SPLIT = {"train": "train", "val": "test"}  # probe split -> ImageNav scene split it is drawn from
 TRIES_PER_ROOM = 60  # pose draws before giving up on a room and drawing another
+RENDERERS = ("gl", "warp")
+WARP_BATCH = 256  # poses per Warp launch at most: bounds the per-world buffers of a scene with many views
 
 
 @dataclass(frozen=True)
 class ProbeDataConfig:
     """What defines a probe set. Defaults fit the 2-core CPU: ~4000 + 1000 views at 64 px render in ~15 s."""
+
+    # Fields added after probe sets were first written, with the value that means what a config meant before the
+    # field existed: the stored config leaves them out at that value (:meth:`stored`), so the manifest, its
+    # compat hash and probe.json of a default set are the same bytes as before (as ImageNavConfig.LATER_FIELDS).
+    LATER_FIELDS: ClassVar[dict[str, Any]] = {"renderer": "gl"}
 
     name: str = "imagenav-probe"  # folder under ``root``; a path with a slash is used as is
     root: str = "datasets"
@@ -63,6 +73,7 @@ class ProbeDataConfig:
     num_train_scenes: int = 72
     num_test_scenes: int = 14
     layout: LayoutConfig = field(default_factory=LayoutConfig)
+    renderer: Literal["gl", "warp"] = "gl"  # RENDERERS; last, so stored configs keep their key order
 
     def __post_init__(self) -> None:
         checks = [
@@ -78,6 +89,14 @@ class ProbeDataConfig:
         for ok, message in checks:
             if not ok:
                 raise ConfigError(message)
+        if self.renderer not in RENDERERS:
+            raise ConfigError(f"data.renderer={self.renderer!r} is not one of {list(RENDERERS)}")
+
+    def stored(self) -> dict[str, Any]:
+        """The config as the manifest and probe.json record it: :attr:`LATER_FIELDS` at their old value left
+        out, so a set built before such a field existed keeps its config, hash and name."""
+        full = to_dict(self)
+        return {k: v for k, v in full.items() if k not in self.LATER_FIELDS or v != self.LATER_FIELDS[k]}
 
     def imagenav(self) -> ImageNavConfig:
         """The ImageNav config whose scenes we draw from (its train/test scene ids are disjoint)."""
@@ -89,6 +108,7 @@ class ProbeDataConfig:
             num_train_scenes=self.num_train_scenes,
             num_test_scenes=self.num_test_scenes,
             layout=self.layout,
+            renderer=self.renderer,
         )
 
     def scene_ids(self, split: str) -> list[int]:
@@ -163,7 +183,7 @@ def view_label(apt: Apartment, x: float, y: float, yaw: float, min_inside: float
 
 class ProbeScene:
     """One apartment with a single eye-height camera: ``render(x, y, yaw) -> (H, W, 3)`` uint8. It is the env's
-    :class:`Scene` rendering view 0 (which looks along the heading) alone."""
+    :class:`Scene` rendering view 0 (which looks along the heading) alone, with ``cfg.renderer``."""
 
     def __init__(self, scene_id: int, cfg: ProbeDataConfig) -> None:
         self.id = scene_id
@@ -174,6 +194,13 @@ class ProbeScene:
 
     def render(self, x: float, y: float, yaw: float) -> np.ndarray:
         return self.scene.render(x, y, yaw, self.cfg.eye_height)[0]
+
+    def render_poses(self, poses: np.ndarray) -> np.ndarray:
+        """Views (k, H, W, 3) of the (x, y, yaw) rows of ``poses``: one GL call each, or one Warp launch per
+        :data:`WARP_BATCH` poses (Warp gives a pose the same bytes alone or in any batch)."""
+        poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        chunks = [poses[i : i + WARP_BATCH] for i in range(0, len(poses), WARP_BATCH)]
+        return np.concatenate([self.scene.render_poses(c, self.cfg.eye_height)[:, 0] for c in chunks])
 
     def close(self) -> None:
         self.scene.close()
@@ -232,13 +259,11 @@ def per_scene_counts(total: int, scenes: int) -> list[int]:
 
 
 def render_scene(scene: ProbeScene, count: int, rng: np.random.Generator) -> ProbeSplit:
+    """``count`` views of one scene: the poses first (they depend on the rng only), then their renders."""
     poses = sample_poses(scene, count, rng)
-    res = scene.cfg.resolution
-    images = np.empty((count, res, res, 3), np.uint8)
-    for i, (x, y, yaw, _) in enumerate(poses):
-        images[i] = scene.render(x, y, yaw)
+    xy_yaw = np.array([p[:3] for p in poses], np.float64).reshape(count, 3)
     return ProbeSplit(
-        images=images,
+        images=scene.render_poses(xy_yaw),
         labels=np.array([p[3] for p in poses], np.int64),
         scene_ids=np.full(count, scene.id, np.int64),
         poses=np.array([p[:3] for p in poses], np.float32).reshape(count, 3),
@@ -307,7 +332,7 @@ def class_balance(labels: np.ndarray) -> dict[str, int]:
 
 
 def _write(root: Path, cfg: ProbeDataConfig, parts: dict[str, list[ProbeSplit]]) -> None:
-    config = to_dict(cfg)
+    config = cfg.stored()
     ds = RolloutDataset.open_for_append(root, PROBE_ENV_ID, config, probe_schema(cfg.resolution))
     for split in SPLITS:
         info = ShardInfo(split, PROBE_ENV_ID, ds.manifest.compat_hash, split, "render", 0, cfg.seed, 0)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pipeline.envs.imagenav.env import ROOM_TYPES, Scene
+from pipeline.envs.imagenav.env import ROOM_TYPES
 from probes.dataset import (
     ProbeDataConfig,
     ProbeDataset,
@@ -51,17 +51,17 @@ class ProbeAgreement:
 def render_split_pair(cfg: ProbeDataConfig, split: str) -> tuple[ProbeSplit, ProbeSplit]:
     """A probe split's views by GL and by Warp at the same poses (the poses :mod:`probes.dataset` draws)."""
     scene_ids = cfg.scene_ids(split)
-    warp_cfg = dataclasses.replace(cfg.imagenav(), renderer="warp")
+    gl_cfg, warp_cfg = (dataclasses.replace(cfg, renderer=r) for r in ("gl", "warp"))  # whatever cfg.renderer is
     parts: dict[str, list[np.ndarray]] = {"gl": [], "warp": [], "labels": [], "scenes": [], "poses": []}
     for scene_id, count in zip(scene_ids, per_scene_counts(cfg.images(split), len(scene_ids)), strict=True):
         if count == 0:
             continue
-        gl_scene = ProbeScene(scene_id, cfg)
+        gl_scene = ProbeScene(scene_id, gl_cfg)
         poses = np.array(sample_poses(gl_scene, count, scene_rng(cfg.seed, split, scene_id)), np.float64)
-        parts["gl"].append(np.stack([gl_scene.render(x, y, yaw) for x, y, yaw, _ in poses]))
+        parts["gl"].append(gl_scene.render_poses(poses[:, :3]))
         gl_scene.close()
-        warp_scene = Scene(scene_id, gl_scene.apartment, warp_cfg, views=1)
-        parts["warp"].append(warp_scene.render_poses(poses[:, :3], cfg.eye_height)[:, 0])
+        warp_scene = ProbeScene(scene_id, warp_cfg)
+        parts["warp"].append(warp_scene.render_poses(poses[:, :3]))
         warp_scene.close()
         parts["labels"].append(poses[:, 3].astype(np.int64))
         parts["scenes"].append(np.full(count, scene_id, np.int64))

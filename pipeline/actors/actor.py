@@ -47,6 +47,7 @@ class ActorTask:
     episodes_per_shard: int
     parent_pid: int = 0  # the collector of a spawned actor (0: played in the collector's own process)
     oracle_mix: float = 0.0  # DAgger: the oracle acts with this probability at each step (MixturePolicy)
+    vector_env: str = "native"  # the env's own vector env where it has one, or "sync" (make_vector_env)
 
 
 ACTORS_LOCK = "actors.lock"  # every live actor process holds a shared lock on root/ACTORS_LOCK
@@ -241,7 +242,7 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
     """
     entry = env_entry(task.env)
     ds = RolloutDataset.open(task.root)
-    envs = make_vector_env(entry, task.env_config, task.num_envs)
+    envs = make_vector_env(entry, task.env_config, task.num_envs, task.vector_env)
     policy = make_policy(task.policy, entry, envs, task.oracle_mix)
     shards = _ShardSet(ds, task, policy.name, policy.version)
     dealer = _EpisodeDealer(task, ds, policy)

@@ -27,7 +27,7 @@ from gymnasium.vector.utils import concatenate, create_empty_array
 from tqdm import tqdm
 
 from pipeline.actors.actor import ACTORS_LOCK, ActorTask, actor_main, play
-from pipeline.actors.envs import check_policy_spec, env_entry, make_env, resolve_env_config
+from pipeline.actors.envs import VECTOR_ENVS, check_policy_spec, env_entry, make_env, resolve_env_config
 from pipeline.actors.policies import CheckpointPolicy
 from pipeline.config import ConfigError, save_config
 from pipeline.errors import NavpipeError
@@ -48,6 +48,9 @@ class CollectConfig:
     episodes: int = 8
     actors: int = 2  # actor processes; each runs its own vector env and writes its own shards
     envs_per_actor: int = 1  # sub-envs of each actor's vector env (a batched policy forward covers them)
+    # "native": the env's own vector env where it registers one (ImageNav's: arrays over worlds, one render call
+    # per scene, the same episodes); "sync": a Gymnasium SyncVectorEnv of single envs.
+    vector_env: str = "native"
     formats: tuple[str, ...] = ("lerobot", "mcap")  # empty: store off (benchmark baseline)
     out: str = "imagenav"  # dataset folder; a bare name means datasets/<name>
     split: str | None = None  # train | test; None keeps the env config's own
@@ -79,6 +82,8 @@ class CollectConfig:
         for name in ("episodes", "actors", "envs_per_actor", "episodes_per_shard"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be >= 1")
+        if self.vector_env not in VECTOR_ENVS:
+            raise ConfigError(f"vector_env={self.vector_env!r} must be one of {list(VECTOR_ENVS)}")
         if self.in_process and self.actors != 1:
             raise ConfigError(f"in_process=true runs one actor in this process; set actors=1 (got {self.actors})")
         if self.first_index is not None and self.first_index < 0:
@@ -283,6 +288,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
                 episodes_per_shard=cfg.episodes_per_shard,
                 parent_pid=0 if cfg.in_process else os.getpid(),
                 oracle_mix=cfg.oracle_mix,
+                vector_env=cfg.vector_env,
             )
             for k, (offset, count) in enumerate(_split_work(cfg.episodes, cfg.actors))
         ]

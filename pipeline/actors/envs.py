@@ -16,7 +16,14 @@ from typing import Any
 import gymnasium
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from pipeline.actors.policies import CheckpointPolicy, MixturePolicy, OraclePolicy, Policy, RandomPolicy
+from pipeline.actors.policies import (
+    CheckpointPolicy,
+    InfoOraclePolicy,
+    MixturePolicy,
+    OraclePolicy,
+    Policy,
+    RandomPolicy,
+)
 from pipeline.config import from_dict, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.store.schema import ICEMAZE_ID, IMAGENAV_ID, SYNTHETIC_ID
@@ -31,6 +38,13 @@ class EnvEntry:
     gym_id: str
     config_class: Callable[[], type]  # imports and returns the env's config dataclass
     oracle_class: Callable[[], OracleFactory]  # imports and returns the env's oracle class
+    # The env registers its own vector env (Gymnasium's vector_entry_point): N worlds stepped as arrays.
+    native_vector: bool = False
+    # The info key where the env reports its oracle's action at every step (None: the oracle is run per sub-env).
+    oracle_info: str | None = None
+
+
+VECTOR_ENVS = ("native", "sync")  # the env's own vector env where it has one, or a SyncVectorEnv of single envs
 
 
 class IceMazeOracle:
@@ -91,7 +105,9 @@ def _synthetic_oracle() -> OracleFactory:
 
 
 ENVS = {
-    "imagenav": EnvEntry("imagenav", IMAGENAV_ID, _imagenav_config, _imagenav_oracle),
+    "imagenav": EnvEntry(
+        "imagenav", IMAGENAV_ID, _imagenav_config, _imagenav_oracle, native_vector=True, oracle_info="oracle_action"
+    ),
     "icemaze": EnvEntry("icemaze", ICEMAZE_ID, _icemaze_config, _icemaze_oracle),
     "synthetic": EnvEntry("synthetic", SYNTHETIC_ID, _synthetic_config, _synthetic_oracle),
 }
@@ -135,8 +151,25 @@ def make_env(entry: EnvEntry, env_config: dict[str, Any]) -> gymnasium.Env:
     return gymnasium.make(entry.gym_id, config=dict(env_config))
 
 
-def make_vector_env(entry: EnvEntry, env_config: dict[str, Any], num_envs: int) -> SyncVectorEnv:
-    """One process, ``num_envs`` copies; we reset finished sub-envs ourselves, each with its episode's seed."""
+def make_vector_env(
+    entry: EnvEntry, env_config: dict[str, Any], num_envs: int, kind: str = "native"
+) -> gymnasium.vector.VectorEnv:
+    """``num_envs`` worlds in this process, autoreset off: the actor resets finished ones itself, each with its
+    episode's seed. ``kind="native"`` is the env's own vector env where it registers one (ImageNav: arrays
+    over worlds, one render call per scene; it plays the same episodes, tests/test_vector_env.py), else a
+    SyncVectorEnv of single envs, which ``kind="sync"`` always gives."""
+    if kind not in VECTOR_ENVS:
+        raise NavpipeError(f"vector_env={kind!r} is not one of {', '.join(VECTOR_ENVS)}")
+    if kind == "native" and entry.native_vector:
+        import pipeline  # noqa: F401  (registers the envs with Gymnasium)
+
+        return gymnasium.make_vec(
+            entry.gym_id,
+            num_envs=num_envs,
+            vectorization_mode="vector_entry_point",
+            config=dict(env_config),
+            autoreset_mode="disabled",
+        )
     fns = [lambda: make_env(entry, env_config) for _ in range(num_envs)]
     return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.DISABLED)
 
@@ -147,16 +180,23 @@ def check_policy_spec(spec: str) -> None:
         raise NavpipeError(f"--policy {spec!r} is neither random, oracle nor an existing checkpoint path")
 
 
-def make_policy(spec: str, entry: EnvEntry, envs: SyncVectorEnv, oracle_mix: float = 0.0) -> Policy:
+def make_oracle(entry: EnvEntry, envs: gymnasium.vector.VectorEnv) -> Policy:
+    """The env's oracle: read from the info where the env reports it (every world at once), else one oracle
+    object per sub-env of a SyncVectorEnv."""
+    if entry.oracle_info is not None:
+        return InfoOraclePolicy(entry.oracle_info, envs.num_envs)
+    return OraclePolicy(_load(entry.oracle_class, f"the oracle policy of env {entry.name}"), list(envs.envs))
+
+
+def make_policy(spec: str, entry: EnvEntry, envs: gymnasium.vector.VectorEnv, oracle_mix: float = 0.0) -> Policy:
     """The policy ``spec`` names (random, oracle or a checkpoint path); with ``oracle_mix`` > 0, DAgger's
     mixture of it and the env's oracle (:class:`MixturePolicy`)."""
     if spec == "random":
         policy = RandomPolicy(envs.single_action_space, envs.num_envs)
     elif spec == "oracle":
-        return OraclePolicy(_load(entry.oracle_class, f"the oracle policy of env {entry.name}"), list(envs.envs))
+        return make_oracle(entry, envs)
     else:
         policy = CheckpointPolicy(Path(spec), envs.single_observation_space, envs.single_action_space, envs.num_envs)
     if not oracle_mix:
         return policy
-    oracle = OraclePolicy(_load(entry.oracle_class, f"the oracle policy of env {entry.name}"), list(envs.envs))
-    return MixturePolicy(policy, oracle, oracle_mix, envs.num_envs)
+    return MixturePolicy(policy, make_oracle(entry, envs), oracle_mix, envs.num_envs)

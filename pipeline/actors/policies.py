@@ -95,6 +95,29 @@ class OraclePolicy:
         return PolicyOutput(actions, np.zeros(n, np.float32), np.zeros(n, np.float32))
 
 
+class InfoOraclePolicy:
+    """The env's oracle as the env itself reports it: ``info[key]`` holds the oracle's action from the current
+    state (ImageNav's ``oracle_action``, the geodesic follower's choice). A native vector env computes it for
+    every world as one array operation, so acting costs nothing; deterministic, so log_prob is 0."""
+
+    name = "oracle"
+    version = 0
+
+    def __init__(self, key: str, num_envs: int) -> None:
+        self.key, self.num_envs = key, num_envs
+
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
+        pass  # stateless: the action is a function of the state the env reports
+
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
+        missing = [i for i, info in enumerate(infos) if self.key not in info]
+        if missing:
+            raise NavpipeError(f"oracle policy: sub-envs {missing} report no info[{self.key!r}]")
+        actions = np.asarray([infos[i][self.key] for i in range(self.num_envs)])
+        n = self.num_envs
+        return PolicyOutput(actions, np.zeros(n, np.float32), np.zeros(n, np.float32))
+
+
 class MixturePolicy:
     """DAgger's behaviour policy (Ross et al. 2011): at every step the oracle acts with probability ``beta``,
     else ``learner`` does. Both see every step, so a recurrent learner's state follows the whole episode; the

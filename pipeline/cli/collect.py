@@ -31,6 +31,7 @@ FLAGS = {
     "episodes_per_shard": "episodes_per_shard",
     "oracle_mix": "oracle_mix",
     "ray": "ray",
+    "vector_env": "vector_env",
 }
 
 
@@ -40,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, help="episodes to collect in total (default 8)")
     parser.add_argument("--actors", type=int, help="actor processes, each with its own shards (default 2)")
     parser.add_argument("--envs-per-actor", dest="envs_per_actor", type=int, help="vector env size (default 1)")
+    parser.add_argument(
+        "--vector-env",
+        dest="vector_env",
+        choices=("native", "sync"),
+        help="native: the env's own vector env where it has one (ImageNav's, default); sync: SyncVectorEnv",
+    )
     parser.add_argument("--format", help="comma list of lerobot, mcap (default lerobot,mcap)")
     parser.add_argument("--out", help="dataset folder; a bare name goes under datasets/ (default imagenav)")
     parser.add_argument("--split", help="train | test (default: the env config's)")

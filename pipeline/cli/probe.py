@@ -9,7 +9,8 @@ Builds the probe set first if ``--data`` (default datasets/imagenav-probe) does 
 encoder (a checkpoint's, or a randomly initialised one) and trains a linear layer on its average-pooled
 features; ``--supervised`` trains the same architecture end to end as the upper reference. Writes
 ``results.json``, ``table.md`` and ``confusion_<row>.png`` to ``--out`` and prints the table. Trailing
-``key=value`` overrides set fields of the probe job config (``data.*``, ``probe.*``; see configs/probe/*.yaml).
+``key=value`` overrides set fields of the probe job config (``data.*``, ``probe.*``; see configs/probe/*.yaml), e.g.
+``data.renderer=warp`` to render a new probe set with MuJoCo Warp (one launch per scene) instead of GL.
 """
 
 from __future__ import annotations

@@ -66,26 +66,23 @@ class ImageNavCheckpointPolicy:
             self.needs_goal[i] = False
         params = self.augment.params_for_steps(self.aug_seeds, self.steps.tolist())
         images = self.augment.apply(rgb, params)
-        actions, log_probs, values = [], [], []
-        # Each env samples from its own episode's generator, so an episode depends on its seeds alone.
-        for i in range(self.num_envs):
-            out = self.agent.act(
-                images[i : i + 1],
-                self.goal[i : i + 1],
-                self.hidden[:, i : i + 1],
-                self.start[i : i + 1],
-                generator=self.generators[i],
-                deterministic=self.deterministic,
-                prev_action=self.prev[i : i + 1],
-            )
-            self.hidden[:, i : i + 1] = out.hidden
-            self.prev[i] = out.action[0]
-            actions.append(int(out.action))
-            log_probs.append(float(out.log_prob))
-            values.append(float(out.value))
+        # One forward for all worlds; each samples from its own episode's generator, so an episode depends on
+        # its seeds alone, not on which sub-env or batch played it.
+        out = self.agent.act(
+            images,
+            self.goal,
+            self.hidden,
+            self.start,
+            generator=self.generators,
+            deterministic=self.deterministic,
+            prev_action=self.prev,
+        )
+        self.hidden = out.hidden
+        self.prev = out.action.clone()
         self.start[:] = False
         self.steps += 1
-        return PolicyOutput(np.asarray(actions), np.asarray(log_probs, np.float32), np.asarray(values, np.float32))
+        actions, log_probs, values = (t.numpy() for t in (out.action, out.log_prob, out.value))
+        return PolicyOutput(actions.astype(np.int64), log_probs.astype(np.float32), values.astype(np.float32))
 
 
 class IceMazeCheckpointPolicy:

@@ -29,6 +29,7 @@ Two ways to run it, which must agree to within 1e-5 (tested):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import torch
@@ -89,6 +90,16 @@ class MidFusion(nn.Module):
         view_sim = torch.einsum("nvc,ngc->nvg", nn.functional.normalize(maps.mean(dim=(3, 4)), dim=2), goal_views)
         view_stats = torch.stack([view_sim.amax(dim=2), view_sim.mean(dim=2)], dim=2)  # (N, V, 2)
         return torch.cat([fused, view_stats.flatten(1)], dim=1)
+
+
+def sample_rows(probs: torch.Tensor, generator: torch.Generator | Sequence[torch.Generator] | None) -> torch.Tensor:
+    """One categorical draw per row of ``probs`` (N, A): from one generator, or row i from ``generator[i]``.
+    torch.multinomial takes a generator; Categorical.sample() would use the global RNG."""
+    if generator is None or isinstance(generator, torch.Generator):
+        return torch.multinomial(probs, 1, generator=generator).squeeze(-1)
+    if len(generator) != len(probs):
+        raise ValueError(f"{len(generator)} generators for {len(probs)} rows: give one per row")
+    return torch.cat([torch.multinomial(p, 1, generator=g) for p, g in zip(probs, generator, strict=True)])
 
 
 class ImageNavAgent(nn.Module):
@@ -230,12 +241,14 @@ class ImageNavAgent(nn.Module):
         goal_features: torch.Tensor,
         hidden: torch.Tensor,
         episode_start: torch.Tensor,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | Sequence[torch.Generator] | None = None,
         deterministic: bool = False,
         prev_action: torch.Tensor | None = None,
     ) -> ActOutput:
         """One step for N actors. images (N, V, 3, H, W); goal_features (N, d) from :meth:`encode_goal`;
         hidden (1, N, hidden); episode_start (N,) bool resets the hidden state, like CleanRL's ``1 - done``.
+        ``generator``: one for all rows, or one per row (each actor's episode draws from its own generator, so
+        one batched forward samples what N forwards of one row would).
         """
         keep = (~episode_start.bool()).float().view(1, -1, 1)
         hidden = hidden * keep
@@ -244,11 +257,7 @@ class ImageNavAgent(nn.Module):
         out, hidden = self._core(self.core_inputs(images, goal_features, prev_action).unsqueeze(1), hidden)
         h = out.squeeze(1)
         logits = self.actor(h)
-        if deterministic:
-            action = logits.argmax(dim=-1)
-        else:
-            # torch.multinomial takes a generator; Categorical.sample() would use the global RNG.
-            action = torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=generator).squeeze(-1)
+        action = logits.argmax(dim=-1) if deterministic else sample_rows(torch.softmax(logits, dim=-1), generator)
         log_prob = Categorical(logits=logits).log_prob(action)
         value = self.value_head.value(self.value_head(h))
         return ActOutput(action, log_prob, value, hidden)
