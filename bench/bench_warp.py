@@ -1,15 +1,16 @@
 """Warp against GL for ImageNav: the bare batched render and the whole native vector-env step, side by side.
 
 Run: MUJOCO_GL=egl .venv/bin/python bench/bench_warp.py [--sizes 8 32 128] [--procs 1 2] [--seconds 3]
-     [--device cuda] [--json out.json]
+     [--renderers gl gl-low warp] [--rooms 2 3] [--device cuda] [--json out.json]
 
-Cases, for each renderer (``gl``, ``warp``), each number of worlds N and each process count P (P processes run
-the same case at once, spawned, and their rates add up):
+Cases, for each renderer (``gl``; ``gl-low``, GL with ``geom_detail: low``; ``warp``), each number of worlds N
+and each process count P (P processes run the same case at once, spawned, and their rates add up):
 
 - ``render``: N random poses of one apartment rendered as one batch (``Scene.render_poses``: one Warp launch,
   or N GL renders), panoramas/s;
 - ``env``: the native vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) with N
-  worlds over the CPU-scale scenes, random actions without STOP, panoramic steps/s (resets included).
+  worlds over the training scenes (``--rooms 2 3``: the CPU-scale apartments), random actions without STOP,
+  panoramic steps/s (resets included).
 
 The first table row of each renderer is the baseline of its ratios; everything runs in one invocation, so the
 ratios share the machine's load. On a GPU machine ``--device cuda`` renders Warp on CUDA (GL renders through
@@ -32,12 +33,24 @@ import numpy as np
 NO_STOP = (0.0, 1 / 3, 1 / 3, 1 / 3)  # random walks that never stop: steps, not resets, are measured
 
 
-def _render_case(renderer: str, n: int, seconds: float, device: str, resolution: int) -> float:
+RENDERERS = {"gl": {"renderer": "gl"}, "gl-low": {"renderer": "gl", "geom_detail": "low"}, "warp": {"renderer": "warp"}}
+
+
+def _env_values(renderer: str, resolution: int, rooms: tuple[int, int] | None) -> dict:
+    """The ImageNav config fields of a case: renderer, geom detail, resolution and the apartments' room counts."""
+    values = {"resolution": resolution, **RENDERERS[renderer]}
+    if rooms:
+        values["layout"] = {"min_rooms": rooms[0], "max_rooms": rooms[1]}
+    return values
+
+
+def _render_case(renderer: str, n: int, seconds: float, device: str, resolution: int, rooms) -> float:
     """Panoramas/s of one apartment's batch of N poses."""
+    from pipeline.config import from_dict
     from pipeline.envs.imagenav.env import ImageNavConfig, Scene, load_apartment
     from pipeline.envs.render_agreement import random_poses
 
-    cfg = ImageNavConfig(resolution=resolution, renderer=renderer)
+    cfg = from_dict(ImageNavConfig, _env_values(renderer, resolution, rooms))
     scene = Scene(0, load_apartment(cfg.scene_seed, 0, cfg.layout), cfg, device=device)
     rng = np.random.default_rng(0)
     poses = random_poses(scene.navigable, scene.apartment.resolution, n, rng)
@@ -52,14 +65,14 @@ def _render_case(renderer: str, n: int, seconds: float, device: str, resolution:
     return rate
 
 
-def _env_case(renderer: str, n: int, seconds: float, device: str, resolution: int) -> float:
+def _env_case(renderer: str, n: int, seconds: float, device: str, resolution: int, rooms) -> float:
     """Panoramic steps/s of the native vector env with N worlds."""
     import gymnasium as gym
 
     import pipeline  # noqa: F401
     from pipeline.envs import IMAGENAV_ID
 
-    config = {"resolution": resolution, "renderer": renderer}
+    config = _env_values(renderer, resolution, rooms)
     envs = gym.make_vec(IMAGENAV_ID, n, vectorization_mode="vector_entry_point", config=config, device=device)
     rng = np.random.default_rng(0)
     envs.reset(seed=0)
@@ -84,9 +97,11 @@ def _run(args: tuple) -> float:
     return CASES[case](*rest)
 
 
-def measure(case: str, renderer: str, n: int, procs: int, seconds: float, device: str, resolution: int) -> float:
+def measure(
+    case: str, renderer: str, n: int, procs: int, seconds: float, device: str, resolution: int, rooms=None
+) -> float:
     """The case's rate summed over ``procs`` processes running it at once (one in-process when procs is 1)."""
-    job = (case, renderer, n, seconds, device, resolution)
+    job = (case, renderer, n, seconds, device, resolution, rooms)
     if procs == 1:
         return _run(job)
     with mp.get_context("spawn").Pool(procs) as pool:
@@ -97,7 +112,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[8, 32, 128])
     parser.add_argument("--procs", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--renderers", nargs="+", default=["gl", "warp"], choices=["gl", "warp"])
+    parser.add_argument("--renderers", nargs="+", default=["gl", "warp"], choices=list(RENDERERS))
+    parser.add_argument("--rooms", type=int, nargs=2, default=None, help="min and max rooms (CPU scale: 2 3)")
     parser.add_argument("--cases", nargs="+", default=["render", "env"], choices=list(CASES))
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--resolution", type=int, default=64)
@@ -109,7 +125,7 @@ def main() -> None:
     print(
         f"# ImageNav Warp vs GL, {time.strftime('%Y-%m-%d')}, {platform.node()}, {os.cpu_count()} CPUs, "
         f"device={args.device}, MUJOCO_GL={os.environ['MUJOCO_GL']}, mujoco {mujoco.__version__}, "
-        f"4x{args.resolution}x{args.resolution} panoramas"
+        f"4x{args.resolution}x{args.resolution} panoramas, rooms {args.rooms or 'default'}"
     )
     rows = []
     print("| case | renderer | worlds N | processes | per second | vs first row of its case and renderer |")
@@ -119,7 +135,7 @@ def main() -> None:
             base = None
             for procs in args.procs:
                 for n in args.sizes:
-                    rate = measure(case, renderer, n, procs, args.seconds, args.device, args.resolution)
+                    rate = measure(case, renderer, n, procs, args.seconds, args.device, args.resolution, args.rooms)
                     base = base or rate
                     rows.append({"case": case, "renderer": renderer, "n": n, "procs": procs, "rate": rate})
                     print(f"| {case} | {renderer} | {n} | {procs} | {rate:.1f} | {rate / base:.2f} |", flush=True)

@@ -357,6 +357,27 @@ def test_fields_added_later_leave_the_resolved_config_at_their_old_meaning():
 
     entry = env_entry("imagenav")
     plain = resolve_env_config(entry, {"resolution": 64}, "train")
-    assert "scene_split" not in plain and "renderer" not in plain and plain["resolution"] == 64
+    assert not {"scene_split", "renderer", "geom_detail"} & plain.keys() and plain["resolution"] == 64
     assert resolve_env_config(entry, {"scene_split": "v2"}, "train")["scene_split"] == "v2"
+    assert resolve_env_config(entry, {"geom_detail": "low"}, "train")["geom_detail"] == "low"
     assert make_config(plain).scene_split == "v1" and make_config(plain).renderer == "gl"
+    assert make_config(plain).geom_detail == "full"
+
+
+def test_low_geom_detail_renders_nearly_the_same_panoramas():
+    """Coarser tessellation of boxes and cylinders (GL only): the same episode, nearly the same pixels."""
+    envs = {d: ImageNavEnv({"resolution": 64, "geom_detail": d, "layout": {"max_rooms": 3}}) for d in ("full", "low")}
+    try:
+        obs = {d: env.reset(seed=3)[0] for d, env in envs.items()}
+        diffs = [np.abs(obs["full"]["rgb"].astype(int) - obs["low"]["rgb"].astype(int))]
+        for action in (2, 2, 1, 3, 1):
+            steps = {d: env.step(action)[0] for d, env in envs.items()}
+            diffs.append(np.abs(steps["full"]["rgb"].astype(int) - steps["low"]["rgb"].astype(int)))
+        diff = np.stack(diffs)
+        assert diff.mean() < 1.0 and (diff.max(-1) > 32).mean() < 0.02, (diff.mean(), (diff.max(-1) > 32).mean())
+        assert diff.any()  # it is another tessellation, not the same one
+    finally:
+        for env in envs.values():
+            env.close()
+    with pytest.raises(ConfigError, match="geom_detail"):
+        make_config({"geom_detail": "ultra"})

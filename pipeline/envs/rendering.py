@@ -17,6 +17,19 @@ import numpy as np
 
 # Visual settings every navpipe scene uses: add to the model's <visual> block.
 FAST_VISUAL_XML = '<quality offsamples="0" shadowsize="0"/>'
+# How finely MuJoCo's GL renderer tessellates geoms: a cylinder is numslices x numstacks quads, each box face
+# numquads x numquads (MuJoCo's defaults: 28, 16, 4). At 64 px on llvmpipe these triangles, not the pixels, set
+# a panorama's cost (docs/BENCHMARKS.md, issue 14); "low" draws far fewer for nearly the same image. Warp's ray
+# caster intersects the exact shapes and ignores this.
+GEOM_DETAIL = {"full": "", "low": ' numslices="8" numstacks="4" numquads="1"'}
+
+
+def visual_xml(geom_detail: str = "full") -> str:
+    """The <quality> element for a geom detail level (``GEOM_DETAIL``)."""
+    if geom_detail not in GEOM_DETAIL:
+        raise ValueError(f"geom_detail={geom_detail!r} is not one of {list(GEOM_DETAIL)}")
+    return f'<quality offsamples="0" shadowsize="0"{GEOM_DETAIL[geom_detail]}/>'
+
 
 _GL: dict[int, object] = {}  # one OpenGL context per process, keyed by pid so a forked child makes its own
 

@@ -36,7 +36,7 @@ from pipeline.envs.imagenav.episodes import (
 )
 from pipeline.envs.imagenav.geodesic import GeodesicField
 from pipeline.envs.imagenav.oracle import follower_action, goal_in_agent_frame
-from pipeline.envs.rendering import FAST_VISUAL_XML, MultiCameraRenderer
+from pipeline.envs.rendering import GEOM_DETAIL, MultiCameraRenderer, visual_xml
 
 ROOM_TYPES = rooms.ROOM_TYPES
 BUILTIN_EPISODE_SETS = {"test-v1": "imagenav_test_v1.json.gz"}
@@ -53,7 +53,7 @@ class ImageNavConfig:
     # Fields added after datasets were first written, with the value that means what a config meant before the
     # field existed. Resolved configs leave them out at that value, so older datasets stay appendable and their
     # runs resumable (the store hashes the resolved config: pipeline/actors/envs.py resolve_env_config).
-    LATER_FIELDS: ClassVar[dict[str, Any]] = {"scene_split": "v1", "renderer": "gl"}
+    LATER_FIELDS: ClassVar[dict[str, Any]] = {"scene_split": "v1", "renderer": "gl", "geom_detail": "full"}
 
     resolution: int = 64  # pixels per side of each of the 4 square views
     reward: Literal["dense", "sparse"] = "dense"
@@ -80,6 +80,9 @@ class ImageNavConfig:
     # "gl": MuJoCo's OpenGL renderer, one panorama per call; "warp": MuJoCo Warp's batch ray caster
     # (pipeline/envs/warp_rendering.py), which renders a vector env's worlds in one launch, on CPU or CUDA.
     renderer: Literal["gl", "warp"] = "gl"
+    # GL's tessellation of boxes and cylinders (pipeline/envs/rendering.py GEOM_DETAIL): "low" renders a 64 px
+    # panorama several times faster on a CPU for nearly the same pixels. Warp ignores it.
+    geom_detail: Literal["full", "low"] = "full"
 
     def __post_init__(self) -> None:
         checks = [
@@ -109,6 +112,8 @@ class ImageNavConfig:
         for ok, message in checks:
             if not ok:
                 raise ConfigError(message)
+        if self.geom_detail not in GEOM_DETAIL:
+            raise ConfigError(f"geom_detail={self.geom_detail!r} is not one of {list(GEOM_DETAIL)}")
         if self.renderer not in ("gl", "warp"):
             raise ConfigError(f"renderer={self.renderer!r} is not one of ['gl', 'warp']")
         if self.reward not in ("dense", "sparse"):
@@ -206,7 +211,7 @@ class Scene:
         self.id = scene_id
         self.apartment = apt
         self.navigable = apt.navigable_grid(cfg.agent_radius)
-        mjcf = apartment_mjcf(apt, cfg.eye_height, cfg.resolution, FAST_VISUAL_XML)
+        mjcf = apartment_mjcf(apt, cfg.eye_height, cfg.resolution, visual_xml(cfg.geom_detail))
         self.model = mujoco.MjModel.from_xml_string(mjcf)
         self.data = mujoco.MjData(self.model)
         cams = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, f"view{k}") for k in range(views)]
