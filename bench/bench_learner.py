@@ -29,6 +29,11 @@ untimed warm-up update on the two shortest episodes, so load from other jobs hit
 alike; figures are medians over ``--rounds`` rounds, wall clock and, beside it, the process's CPU time.
 
     .venv/bin/python bench/bench_learner.py            # ~5-6 minutes on 2 CPU cores under load
+    .venv/bin/python bench/bench_learner.py --device cuda   # the same cases with the learner on the GPU
+
+``--device`` is the learner's ``device`` field (cpu, cuda, cuda:N, auto); episodes are read and collated on the
+CPU either way, as in training. On CUDA every update ends in ``.item()`` calls, so its wall time includes the GPU's
+work; CPU s then counts only the host side.
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ import torch
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.learn.loop import TrainConfig, build_agent
-from pipeline.learn.trainer import AugmentConfig, Learner, ModelConfig, SSLTrainConfig
+from pipeline.learn.trainer import AugmentConfig, Learner, ModelConfig, SSLTrainConfig, resolve_device
 from pipeline.store import Episode, RolloutDataset
 from pipeline.store.manifest import is_dataset
 
@@ -102,12 +107,13 @@ def make_dataset(root: Path, args) -> None:
     )
 
 
-def make_learner(encoder: str, ssl: bool, mode: str, env_config: dict, image_size: int) -> Learner:
+def make_learner(encoder: str, ssl: bool, mode: str, env_config: dict, image_size: int, device: str) -> Learner:
     cfg = TrainConfig(
         model=ModelConfig(encoder=encoder),
         augment=AugmentConfig(mode=mode),
         ssl=SSLTrainConfig(enabled=ssl),
         seed=0,
+        device=device,
     )
     return Learner(build_agent(cfg, image_size), cfg, env_config)
 
@@ -144,7 +150,7 @@ def probe(args) -> None:
     """Child process of table 4: time ``--probe-repeats`` updates of small_cnn PPO, print one JSON line."""
     torch.set_num_threads(args.threads)
     episodes = list(RolloutDataset.open(args.probe).episodes(format="mcap"))
-    learner = make_learner("small_cnn", False, "episodic", env_config_of(args), args.resolution)
+    learner = make_learner("small_cnn", False, "episodic", env_config_of(args), args.resolution, args.device)
     learner.update(shortest(episodes, 2))
     chosen = shortest(episodes, args.probe_episodes)
     walls, cpus = [], []
@@ -164,7 +170,7 @@ def thread_table(root: Path, args, log) -> list[tuple[str, dict]]:
             env["OMP_WAIT_POLICY"] = policy
         argv = [sys.executable, __file__, "--probe", str(root), "--threads", str(threads)]
         argv += ["--probe-episodes", str(args.probe_episodes), "--probe-repeats", str(args.probe_repeats)]
-        argv += ["--resolution", str(args.resolution), "--max-steps", str(args.max_steps)]
+        argv += ["--resolution", str(args.resolution), "--max-steps", str(args.max_steps), "--device", args.device]
         out = subprocess.run(argv, env=env, check=True, capture_output=True, text=True).stdout
         result = json.loads(out.strip().splitlines()[-1])
         log(f"  {label:<40} wall {result['wall']} cpu {result['cpu']}")
@@ -179,6 +185,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=8, help="stored episodes in the fixed set")
     parser.add_argument("--max-steps", type=int, default=64, help="episode length cap (synthetic env)")
     parser.add_argument("--resolution", type=int, default=64)
+    parser.add_argument("--device", default="cpu", help="the learner's device: cpu, cuda, cuda:N or auto")
     parser.add_argument("--resnet-episodes", type=int, default=2, help="episodes of the set used for resnet18_half")
     parser.add_argument("--trio-passes", type=int, default=2, help="table 2: memory/shard passes per round")
     parser.add_argument("--omp-wait-policy", default="passive", choices=("passive", "active", "inherit"))
@@ -192,6 +199,7 @@ def main() -> None:
     if args.probe is not None:
         probe(args)
         return
+    resolve_device(args.device)  # a device this machine lacks fails here, before the dataset is made
     policy = args.omp_wait_policy.upper()
     if args.omp_wait_policy != "inherit" and os.environ.get("OMP_WAIT_POLICY", "").upper() != policy:
         # OpenMP reads its wait policy when the library loads, which ``import torch`` has done: start again.
@@ -220,7 +228,7 @@ def main() -> None:
             Case("resnet18_half PPO+SSL", "resnet18_half", True, "episodic", "memory", few),
         ]
         for case in cases:
-            case.learner = make_learner(case.encoder, case.ssl, case.mode, env_config, args.resolution)
+            case.learner = make_learner(case.encoder, case.ssl, case.mode, env_config, args.resolution, args.device)
         # Table 2's memory and shard cases share one learner, so only where the episodes come from differs,
         # and run back to back ``--trio-passes`` times a round: the read is a few percent of an update.
         trio = cases[: 1 + len(FORMATS)]
@@ -230,6 +238,12 @@ def main() -> None:
         threads = [] if args.no_thread_table else thread_table(root, args, log)
     total_s = time.perf_counter() - start
     report(cases, threads, args, load_start, total_s)
+
+
+def device_name(spec: str) -> str:
+    """The learner's resolved device for the tables, with the GPU's name on CUDA (the numbers depend on it)."""
+    device = resolve_device(spec)
+    return f"{device} ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else str(device)
 
 
 def report(cases: list[Case], threads: list, args, load_start: float, total_s: float) -> None:
@@ -242,9 +256,10 @@ def report(cases: list[Case], threads: list, args, load_start: float, total_s: f
         return statistics.median(c for _, _, c in by[label].runs)
 
     machine = platform.processor() or platform.machine()
+    device = device_name(args.device)
     print()
     print(
-        f"# bench_learner: torch {torch.__version__}, {args.threads} threads, OMP_WAIT_POLICY="
+        f"# bench_learner: learner on {device}, torch {torch.__version__}, {args.threads} threads, OMP_WAIT_POLICY="
         f"{os.environ.get('OMP_WAIT_POLICY', 'unset')}, {machine}, {os.cpu_count()} CPUs, load average "
         f"{load_start:.1f} at start, {os.getloadavg()[0]:.1f} at end; medians of {args.rounds} interleaved rounds; "
         f"{total_s:.0f} s in all"
@@ -252,9 +267,10 @@ def report(cases: list[Case], threads: list, args, load_start: float, total_s: f
     print()
     px = f"4x{args.resolution}x{args.resolution}"
     print(
-        f"| encoder ({px} panoramas) | loss | episodes | frames | update s (wall) | frames/s | CPU s | frames/CPU s |"
+        f"| encoder ({px} panoramas) | loss | episodes | frames | update s (wall) | frames/s | CPU s | frames/CPU s "
+        "| device |"
     )
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
     for label, loss in (
         ("small_cnn PPO, memory", "PPO"),
         ("small_cnn PPO+SSL", "PPO+SSL"),
@@ -263,7 +279,7 @@ def report(cases: list[Case], threads: list, args, load_start: float, total_s: f
     ):
         c, w, u = by[label], wall(label), cpu(label)
         row = f"| {c.encoder} | {loss} | {len(c.episodes)} | {c.frames} | {w:.2f} | {c.frames / w:.1f} | {u:.2f} |"
-        print(f"{row} {c.frames / u:.1f} |")
+        print(f"{row} {c.frames / u:.1f} | {device} |")
 
     mem = "small_cnn PPO, memory"
     base, base_cpu, n = wall(mem), cpu(mem), by[mem].frames

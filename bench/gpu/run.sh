@@ -56,13 +56,14 @@ step() {  # step NAME LIMIT COMMAND...: run with a time limit, log to OUT/NAME.l
 step warp "$LIMIT_RENDER" "$PY" bench/bench_warp.py --renderers warp --device "$DEVICE" --sizes $WARP_SIZES \
   --procs 1 --seconds "$SECONDS_PER_CASE" --resolution "$RES" --json "$OUT/warp.json"
 # 2. MuJoCo's GL renderer through EGL (NVIDIA's on a GPU machine), one process per CPU core: the path without Warp.
-step gl "$LIMIT_GL" "$PY" bench/bench_warp.py --renderers gl --sizes $GL_SIZES --procs $GL_PROCS \
+step gl "$LIMIT_GL" "$PY" bench/bench_warp.py --renderers gl gl-low --sizes $GL_SIZES --procs $GL_PROCS \
   --seconds "$SECONDS_PER_CASE" --resolution "$RES" --json "$OUT/gl.json"
-# 3. Learner frames/s (the learner's own benchmark: small CNN, the paper's 4 epochs x 2 minibatches).
-step learner "$LIMIT_LEARNER" "$PY" bench/bench_learner.py $LEARNER_ARGS --threads "$CORES"
-# 4. A short training run of the CPU-scale config, scaled to this machine's cores.
+# 3. Learner frames/s (the learner's own benchmark: small CNN, the paper's 4 epochs x 2 minibatches), the learner
+#    on DEVICE (cuda where nvidia-smi finds a GPU; its table names the device).
+step learner "$LIMIT_LEARNER" "$PY" bench/bench_learner.py $LEARNER_ARGS --threads "$CORES" --device "$DEVICE"
+# 4. A short training run of the CPU-scale config, scaled to this machine's cores, its learner on DEVICE.
 step train "$LIMIT_TRAIN" "$PY" -m pipeline.cli train --config configs/train/cpu_row8_sparse_ssl.yaml \
-  --run "$OUT/train-run" $TRAIN_OVERRIDES env_config.renderer="$TRAIN_RENDERER"
+  --run "$OUT/train-run" $TRAIN_OVERRIDES env_config.renderer="$TRAIN_RENDERER" device="$DEVICE"
 
 "$PY" bench/gpu/summarize.py "$OUT" > "$OUT/summary.md"
 echo "results: $OUT (summary.md); failures: $(wc -l < "$OUT/failures.txt")"

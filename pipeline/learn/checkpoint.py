@@ -7,6 +7,9 @@ A checkpoint is a folder ``<run>/checkpoints/ckpt_<version>/`` holding
   included, so probes can load just the encoder), frames seen, and the run config,
 - ``trainer.pt`` (optional): optimizer and RNG states for ``--resume``, loaded with ``weights_only=True``.
 
+Both are written from the CPU whatever device the learner trained on, so a checkpoint of a GPU run loads on a
+machine without one, and a run resumes on another device than the one it started on.
+
 It is written under a temporary name, fsynced and renamed, then ``<run>/checkpoints/latest`` is replaced
 atomically, so a reader never sees a half-written checkpoint and a crash leaves the previous one current.
 """
@@ -56,6 +59,18 @@ def _write_bytes_synced(path: Path, data: bytes) -> None:
         os.fsync(f.fileno())
 
 
+def on_cpu(state: Any) -> Any:
+    """``state`` with every tensor in its dicts, lists and tuples on the CPU: a trainer state written by a learner on
+    a GPU then loads on a machine without one, and a resume on any device moves it from there."""
+    if isinstance(state, torch.Tensor):
+        return state.detach().cpu()
+    if isinstance(state, dict):
+        return {key: on_cpu(value) for key, value in state.items()}
+    if isinstance(state, list | tuple):
+        return type(state)(on_cpu(value) for value in state)
+    return state
+
+
 def save_checkpoint(
     run_dir: str | Path,
     version: int,
@@ -86,7 +101,7 @@ def save_checkpoint(
     }
     _write_bytes_synced(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True).encode())
     if trainer_state is not None:
-        torch.save(trainer_state, tmp / "trainer.pt")
+        torch.save(on_cpu(trainer_state), tmp / "trainer.pt")
     with open(tmp / "model.safetensors", "rb+") as f:
         os.fsync(f.fileno())
     fsync_path(tmp)

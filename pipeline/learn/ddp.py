@@ -15,6 +15,9 @@ ranks' frames, and the logged losses are frame-weighted over all ranks. SSL draw
 augmentations from a generator of its own per rank, seeded from the shared one, and contrasts each rank's
 frames among themselves (in-batch negatives per rank, as in DD-PPO's per-worker batches), so an SSL run is
 valid but not bit-equal to one process.
+
+With ``device`` cuda (or auto on a GPU node) each rank runs on the GPU of its LOCAL_RANK: the sums over ranks of
+CUDA tensors go over nccl, and what is gathered as objects goes from the CPU.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from pipeline.learn.ppo import (
 from pipeline.learn.rank_episodes import EpisodeStub
 from pipeline.learn.ranks import Ranks
 from pipeline.learn.ssl import ssl_loss
-from pipeline.learn.trainer import Learner, LearnerConfig, to_rollouts
+from pipeline.learn.trainer import Learner, LearnerConfig
 from pipeline.store import Episode
 
 ADVANTAGE_EPS = 1e-8  # ppo.normalize_advantages' eps
@@ -53,6 +56,19 @@ class DistributedLearner(Learner):
         modules = [agent, *((self.ssl,) if self.ssl else ())]  # the SSL module holds its projection and EMA branch
         ranks.broadcast_tensors([t for m in modules for t in m.state_dict().values()])
 
+    def _resolve_device(self) -> torch.device:
+        """``device`` as on one process, except that a rank's GPU is the one of its LOCAL_RANK, which
+        torchrun_ranks made current: "cuda:N" would put every rank on one GPU."""
+        device = super()._resolve_device()
+        if device.type != "cuda":
+            return device
+        if device.index is not None:
+            raise ConfigError(
+                f"device={self.cfg.device}: under torchrun each rank takes the GPU of its LOCAL_RANK; set "
+                "device=cuda or device=auto"
+            )
+        return torch.device("cuda", torch.cuda.current_device())
+
     def imitation_step(self, *args: Any, **kwargs: Any) -> dict[str, float]:
         raise ConfigError("algo=bc and algo=dagger train on one process: launch them without torchrun")
 
@@ -65,12 +81,13 @@ class DistributedLearner(Learner):
             raise ConfigError(f"rank {self.ranks.rank} holds none of the {len(episodes)} episodes; collect more")
         slot = torch.full((len(episodes),), -1, dtype=torch.long)
         slot[own] = torch.arange(len(own))
-        r = to_rollouts(self.task, [episodes[i] for i in own], self.cfg.reward, self.env_config)
+        r = self._rollouts([episodes[i] for i in own], self.cfg.reward)
         prepared = self._prepare(r)
+        rows = torch.arange(len(own), device=self.device)
         with torch.no_grad():
-            values = self._forward(prepared, r, torch.arange(len(own))).value
+            values = self._forward(prepared, r, rows).value
         last = (r.mask.sum(dim=1) - 1).clamp(min=0)
-        final_values = values[torch.arange(len(own)), last]
+        final_values = values[rows, last]
         advantages, returns = compute_gae(
             r.rewards, values, r.terminated, r.truncated, r.mask, final_values, cfg.gamma, cfg.gae_lambda
         )
@@ -84,7 +101,7 @@ class DistributedLearner(Learner):
         for _epoch in range(cfg.update_epochs):
             for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
                 local = slot[idx]
-                local = local[local >= 0]
+                local = local[local >= 0].to(self.device)  # slots and minibatches are drawn on the CPU
                 losses, grad_norm, ssl_stats = self._step(prepared, r, local, values, advantages, returns, value_only)
                 for name, value in zip(STATS, losses.tolist(), strict=True):
                     stats.setdefault(name, []).append(value)
@@ -148,8 +165,9 @@ class DistributedLearner(Learner):
         if frames.shape[0] < 2:
             return None
         pick = torch.randperm(frames.shape[0], generator=self.ssl_generator)[: self.cfg.ssl.batch_size]
+        frames = frames[pick.to(frames.device)]  # drawn on the CPU generator
         return ssl_loss(
-            frames[pick], self.agent.encoder, self.ssl, self.ssl_augment, self.ssl_generator, self.cfg.ssl.temperature
+            frames, self.agent.encoder, self.ssl, self.ssl_augment, self.ssl_generator, self.cfg.ssl.temperature
         )
 
     # ---------------------------------------------------------------------------------- global statistics
@@ -162,16 +180,18 @@ class DistributedLearner(Learner):
         return (advantages - mean) / (var.sqrt() + ADVANTAGE_EPS) * mask.to(advantages.dtype)
 
     def _update_obs_norm(self, r) -> None:
-        """Merge every rank's real frames into the observation statistics, identically on every rank."""
+        """Merge every rank's real frames into the observation statistics, identically on every rank (gathered
+        from the CPU: a pickled CUDA tensor would come back on its sender's GPU)."""
         real = r.mask.bool()
-        parts = self.ranks.gather({k: r.inputs[k][real] for k in NORM_INPUTS if k in r.inputs})
-        frames = {k: torch.cat([p[k] for p in parts]).unsqueeze(1) for k in parts[0]}
-        self.agent.update_obs_norm(frames, torch.ones(next(iter(frames.values())).shape[:2], dtype=torch.bool))
+        parts = self.ranks.gather({k: r.inputs[k][real].cpu() for k in NORM_INPUTS if k in r.inputs})
+        frames = {k: torch.cat([p[k] for p in parts]).unsqueeze(1).to(self.device) for k in parts[0]}
+        shape = next(iter(frames.values())).shape[:2]
+        self.agent.update_obs_norm(frames, torch.ones(shape, dtype=torch.bool, device=self.device))
 
     def _batch_stats(self, values: torch.Tensor, returns: torch.Tensor, r) -> dict[str, float]:
         """Explained variance, mean reward and frames of the whole iteration, as one process logs them."""
         real = r.mask.bool()
-        parts = self.ranks.gather((values[real], returns[real], r.rewards[real]))
+        parts = self.ranks.gather((values[real].cpu(), returns[real].cpu(), r.rewards[real].cpu()))
         v, g, rewards = (torch.cat([p[i] for p in parts]) for i in range(3))
         ones = torch.ones_like(v, dtype=torch.bool)
         return {

@@ -126,12 +126,13 @@ class TrainConfig(LearnerConfig):
     max_policy_lag: int = 0  # 0: synchronous on-policy; >0 also learns from shards up to this many versions old
     eval_every: int = 5  # iterations between evaluations on held-out test episodes (0: only at the end)
     eval_episodes: int = 24
-    threads: int = 2  # torch threads for the learner
+    threads: int = 2  # torch threads for the learner (on the CPU; with device=cuda, for what stays there)
     # The training actors as Ray actors, as `navpipe collect --ray`: local | auto | HOST:PORT; None: local actor
     # processes. Under torchrun, rank 0 drives them. Evaluation always plays on local actor processes.
     ray: str | None = None
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("iterations", "episodes_per_iteration", "actors", "envs_per_actor", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be >= 1")

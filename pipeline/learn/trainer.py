@@ -8,6 +8,7 @@ episode start -> PPO loss + SSL loss -> clip, step, EMA.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -82,6 +83,30 @@ class SSLTrainConfig(SSLConfig):
             raise ConfigError(f"ssl.batch_size={self.batch_size} must be >= 2: the other panoramas are negatives")
 
 
+DEVICE_FIX = 'set device to "cpu", "cuda", "cuda:N" (a GPU index) or "auto" (CUDA when present, else the CPU)'
+
+
+def check_device(spec: str) -> None:
+    """Refuse a ``device`` that names no device. Only the spelling: a config naming CUDA must still load on a
+    machine without it (to read a GPU run's config); :func:`resolve_device` checks that CUDA is there."""
+    if spec not in ("cpu", "cuda", "auto") and re.fullmatch(r"cuda:\d+", spec) is None:
+        raise ConfigError(f"device={spec!r} is not a device; {DEVICE_FIX}")
+
+
+def resolve_device(spec: str) -> torch.device:
+    """The torch device the learner runs on: the one place "auto" is resolved, so every part of the learner
+    agrees on it. Raises a ConfigError for a CUDA device this machine does not have."""
+    check_device(spec)
+    if spec == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(spec)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device={spec} but torch finds no CUDA here; set device=cpu, or device=auto for either")
+    if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
+        raise ConfigError(f"device={spec} but this machine has {torch.cuda.device_count()} GPU(s); {DEVICE_FIX}")
+    return device
+
+
 @dataclass(frozen=True)
 class LearnerConfig:
     reward: str = "dense"
@@ -90,6 +115,11 @@ class LearnerConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     ssl: SSLTrainConfig = field(default_factory=SSLTrainConfig)
     seed: int = 0
+    # Where the learner's agent and tensors live; actors always act on the CPU. "auto": CUDA when present.
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        check_device(self.device)
 
 
 @dataclass
@@ -107,9 +137,12 @@ class Rollouts:
     meta: list[dict[str, Any]]
 
 
-def to_rollouts(task, episodes: list[Episode], reward: str | None, env_config: dict[str, Any]) -> Rollouts:
+def to_rollouts(
+    task, episodes: list[Episode], reward: str | None, env_config: dict[str, Any], device: torch.device | str = "cpu"
+) -> Rollouts:
     """Collate stored episodes and recompute their rewards under this run's reward config (None: no rewards,
-    for imitation)."""
+    for imitation). Collated on the CPU, then moved to ``device`` once, images as uint8 (4x fewer bytes to copy
+    than float; the task converts them on the device)."""
     batch = collate(episodes)
     shape = batch.mask.shape
     rewards = np.zeros(shape, np.float32)
@@ -120,58 +153,76 @@ def to_rollouts(task, episodes: list[Episode], reward: str | None, env_config: d
     action = action.reshape(shape).astype(np.int64) if action.shape[-1] == 1 else action.astype(np.float32)
 
     def per_step(name: str, dtype) -> torch.Tensor:
-        return torch.from_numpy(batch.data[name].reshape(shape).astype(dtype))
+        return torch.from_numpy(batch.data[name].reshape(shape).astype(dtype)).to(device)
 
     return Rollouts(
-        inputs=task.inputs(batch),
-        actions=torch.from_numpy(action),
-        rewards=torch.from_numpy(rewards),
+        inputs={name: value.to(device) for name, value in task.inputs(batch).items()},
+        actions=torch.from_numpy(action).to(device),
+        rewards=torch.from_numpy(rewards).to(device),
         terminated=per_step("next.terminated", bool),
         truncated=per_step("next.truncated", bool),
-        mask=torch.from_numpy(batch.mask),
+        mask=torch.from_numpy(batch.mask).to(device),
         old_log_prob=per_step("policy.log_prob", np.float32),
         aug_seeds=[int(m.get("augmentation_seed", 0)) for m in batch.meta],
         meta=batch.meta,
     )
 
 
-def padded_field(episodes: list[Episode], name: str, shape: tuple[int, int]) -> torch.Tensor:
-    """A scalar per-step field of B episodes as a zero-padded (B, T) float tensor (no image is copied)."""
+def padded_field(
+    episodes: list[Episode], name: str, shape: tuple[int, int], device: torch.device | str = "cpu"
+) -> torch.Tensor:
+    """A scalar per-step field of B episodes as a zero-padded (B, T) float tensor on ``device`` (no image is
+    copied)."""
     out = np.zeros(shape, np.float32)
     for i, ep in enumerate(episodes):
         if name not in ep.data:
             raise ConfigError(f"episodes of shard {ep.shard} store no {name}; collect them with this navpipe")
         out[i, : len(ep)] = ep.data[name].reshape(len(ep))
-    return torch.from_numpy(out)
+    return torch.from_numpy(out).to(device)
 
 
 class Learner:
-    """Holds the agent, its optimiser, the SSL branch and the learner's RNG; ``update`` runs one PPO update."""
+    """Holds the agent, its optimiser, the SSL branch and the learner's RNG; ``update`` runs one PPO update.
+
+    The agent (moved in place) and the SSL branch live on ``cfg.device``; the generator stays on the CPU, so
+    minibatches and augmentation draws are the same numbers on every device."""
 
     def __init__(self, agent: torch.nn.Module, cfg: LearnerConfig, env_config: dict[str, Any], env: str = "imagenav"):
-        self.agent = agent
         self.cfg = cfg
+        self.device = self._resolve_device()
+        self.agent = agent.to(self.device)  # before the optimiser and the SSL copy of the encoder
         self.env_config = env_config
         image_size = agent.kwargs.get("image_size", 64)
         augment = {"mode": cfg.augment.mode, "strong_in_rl": cfg.augment.strong_in_rl}
         self.task = make_task(env, augment, image_size)
         if cfg.ssl.enabled and not isinstance(self.task, ImageNavTask):
             raise ConfigError("ssl.enabled=true needs panoramas: SSL is defined for ImageNav only (section 4.4)")
-        self.ssl = MomentumContrast(agent.encoder, cfg.ssl) if cfg.ssl.enabled else None
+        self.ssl = MomentumContrast(agent.encoder, cfg.ssl).to(self.device) if cfg.ssl.enabled else None
         self.ssl_augment = StrongAugment(mode="inconsistent", image_size=image_size) if self.ssl else None
         params = list(agent.parameters()) + (list(self.ssl.projection.parameters()) if self.ssl else [])
         self.value_params = list(agent.value_head.parameters())
         self.optimizer = make_optimizer(params, cfg.ppo, self.value_params)
         self.generator = torch.Generator().manual_seed(cfg.seed)
 
+    def _resolve_device(self) -> torch.device:
+        """This learner's device (a DDP rank's is its own GPU: see DistributedLearner)."""
+        return resolve_device(self.cfg.device)
+
+    def _rollouts(self, episodes: list[Episode], reward: str | None) -> Rollouts:
+        return to_rollouts(self.task, episodes, reward, self.env_config, self.device)
+
     # ------------------------------------------------------------------ state for checkpoints and resume
     def trainer_state(self) -> dict[str, Any]:
+        """Optimiser, generator and SSL states, on this learner's device (save_checkpoint writes them from the
+        CPU; ``load_trainer_state`` takes them from any device)."""
         state = {"optimizer": self.optimizer.state_dict(), "generator": self.generator.get_state()}
         if self.ssl is not None:
             state["ssl"] = self.ssl.state_dict()
         return state
 
     def load_trainer_state(self, state: dict[str, Any]) -> None:
+        """Resume from ``trainer_state()``, whatever device wrote it: the optimiser moves its state to its
+        parameters' device, the SSL branch copies into its own tensors, the generator is the CPU's."""
         self.optimizer.load_state_dict(state["optimizer"])
         self.generator.set_state(state["generator"])
         if self.ssl is not None and "ssl" in state:
@@ -186,19 +237,20 @@ class Learner:
         return self.task.forward(self.agent, prepared, r.actions, r.mask, idx)
 
     def recompute_log_probs(self, episodes: list[Episode]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(recomputed, stored, mask) log-probs: the learner/actor check of docs/ARCHITECTURE.md section 5."""
-        r = to_rollouts(self.task, episodes, self.cfg.reward, self.env_config)
+        """(recomputed, stored, mask) log-probs on the CPU: the learner/actor check of docs/ARCHITECTURE.md
+        section 5."""
+        r = self._rollouts(episodes, self.cfg.reward)
         with torch.no_grad():
-            out = self._forward(self._prepare(r), r, torch.arange(len(episodes)))
-        return out.log_prob, r.old_log_prob, r.mask
+            out = self._forward(self._prepare(r), r, torch.arange(len(episodes), device=self.device))
+        return out.log_prob.cpu(), r.old_log_prob.cpu(), r.mask.cpu()
 
     # --------------------------------------------------------------------------------------------- update
     def update(self, episodes: list[Episode], value_only: bool = False) -> dict[str, float]:
         """One PPO update. ``value_only`` (the critic warm-up after ``init_from``): only the value head learns,
         from the value loss alone, so a cloned policy is left exactly as it was."""
         cfg = self.cfg.ppo
-        r = to_rollouts(self.task, episodes, self.cfg.reward, self.env_config)
-        everyone = torch.arange(len(episodes))
+        r = self._rollouts(episodes, self.cfg.reward)
+        everyone = torch.arange(len(episodes), device=self.device)
         prepared = self._prepare(r)  # once per update: the epochs reuse it
         with torch.no_grad():
             values = self._forward(prepared, r, everyone).value
@@ -214,6 +266,7 @@ class Learner:
         self.agent.train()
         for _epoch in range(cfg.update_epochs):
             for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
+                idx = idx.to(self.device)  # drawn on the CPU generator
                 loss, parts, ssl_out = self._minibatch_loss(prepared, r, idx, values, advantages, returns, value_only)
                 pg_loss, v_loss, entropy, approx_kl, clip_fraction = parts
                 if ssl_out is not None:
@@ -278,8 +331,8 @@ class Learner:
         augmentation replayed from the stored seeds, plus ``aux_weight`` times the goal distance/bearing
         regression on the episodes and on panorama ``pairs`` (pipeline/learn/imitation.py)."""
         self.agent.train()
-        r = to_rollouts(self.task, episodes, None, self.env_config)
-        out = self._forward(self._prepare(r), r, torch.arange(len(episodes)))
+        r = self._rollouts(episodes, None)
+        out = self._forward(self._prepare(r), r, torch.arange(len(episodes), device=self.device))
         nll = -masked_mean(out.log_prob, r.mask)
         loss = action_weight * nll
         stats = {"bc/nll": nll.item()}
@@ -290,8 +343,9 @@ class Learner:
             stats["bc/aux"] = aux.item()
             loss = loss + aux_weight * aux
         if pairs:
-            rp = to_rollouts(self.task, pairs, None, self.env_config)
-            pair_loss = self._aux_loss(pairs, self._forward(self._prepare(rp), rp, torch.arange(len(pairs))), rp.mask)
+            rp = self._rollouts(pairs, None)
+            rows = torch.arange(len(pairs), device=self.device)
+            pair_loss = self._aux_loss(pairs, self._forward(self._prepare(rp), rp, rows), rp.mask)
             stats["bc/pair_aux"] = pair_loss.item()
             loss = loss + aux_weight * pair_loss
         self.optimizer.zero_grad(set_to_none=True)
@@ -309,7 +363,7 @@ class Learner:
         nll, hits, frames = 0.0, 0.0, 0
         for start in range(0, len(episodes), batch_episodes):
             group = episodes[start : start + batch_episodes]
-            r = to_rollouts(self.task, group, None, self.env_config)
+            r = self._rollouts(group, None)
             goal = self.agent.encode_goal(to_float_image(r.inputs["goal"]))
             rgb, prev = to_float_image(r.inputs["rgb"]), r.inputs.get("prev_action")
             out = self.agent.evaluate_actions(rgb, goal, r.actions, r.mask, prev_actions=prev)
@@ -322,8 +376,8 @@ class Learner:
         """Smooth-L1 on the goal distance (m) plus squared error on (cos, sin) of its bearing, real steps only."""
         if out.aux is None:
             raise ConfigError("imitation.aux_weight > 0 needs the agent's distance/bearing head: model.aux_head=true")
-        distance = padded_field(episodes, "info.goal_distance", mask.shape)
-        bearing = padded_field(episodes, "info.goal_bearing", mask.shape)
+        distance = padded_field(episodes, "info.goal_distance", mask.shape, mask.device)
+        bearing = padded_field(episodes, "info.goal_bearing", mask.shape, mask.device)
         target = torch.stack([distance, torch.cos(bearing), torch.sin(bearing)], dim=-1)
         err = torch.nn.functional.smooth_l1_loss(out.aux[..., 0], target[..., 0], reduction="none")
         err = err + ((out.aux[..., 1:] - target[..., 1:]) ** 2).sum(-1)
@@ -340,6 +394,7 @@ class Learner:
         if frames.shape[0] < 2:  # no negatives in a minibatch of a single 1-step episode: skip SSL there
             return None
         pick = torch.randperm(frames.shape[0], generator=self.generator)[: self.cfg.ssl.batch_size]
+        frames = frames[pick.to(frames.device)]  # drawn on the CPU generator
         return ssl_loss(
-            frames[pick], self.agent.encoder, self.ssl, self.ssl_augment, self.generator, self.cfg.ssl.temperature
+            frames, self.agent.encoder, self.ssl, self.ssl_augment, self.generator, self.cfg.ssl.temperature
         )
