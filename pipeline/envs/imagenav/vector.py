@@ -110,6 +110,7 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         self._ended = np.zeros(num_envs, bool)
         res = cfg.resolution
         self._goal = np.zeros((num_envs, 4, res, res, 3), np.uint8)
+        self._rgb = None  # the last rendered panorama of every world (numpy, or a tensor on ``device``)
         self._episode_arrays = {
             "start_pose": np.zeros((num_envs, 3)),
             "goal_pose": np.zeros((num_envs, 3)),
@@ -187,7 +188,7 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         info = self._infos(none, none, none)
         for key in [k for k in info if not k.startswith("_")]:
             info[f"_{key}"] = mask.copy()  # Gymnasium's layout: only the reset worlds' entries are marked
-        return self._observe(), info
+        return self._observe(worlds), info
 
     def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
         """SyncVectorEnv's rule: an int seeds sub-env i with seed + i; a list gives each its own."""
@@ -290,8 +291,14 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         return collided
 
     # ---- observations and info ----------------------------------------------------------------------------
-    def _observe(self) -> dict[str, Any]:
-        rgb = self._render(self._pose, self._scene_of, self.tensors)
+    def _observe(self, worlds: np.ndarray | None = None) -> dict[str, Any]:
+        """Every world's panorama: ``worlds`` (all if None) rendered anew, the others as last rendered. A
+        partial reset re-renders only the worlds it reset: their poses are the only ones that changed."""
+        if worlds is None or self._rgb is None:
+            self._rgb = self._render(self._pose, self._scene_of, self.tensors)
+        elif len(worlds):
+            self._rgb[worlds] = self._render(self._pose[worlds], self._scene_of[worlds], self.tensors)
+        rgb = self._rgb.clone() if self.tensors else self._rgb.copy()
         if self.tensors:
             import torch
 
