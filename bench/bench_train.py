@@ -1,7 +1,7 @@
 """``navpipe train`` end to end on the CPU-scale ImageNav config, against the bound its measured parts set.
 
-Run: MUJOCO_GL=egl .venv/bin/python bench/bench_train.py [--iterations 4] [--variants today native low2]
-     [--config configs/train/cpu_row4_baseline.yaml] [--json out.json]
+Run: MUJOCO_GL=egl .venv/bin/python bench/bench_train.py [--iterations 4] [--variants today native ...]
+     [--config configs/train/cpu_row4_baseline.yaml] [--overrides model.stop_logit_bias=-4] [--json out.json]
 
 Each variant is one fresh training run (``eval_episodes=0``: no evaluation inside the clock) in a temporary
 folder, as a subprocess of its own, one after another. From its ``logs.jsonl``, iteration 0 (imports, GL
@@ -9,7 +9,8 @@ context, first scene compiles) left out:
 
 - *end to end*: stored frames / (collect s + learn s), the loop's own rate;
 - *wall*: all frames / the whole command's wall clock, start-up and iteration 0 included;
-- *collect* and *learn*: each phase's frames/s as the run logged it.
+- *collect* and *learn*: each phase's frames/s as the run logged it (with ``overlap``, collect s is only the
+  time the loop waited for its block: the rest was played during the previous update).
 
 The bound: with the two cores shared perfectly (collection overlapped with learning, no idle core), a frame
 costs its env step on one core plus its learner share; ``bound = 2 / (1 / env_1core + 1 / learn_1thread)``,
@@ -44,6 +45,12 @@ VARIANTS: dict[str, tuple[list[str], tuple[str, int]]] = {
     "native-low": (["actors=1", "envs_per_actor=8", "env_config.geom_detail=low"], ("gl-low", 8)),
     # two spawned actors of 8 worlds each, low geom detail
     "2actors-low": (["actors=2", "envs_per_actor=8", "env_config.geom_detail=low"], ("gl-low", 8)),
+    # collection overlapped with learning: a spawned actor plays block k+1 with checkpoint k while the learner
+    # (one thread: the other core is the actor's) updates on block k
+    "overlap-low": (
+        ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "overlap=true", "threads=1"],
+        ("gl-low", 8),
+    ),
     # the learner on one thread (for the bound's learn_1thread)
     "native-low-1thread": (["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "threads=1"], ("gl-low", 8)),
 }
@@ -92,11 +99,13 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=32, help="episodes_per_iteration")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--env-seconds", type=float, default=3.0)
+    parser.add_argument("--overrides", nargs="*", default=[], help="more key=value for every variant")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     print(
         f"# navpipe train end to end, {time.strftime('%Y-%m-%d %H:%M')}, {platform.node()}, {os.cpu_count()} CPUs, "
-        f"{args.config}, {args.iterations} iterations x {args.episodes} episodes, iteration 0 left out"
+        f"{args.config} {' '.join(args.overrides)}, {args.iterations} iterations x {args.episodes} episodes, "
+        "iteration 0 left out"
     )
     print("| variant | frames/iteration | collect frames/s | learn frames/s | collect share | end to end | wall |")
     print("|---|---:|---:|---:|---:|---:|---:|")
@@ -104,7 +113,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.variants:
             overrides, _ = VARIANTS[name]
-            result = run_variant(args.config, overrides, args.iterations, args.episodes, Path(tmp) / name)
+            result = run_variant(
+                args.config, [*args.overrides, *overrides], args.iterations, args.episodes, Path(tmp) / name
+            )
             s = rows[name] = summarize(result)
             print(
                 f"| {name} | {s['frames_per_iteration']:.0f} | {s['collect']:.1f} | {s['learn']:.1f} | "

@@ -9,6 +9,7 @@ framebuffer and read back with one ``mjr_readPixels``.
 from __future__ import annotations
 
 import os
+import threading
 
 import mujoco
 import numpy as np
@@ -31,19 +32,22 @@ def visual_xml(geom_detail: str = "full") -> str:
     return f'<quality offsamples="0" shadowsize="0"{GEOM_DETAIL[geom_detail]}/>'
 
 
-_GL: dict[int, object] = {}  # one OpenGL context per process, keyed by pid so a forked child makes its own
+# One OpenGL context per process and thread, keyed by (pid, thread) so that a forked child makes its own, and so
+# that a thread rendering beside the main one (the trainer's collection ahead, overlap: true) has its own: an EGL
+# context is current in one thread at a time.
+_GL: dict[tuple[int, int], object] = {}
 
 
 def shared_gl_context():
-    """The process-wide GL context, made current. Creating one costs ~50 ms, the first MjrContext ~100 ms more
+    """This thread's GL context, made current. Creating one costs ~50 ms, the first MjrContext ~100 ms more
     (shader compilation); later MjrContexts for other models cost ~6 ms, so envs that switch scenes share it."""
     from mujoco.gl_context import GLContext
 
-    pid = os.getpid()
-    if pid not in _GL:
-        _GL[pid] = GLContext(64, 64)  # offscreen rendering goes to MuJoCo's own framebuffer, not this surface
-    _GL[pid].make_current()
-    return _GL[pid]
+    key = (os.getpid(), threading.get_ident())
+    if key not in _GL:
+        _GL[key] = GLContext(64, 64)  # offscreen rendering goes to MuJoCo's own framebuffer, not this surface
+    _GL[key].make_current()
+    return _GL[key]
 
 
 class MultiCameraRenderer:

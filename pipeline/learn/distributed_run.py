@@ -35,8 +35,9 @@ class DistributedRun(Run):
     """A :class:`Run` whose learner is spread over torchrun's ranks; rank 0 does everything else."""
 
     def __init__(self, root: Path, cfg: TrainConfig, ranks: Ranks) -> None:
-        if cfg.algo != "ppo":
-            raise ConfigError(f"algo={cfg.algo} trains on one process: launch it without torchrun")
+        if cfg.algo != "ppo" or cfg.overlap:
+            what = "overlap=true" if cfg.overlap else f"algo={cfg.algo}"
+            raise ConfigError(f"{what} trains on one process: launch it without torchrun")
         if cfg.episodes_per_iteration < ranks.world:
             raise ConfigError(
                 f"episodes_per_iteration={cfg.episodes_per_iteration} is below the {ranks.world} ranks: each "

@@ -23,8 +23,9 @@ import fcntl
 import json
 import os
 import shutil
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -124,6 +125,10 @@ class TrainConfig(LearnerConfig):
     envs_per_actor: int = 2
     formats: tuple[str, ...] = ("mcap",)
     max_policy_lag: int = 0  # 0: synchronous on-policy; >0 also learns from shards up to this many versions old
+    # Collection overlapped with learning (PPO): while the learner updates on iteration k's episodes, spawned
+    # actors play iteration k+1's seed block with checkpoint k, so every iteration from 1 on learns from episodes
+    # one version old (a policy lag of exactly 1; the stored behaviour log-probs keep the PPO ratio right).
+    overlap: bool = False
     eval_every: int = 5  # iterations between evaluations on held-out test episodes (0: only at the end)
     eval_episodes: int = 24
     threads: int = 2  # torch threads for the learner (on the CPU; with device=cuda, for what stays there)
@@ -145,6 +150,8 @@ class TrainConfig(LearnerConfig):
             raise ConfigError("ray= needs local (a Ray cluster for this run), auto (the running one) or HOST:PORT")
         if self.max_policy_lag < 0 or self.eval_every < 0 or self.eval_episodes < 0:
             raise ConfigError("max_policy_lag, eval_every and eval_episodes must be >= 0")
+        if self.overlap and (self.algo != "ppo" or self.ray is not None):
+            raise ConfigError("overlap=true overlaps PPO's collection with its update: algo=ppo, local actors (no ray)")
         if self.value_warmup_iterations < 0 or (self.value_warmup_iterations and self.algo != "ppo"):
             raise ConfigError("value_warmup_iterations must be >= 0, and is a PPO phase (algo=ppo)")
         if self.algo == "dagger" and self.imitation.label != "info.oracle_action":
@@ -164,6 +171,27 @@ class TrainConfig(LearnerConfig):
             raise ConfigError(
                 f"curriculum starts {starts} must begin at 0 and increase: each phase names its first iteration"
             )
+
+
+class BackgroundCollection:
+    """One collection running in a thread while the learner updates (``overlap``). Its actors are spawned
+    processes, so the thread itself only waits on them; ``wait`` joins it and re-raises what it raised."""
+
+    def __init__(self, collect_block: Callable[[], None]) -> None:
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, args=(collect_block,), name="collect-ahead", daemon=True)
+        self.thread.start()
+
+    def _run(self, collect_block: Callable[[], None]) -> None:
+        try:
+            collect_block()
+        except BaseException as exc:  # handed to the training thread, which stops on it
+            self.error = exc
+
+    def wait(self) -> None:
+        self.thread.join()
+        if self.error is not None:
+            raise self.error
 
 
 def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
@@ -275,6 +303,11 @@ class Run:
         n = self.cfg.episodes_per_iteration
         return range(version * n, (version + 1) * n)
 
+    def player(self, version: int) -> int:
+        """The checkpoint version that plays iteration ``version``'s block: itself, or with ``overlap`` the one
+        before it (iteration 0 has no earlier checkpoint and plays checkpoint 0 before anything is learned)."""
+        return max(version - 1, 0) if self.cfg.overlap else version
+
     def missing_seed_indices(self, version: int) -> list[int]:
         """Indices of the iteration's block that no committed shard holds (all of them before it starts)."""
         block = self.seed_block(version)
@@ -283,11 +316,16 @@ class Run:
         ds = RolloutDataset.open(self.dataset_for(version))
         covered = covered_seed_indices(ds, self.cfg.seed)
         missing = [i for i in block if i not in covered]
-        have = ds.counts(policy_version=version)["episodes"]
+        player = self.player(version)
+        have = sum(  # from the manifest: a shard's seed indices lie within the block of the collect that wrote it
+            r.episodes
+            for r in ds.shards(policy_version=player)
+            if block.start <= r.seed_index_start and r.seed_index_end <= block.stop
+        )
         if have + len(missing) != len(block):
             raise NavpipeError(
                 f"{self.dataset_for(version)}: iteration {version} should hold seed indices "
-                f"{block.start}..{block.stop - 1} played by policy version {version}, but holds {have} episodes of "
+                f"{block.start}..{block.stop - 1} played by policy version {player}, but holds {have} episodes of "
                 f"that version and lacks "
                 f"{len(missing)} of those indices (an older navpipe's resume filled it with other seeds); "
                 "this run cannot be resumed exactly: start a new one"
@@ -295,12 +333,13 @@ class Run:
         return missing
 
     def collect_for(self, version: int, checkpoint: Path) -> None:
-        """Play the iteration's seed block: all of it, or after a kill exactly the indices still missing."""
+        """Play the iteration's seed block with ``checkpoint`` (its player's): all of it, or after a kill exactly
+        the indices still missing."""
         missing = self.missing_seed_indices(version)
         if not missing:
             return
         learner_threads = torch.get_num_threads()
-        if self.cfg.actors == 1:
+        if self.cfg.actors == 1 and not self.cfg.overlap:
             torch.set_num_threads(1)  # acting beside the renderer: one thread, see pipeline/learn/checkpoint_policy.py
         try:
             for first, count in contiguous_runs(missing):
@@ -316,7 +355,8 @@ class Run:
                 episodes=count,
                 first_index=first,
                 actors=1 if self.cfg.actors == 1 else min(self.cfg.actors, count),
-                in_process=self.cfg.actors == 1 and self.cfg.ray is None,
+                # overlap: spawned actors, so collection runs on its own core while this process learns
+                in_process=self.cfg.actors == 1 and self.cfg.ray is None and not self.cfg.overlap,
                 ray=self.cfg.ray,
                 envs_per_actor=self.cfg.envs_per_actor,
                 formats=self.cfg.formats,
@@ -331,10 +371,18 @@ class Run:
         )
 
     def episodes_for(self, version: int, fields: list[str] | None = None) -> list:
+        """The episodes iteration ``version`` learns from: those its players stored for it and, with
+        ``max_policy_lag``, the iterations before (with ``overlap`` by seed block: a player also writes the next
+        block meanwhile)."""
         versions = list(range(max(0, version - self.cfg.max_policy_lag), version + 1))
         roots = sorted(root for root in {self.dataset_for(v) for v in versions} if is_dataset(root))
+        players = sorted({self.player(v) for v in versions})
+        blocks = range(self.seed_block(versions[0]).start, self.seed_block(version).stop)
         episodes = [
-            ep for root in roots for ep in RolloutDataset.open(root).episodes(policy_version=versions, fields=fields)
+            ep
+            for root in roots
+            for ep in RolloutDataset.open(root).episodes(policy_version=players, fields=fields)
+            if not self.cfg.overlap or int(ep.meta["seed_index"]) in blocks
         ]
         # In seed order, not shard order: a refilled iteration's shards split its block differently, and
         # episodes finish out of order within a shard; the minibatches must not depend on either.
@@ -418,6 +466,7 @@ class Run:
         reads_labels = cfg.algo == "bc" or (cfg.algo == "dagger" and bool(cfg.imitation.datasets))
         labels = open_label_datasets(cfg.imitation.datasets, self.entry.gym_id) if reads_labels else []
         held_out = validation_episodes(cfg.imitation, self.entry.gym_id) if cfg.algo in ("bc", "dagger") else []
+        ahead: BackgroundCollection | None = None  # overlap: the next block, played while this one is learned
         while version < cfg.iterations:
             t0 = time.perf_counter()
             if cfg.algo == "bc":  # offline: nothing is collected, the labelled datasets are read instead
@@ -436,13 +485,19 @@ class Run:
                     **episode_summary(episodes),
                 }
             else:
-                self.collect_for(version, checkpoint)
+                if ahead is not None:  # overlap: the block the last iteration started playing in the background
+                    ahead.wait()
+                    ahead = None
+                # All of the block, or what a kill left missing (with overlap: none, unless this run resumed)
+                self.collect_for(version, self.checkpoint_dir(self.player(version)))
+                if cfg.overlap and version + 1 < cfg.iterations:
+                    ahead = BackgroundCollection(lambda v=version: self.collect_for(v + 1, self.checkpoint_dir(v)))
                 t1 = time.perf_counter()
                 episodes = self.episodes_for(version)
                 # Rewards are recomputed with the env values the episodes were played with (a phase may change).
                 learner.env_config = self.train_env_config_for(version)
                 stats = learner.update(episodes, value_only=version < cfg.value_warmup_iterations)
-                played = [ep for ep in episodes if int(ep.meta.get("policy_version", version)) == version]
+                played = [ep for ep in episodes if int(ep.meta.get("policy_version", version)) == self.player(version)]
                 record = {
                     "policy_lag": version - min(int(ep.meta.get("policy_version", version)) for ep in episodes),
                     **({"curriculum/phase": self.phase_for(version)} if cfg.curriculum else {}),
@@ -453,7 +508,8 @@ class Run:
             if held_out:  # after the clock: validation is not learning time
                 record.update(learner.imitation_validation(held_out))
             frames_total += stats["frames"]
-            played_frames = sum(len(ep) for ep in episodes if int(ep.meta.get("policy_version", version)) == version)
+            player = self.player(version)
+            played_frames = sum(len(ep) for ep in episodes if int(ep.meta.get("policy_version", version)) == player)
             record = {
                 "iteration": version,
                 "version": version + 1,
@@ -485,6 +541,10 @@ class Run:
         if writer is not None:
             writer.close()
         return checkpoint
+
+    def checkpoint_dir(self, version: int) -> Path:
+        """Checkpoint ``version``'s folder (save_checkpoint's layout)."""
+        return self.root / "checkpoints" / f"ckpt_{version:06d}"
 
     def make_learner(self, agent: torch.nn.Module) -> Learner:
         """The run's learner (a torchrun run's DistributedRun makes a DistributedLearner instead)."""
