@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import gymnasium as gym
 import mujoco
 import numpy as np
+from timing import vector_steps_per_second
 
 import pipeline  # noqa: F401
 from pipeline.envs import IMAGENAV_ID
@@ -65,15 +66,7 @@ def bench_env_and_bare(resolution: int, seconds: float, probs: tuple[float, ...]
 def bench_vector(resolution: int, seconds: float, num_envs: int, probs: tuple[float, ...]) -> float:
     fns = [lambda: gym.make(f"pipeline:{IMAGENAV_ID}", config={"resolution": resolution}) for _ in range(num_envs)]
     venv = gym.vector.AsyncVectorEnv(fns, context="spawn")  # autoreset: finished envs reset on the next step
-    rng = np.random.default_rng(0)
-    venv.reset(seed=0)
-    for _ in range(10):
-        venv.step(rng.choice(4, size=num_envs, p=probs))
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        venv.step(rng.choice(4, size=num_envs, p=probs))
-        n += num_envs
-    rate = n / (time.perf_counter() - t0)
+    rate = vector_steps_per_second(venv, probs, seconds, warmup=10)
     venv.close()
     return rate
 

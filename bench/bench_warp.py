@@ -29,6 +29,7 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
+from timing import vector_steps_per_second
 
 NO_STOP = (0.0, 1 / 3, 1 / 3, 1 / 3)  # random walks that never stop: steps, not resets, are measured
 
@@ -74,14 +75,7 @@ def _env_case(renderer: str, n: int, seconds: float, device: str, resolution: in
 
     config = _env_values(renderer, resolution, rooms)
     envs = gym.make_vec(IMAGENAV_ID, n, vectorization_mode="vector_entry_point", config=config, device=device)
-    rng = np.random.default_rng(0)
-    envs.reset(seed=0)
-    envs.step(rng.choice(4, size=n, p=NO_STOP))  # warm-up
-    count, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        envs.step(rng.choice(4, size=n, p=NO_STOP))
-        count += n
-    rate = count / (time.perf_counter() - start)
+    rate = vector_steps_per_second(envs, NO_STOP, seconds)
     envs.close()
     return rate
 

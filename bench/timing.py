@@ -20,3 +20,20 @@ def fastest(cases: dict[str, Callable[[], object]], repeats: int) -> dict[str, f
             fn()
             best[label] = min(best[label], time.perf_counter() - start)
     return best
+
+
+def vector_steps_per_second(envs, probs, seconds: float, warmup: int = 1) -> float:
+    """Sub-env steps/s of a Gymnasium vector env under random actions drawn with odds ``probs``: reset with
+    seed 0, ``warmup`` untimed steps, then steps for ``seconds``. The caller closes ``envs``."""
+    import numpy as np
+
+    n = envs.num_envs
+    rng = np.random.default_rng(0)
+    envs.reset(seed=0)
+    for _ in range(warmup):
+        envs.step(rng.choice(len(probs), size=n, p=probs))
+    count, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        envs.step(rng.choice(len(probs), size=n, p=probs))
+        count += n
+    return count / (time.perf_counter() - start)

@@ -130,16 +130,16 @@ def test_bad_train_config(overrides, field):
         load_config(TrainConfig, overrides=overrides)
 
 
-def test_resume_after_kill(tmp_path):
-    """SIGKILL the trainer after its first update; --resume finishes with nothing lost or duplicated."""
-    run_dir = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pipeline.cli", "train", "--quiet", "--run", str(run_dir), "iterations=3", *TINY]
+def kill_after_first_update_then_resume(run_dir: Path, overrides: list[str]) -> None:
+    """``navpipe train --run run_dir overrides``, SIGKILLed (with its actors) once checkpoint 1 exists, then
+    ``--resume`` to the end; fails if either command does."""
+    cmd = [sys.executable, "-m", "pipeline.cli", "train", "--quiet", "--run", str(run_dir), *overrides]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 240
     while not (run_dir / "checkpoints" / "ckpt_000001").exists():
         assert proc.poll() is None, proc.stderr.read().decode()
         assert time.time() < deadline, "first checkpoint never appeared"
-        time.sleep(0.2)
+        time.sleep(0.1)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     result = subprocess.run(
@@ -149,6 +149,12 @@ def test_resume_after_kill(tmp_path):
         timeout=400,
     )
     assert result.returncode == 0, result.stderr
+
+
+def test_resume_after_kill(tmp_path):
+    """SIGKILL the trainer after its first update; --resume finishes with nothing lost or duplicated."""
+    run_dir = tmp_path / "run"
+    kill_after_first_update_then_resume(run_dir, ["iterations=3", *TINY])
     versions = [json.loads(line)["version"] for line in (run_dir / "logs.jsonl").read_text().splitlines()]
     assert versions == [1, 2, 3]
     ds = RolloutDataset.open(run_dir / "dataset")

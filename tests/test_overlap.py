@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
+from test_learner import kill_after_first_update_then_resume  # tests/ is on sys.path (rootdir conftest)
 
 from pipeline.config import ConfigError, load_config
 from pipeline.learn.loop import Run, TrainConfig
@@ -51,22 +47,7 @@ def test_each_block_is_played_by_the_checkpoint_before_it_and_learned_once(tmp_p
 def test_resume_after_kill_refills_with_the_same_players(tmp_path):
     """SIGKILL while checkpoint 1 exists and block 2 may be half played; --resume ends as an unkilled run."""
     run_dir = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pipeline.cli", "train", "--quiet", "--run", str(run_dir), "iterations=4", *TINY]
-    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.time() + 240
-    while not (run_dir / "checkpoints" / "ckpt_000001").exists():
-        assert proc.poll() is None, proc.stderr.read().decode()
-        assert time.time() < deadline, "first checkpoint never appeared"
-        time.sleep(0.1)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    result = subprocess.run(
-        [sys.executable, "-m", "pipeline.cli", "train", "--quiet", "--resume", str(run_dir)],
-        capture_output=True,
-        text=True,
-        timeout=400,
-    )
-    assert result.returncode == 0, result.stderr
+    kill_after_first_update_then_resume(run_dir, ["iterations=4", *TINY])
     versions = [json.loads(line)["version"] for line in (run_dir / "logs.jsonl").read_text().splitlines()]
     assert versions == [1, 2, 3, 4]
     assert played_by(run_dir) == {0: {0}, 1: {0}, 2: {1}, 3: {2}}

@@ -16,8 +16,6 @@ import numpy as np
 
 # MUJOCO_GL (EGL offscreen by default) is set in pipeline/__init__.py, which runs before this module.
 
-# Visual settings every navpipe scene uses: add to the model's <visual> block.
-FAST_VISUAL_XML = '<quality offsamples="0" shadowsize="0"/>'
 # How finely MuJoCo's GL renderer tessellates geoms: a cylinder is numslices x numstacks quads, each box face
 # numquads x numquads (MuJoCo's defaults: 28, 16, 4). At 64 px on llvmpipe these triangles, not the pixels, set
 # a panorama's cost (docs/BENCHMARKS.md, issue 14); "low" draws far fewer for nearly the same image. Warp's ray
@@ -30,6 +28,10 @@ def visual_xml(geom_detail: str = "full") -> str:
     if geom_detail not in GEOM_DETAIL:
         raise ValueError(f"geom_detail={geom_detail!r} is not one of {list(GEOM_DETAIL)}")
     return f'<quality offsamples="0" shadowsize="0"{GEOM_DETAIL[geom_detail]}/>'
+
+
+# Visual settings every navpipe scene uses (no multisampling, no shadow map): add to the model's <visual> block.
+FAST_VISUAL_XML = visual_xml()
 
 
 # One OpenGL context per process and thread, keyed by (pid, thread) so that a forked child makes its own, and so

@@ -71,6 +71,11 @@ def on_cpu(state: Any) -> Any:
     return state
 
 
+def checkpoint_dir(run_dir: str | Path, version: int) -> Path:
+    """Checkpoint ``version``'s folder in a run (the name save_checkpoint gives it)."""
+    return Path(run_dir) / "checkpoints" / f"ckpt_{version:06d}"
+
+
 def save_checkpoint(
     run_dir: str | Path,
     version: int,
@@ -84,7 +89,7 @@ def save_checkpoint(
     """Write checkpoint ``version`` of ``agent`` and make it the run's latest; returns its folder."""
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
-    final = root / f"ckpt_{version:06d}"
+    final = checkpoint_dir(run_dir, version)
     tmp = root / f".tmp-ckpt_{version:06d}-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()

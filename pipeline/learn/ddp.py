@@ -29,7 +29,6 @@ import torch
 
 from pipeline.config import ConfigError
 from pipeline.learn.ppo import (
-    compute_gae,
     episode_minibatches,
     explained_variance,
 )
@@ -83,16 +82,7 @@ class DistributedLearner(Learner):
         slot[own] = torch.arange(len(own))
         r = self._rollouts([episodes[i] for i in own], self.cfg.reward)
         prepared = self._prepare(r)
-        rows = torch.arange(len(own), device=self.device)
-        with torch.no_grad():
-            values = self._forward(prepared, r, rows).value
-        last = (r.mask.sum(dim=1) - 1).clamp(min=0)
-        final_values = values[rows, last]
-        advantages, returns = compute_gae(
-            r.rewards, values, r.terminated, r.truncated, r.mask, final_values, cfg.gamma, cfg.gae_lambda
-        )
-        if cfg.normalize_advantages:
-            advantages = self._normalize(advantages, r.mask)
+        values, advantages, returns = self._advantages(prepared, r)
         if self.ssl is not None:  # one draw of the shared generator, so it stays in step on every rank
             base = int(torch.randint(0, 2**62, (1,), generator=self.generator))
             self.ssl_generator.manual_seed(base + self.ranks.rank)

@@ -40,6 +40,7 @@ from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_config, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.learn.checkpoint import (
+    checkpoint_dir,
     latest_checkpoint,
     load_agent,
     load_trainer_state,
@@ -177,14 +178,15 @@ class BackgroundCollection:
     """One collection running in a thread while the learner updates (``overlap``). Its actors are spawned
     processes, so the thread itself only waits on them; ``wait`` joins it and re-raises what it raised."""
 
-    def __init__(self, collect_block: Callable[[], None]) -> None:
+    def __init__(self, collect_for: Callable[[int, Path], None], version: int, checkpoint: Path) -> None:
         self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._run, args=(collect_block,), name="collect-ahead", daemon=True)
+        args = (collect_for, version, checkpoint)
+        self.thread = threading.Thread(target=self._run, args=args, name="collect-ahead", daemon=True)
         self.thread.start()
 
-    def _run(self, collect_block: Callable[[], None]) -> None:
+    def _run(self, collect_for: Callable[[int, Path], None], version: int, checkpoint: Path) -> None:
         try:
-            collect_block()
+            collect_for(version, checkpoint)
         except BaseException as exc:  # handed to the training thread, which stops on it
             self.error = exc
 
@@ -469,6 +471,7 @@ class Run:
         ahead: BackgroundCollection | None = None  # overlap: the next block, played while this one is learned
         while version < cfg.iterations:
             t0 = time.perf_counter()
+            player = self.player(version)  # the checkpoint version whose episodes this iteration learns from
             if cfg.algo == "bc":  # offline: nothing is collected, the labelled datasets are read instead
                 t1, episodes = t0, []
                 stats = self._imitate(learner, labels, version)
@@ -489,15 +492,15 @@ class Run:
                     ahead.wait()
                     ahead = None
                 # All of the block, or what a kill left missing (with overlap: none, unless this run resumed)
-                self.collect_for(version, self.checkpoint_dir(self.player(version)))
+                self.collect_for(version, checkpoint_dir(self.root, player))
                 if cfg.overlap and version + 1 < cfg.iterations:
-                    ahead = BackgroundCollection(lambda v=version: self.collect_for(v + 1, self.checkpoint_dir(v)))
+                    ahead = BackgroundCollection(self.collect_for, version + 1, checkpoint_dir(self.root, version))
                 t1 = time.perf_counter()
                 episodes = self.episodes_for(version)
                 # Rewards are recomputed with the env values the episodes were played with (a phase may change).
                 learner.env_config = self.train_env_config_for(version)
                 stats = learner.update(episodes, value_only=version < cfg.value_warmup_iterations)
-                played = [ep for ep in episodes if int(ep.meta.get("policy_version", version)) == self.player(version)]
+                played = [ep for ep in episodes if int(ep.meta.get("policy_version", version)) == player]
                 record = {
                     "policy_lag": version - min(int(ep.meta.get("policy_version", version)) for ep in episodes),
                     **({"curriculum/phase": self.phase_for(version)} if cfg.curriculum else {}),
@@ -508,7 +511,6 @@ class Run:
             if held_out:  # after the clock: validation is not learning time
                 record.update(learner.imitation_validation(held_out))
             frames_total += stats["frames"]
-            player = self.player(version)
             played_frames = sum(len(ep) for ep in episodes if int(ep.meta.get("policy_version", version)) == player)
             record = {
                 "iteration": version,
@@ -541,10 +543,6 @@ class Run:
         if writer is not None:
             writer.close()
         return checkpoint
-
-    def checkpoint_dir(self, version: int) -> Path:
-        """Checkpoint ``version``'s folder (save_checkpoint's layout)."""
-        return self.root / "checkpoints" / f"ckpt_{version:06d}"
 
     def make_learner(self, agent: torch.nn.Module) -> Learner:
         """The run's learner (a torchrun run's DistributedRun makes a DistributedLearner instead)."""

@@ -250,18 +250,8 @@ class Learner:
         from the value loss alone, so a cloned policy is left exactly as it was."""
         cfg = self.cfg.ppo
         r = self._rollouts(episodes, self.cfg.reward)
-        everyone = torch.arange(len(episodes), device=self.device)
         prepared = self._prepare(r)  # once per update: the epochs reuse it
-        with torch.no_grad():
-            values = self._forward(prepared, r, everyone).value
-        # The observation after a truncation is not stored; bootstrap from the last stored state's value.
-        last = (r.mask.sum(dim=1) - 1).clamp(min=0)
-        final_values = values[everyone, last]
-        advantages, returns = compute_gae(
-            r.rewards, values, r.terminated, r.truncated, r.mask, final_values, cfg.gamma, cfg.gae_lambda
-        )
-        if cfg.normalize_advantages:
-            advantages = normalize_advantages(advantages, r.mask)
+        values, advantages, returns = self._advantages(prepared, r)
         stats: dict[str, list[float]] = {}
         self.agent.train()
         for _epoch in range(cfg.update_epochs):
@@ -299,6 +289,25 @@ class Learner:
         out["mean_reward"] = float(masked_mean(r.rewards, r.mask))
         out["frames"] = int(r.mask.sum())
         return out
+
+    def _advantages(self, prepared, r: Rollouts) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(values, advantages, returns) of every episode of ``r`` under the current weights: GAE, normalised
+        if configured (``_normalize``: over this process's frames, or every rank's under DDP)."""
+        cfg = self.cfg.ppo
+        rows = torch.arange(r.mask.shape[0], device=self.device)
+        with torch.no_grad():
+            values = self._forward(prepared, r, rows).value
+        # The observation after a truncation is not stored; bootstrap from the last stored state's value.
+        last = (r.mask.sum(dim=1) - 1).clamp(min=0)
+        advantages, returns = compute_gae(
+            r.rewards, values, r.terminated, r.truncated, r.mask, values[rows, last], cfg.gamma, cfg.gae_lambda
+        )
+        if cfg.normalize_advantages:
+            advantages = self._normalize(advantages, r.mask)
+        return values, advantages, returns
+
+    def _normalize(self, advantages: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        return normalize_advantages(advantages, mask)
 
     def _minibatch_loss(self, prepared, r: Rollouts, idx, values, advantages, returns, value_only: bool):
         """The PPO (+ SSL) loss of episodes ``idx`` with its parts (policy, value, entropy, KL, clip fraction) and
