@@ -5,8 +5,9 @@ One fixed set of stored episodes (synthetic ImageNav, oracle policy, 4x64x64 pan
 ``Learner.update``: rewards recomputed, weak augmentation replayed, the value pass, all PPO epochs of
 minibatches, SSL when on. Frames/s counts frames of stored experience per update, not frames x epochs.
 
-1. Frames/s for PPO and PPO+SSL with the CPU default encoder ``small_cnn`` (all episodes) and the paper's
-   ``resnet18_half`` (the first ``--resnet-episodes`` episodes: it is ~17x slower on these CPUs).
+1. Frames/s for PPO and PPO+SSL with the CPU default encoder ``small_cnn`` (all episodes; in float32, and with
+   ``precision=bf16``, the encoder's convolutions in bfloat16) and the paper's ``resnet18_half`` (the first
+   ``--resnet-episodes`` episodes: it is ~17x slower on these CPUs).
 2. Shards vs memory: (a) ``RolloutDataset.open``, read the episodes of one format, ``update``; (b) ``update`` on
    the same episodes already in memory. Ratio = (b) time / (a) time, i.e. shard-fed frames/s over memory-fed
    frames/s; target >= 0.95, per format. The three share one learner and run back to back ``--trio-passes``
@@ -75,6 +76,7 @@ class Case:
     mode: str  # weak augmentation mode
     source: str  # "memory" or a store format
     episodes: list[Episode]  # what the update gets (shard cases read the same episodes from the shards)
+    precision: str = "fp32"  # the learner's precision: bf16 runs the encoder's convolutions in bfloat16
     learner: Learner | None = None
     runs: list[tuple[float, float, float]] = field(default_factory=list)  # (read s, wall s, cpu s)
     frames: int = 0
@@ -107,13 +109,16 @@ def make_dataset(root: Path, args) -> None:
     )
 
 
-def make_learner(encoder: str, ssl: bool, mode: str, env_config: dict, image_size: int, device: str) -> Learner:
+def make_learner(
+    encoder: str, ssl: bool, mode: str, env_config: dict, image_size: int, device: str, precision: str = "fp32"
+) -> Learner:
     cfg = TrainConfig(
         model=ModelConfig(encoder=encoder),
         augment=AugmentConfig(mode=mode),
         ssl=SSLTrainConfig(enabled=ssl),
         seed=0,
         device=device,
+        precision=precision,
     )
     return Learner(build_agent(cfg, image_size), cfg, env_config)
 
@@ -224,11 +229,15 @@ def main() -> None:
             *(Case(f"small_cnn PPO, {f} shards", "small_cnn", False, "episodic", f, memory) for f in FORMATS),
             Case("small_cnn PPO, inconsistent aug", "small_cnn", False, "inconsistent", "memory", memory),
             Case("small_cnn PPO+SSL", "small_cnn", True, "episodic", "memory", memory),
+            Case("small_cnn PPO, bf16", "small_cnn", False, "episodic", "memory", memory, "bf16"),
+            Case("small_cnn PPO+SSL, bf16", "small_cnn", True, "episodic", "memory", memory, "bf16"),
             Case("resnet18_half PPO", "resnet18_half", False, "episodic", "memory", few),
             Case("resnet18_half PPO+SSL", "resnet18_half", True, "episodic", "memory", few),
         ]
         for case in cases:
-            case.learner = make_learner(case.encoder, case.ssl, case.mode, env_config, args.resolution, args.device)
+            case.learner = make_learner(
+                case.encoder, case.ssl, case.mode, env_config, args.resolution, args.device, case.precision
+            )
         # Table 2's memory and shard cases share one learner, so only where the episodes come from differs,
         # and run back to back ``--trio-passes`` times a round: the read is a few percent of an update.
         trio = cases[: 1 + len(FORMATS)]
@@ -274,6 +283,8 @@ def report(cases: list[Case], threads: list, args, load_start: float, total_s: f
     for label, loss in (
         ("small_cnn PPO, memory", "PPO"),
         ("small_cnn PPO+SSL", "PPO+SSL"),
+        ("small_cnn PPO, bf16", "PPO, precision=bf16"),
+        ("small_cnn PPO+SSL, bf16", "PPO+SSL, precision=bf16"),
         ("resnet18_half PPO", "PPO"),
         ("resnet18_half PPO+SSL", "PPO+SSL"),
     ):

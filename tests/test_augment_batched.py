@@ -4,7 +4,8 @@ touches the caller's images. tests/test_augment.py holds it to the per-image ref
 import torch
 from torch.nn import functional as F
 
-from pipeline.learn.augment import StrongAugment, resized_crops
+from pipeline.learn.augment import StrongAugment, WeakAugment, _chunks, resized_crops
+from pipeline.learn.tasks import episode_frames
 
 SIZE = 64
 
@@ -28,3 +29,29 @@ def test_apply_leaves_the_callers_float_images_alone():
     before = x.clone()
     out = aug.apply(x, aug.sample((8, 4), torch.Generator().manual_seed(2)))
     assert torch.equal(x, before) and not torch.equal(out, x)
+
+
+def test_chunks_cover_every_image_once_and_split_only_large_groups():
+    sizes = [5, 5, 40, 3, 70, 1]
+    chunks = _chunks(sizes, 32)
+    assert [i for a, b in chunks for i in range(a, b)] == list(range(sum(sizes)))
+    assert all(0 < b - a <= 32 for a, b in chunks)
+    assert chunks[0] == (0, 10)  # the two small groups share a chunk
+    assert _chunks([], 32) == [] and _chunks([32, 32], 32) == [(0, 32), (32, 64)]
+
+
+def test_packed_frames_augment_as_the_padded_batch_does():
+    """The learner augments only the real frames, packed, with one draw per frame: the same pixels as the
+    padded batch with its mask, and a minibatch's frames come out in the order the padded path packs them."""
+    aug = WeakAugment("episodic")
+    g = torch.Generator().manual_seed(3)
+    images = torch.randint(0, 256, (3, 5, 4, 3, SIZE, SIZE), dtype=torch.uint8, generator=g)
+    mask = torch.tensor([[1, 1, 1, 0, 0], [1, 1, 1, 1, 1], [1, 0, 0, 0, 0]], dtype=torch.bool)
+    params = aug.params_for_episodes([11, 12, 13], 5)  # (B, 1, V): one draw per episode and view
+    padded = aug.apply(images, params, mask)
+    rows, _ = mask.nonzero(as_tuple=True)
+    packed = aug.apply(images[mask], params[rows, torch.zeros_like(rows)])
+    assert torch.equal(packed, padded[mask])
+    idx = torch.tensor([2, 0])
+    assert torch.equal(episode_frames(packed, mask, idx), padded[idx][mask[idx]])
+    assert episode_frames(packed, mask, torch.arange(3)) is packed

@@ -55,6 +55,23 @@ def test_learner_recomputes_the_stored_log_probs(one_iteration):
     assert diff.max().item() < 1e-5, diff.max().item()
 
 
+def test_bf16_precision_recomputes_the_stored_log_probs_to_bf16_rounding(one_iteration):
+    """precision=bf16 runs the encoder's convolutions in bfloat16: the log-probs move off the stored float32
+    ones (so it is really on), but only by rounding; an unknown precision is a config error."""
+    run = one_iteration
+    episodes = list(RolloutDataset.open(run.dataset_root).episodes(policy_version=0))
+    agent, _ = load_agent(run.root / "checkpoints" / "ckpt_000000")
+    cfg = load_config(TrainConfig, overrides=[*TINY, "precision=bf16"])
+    learner = Learner(agent, cfg, run.train_env_config)
+    assert learner.agent.encoder.compute_dtype is torch.bfloat16
+    recomputed, stored, mask = learner.recompute_log_probs(episodes)
+    diff = (recomputed - stored).abs()[mask]
+    assert 0 < diff.max().item() < 0.05, diff.max().item()
+    assert load_agent(run.root / "checkpoints" / "ckpt_000000")[0].encoder.compute_dtype is None  # not stored
+    with pytest.raises(ConfigError, match="precision='fp16' is not one of"):
+        load_config(TrainConfig, overrides=[*TINY, "precision=fp16"])
+
+
 def test_rewards_recomputed_from_info_match_the_env(one_iteration):
     run = one_iteration
     for episode in RolloutDataset.open(run.dataset_root).episodes():

@@ -301,15 +301,19 @@ class ImageAugment:
         against (B, T, V)). Each image is processed on its own, so results do not depend on the batch around
         it. ``mask`` (a leading part of ``lead``, e.g. (B, T)) skips padded frames; they come back as zeros.
 
-        What each image gets is :meth:`augment_one` with its own draw; this path only batches it: one
-        crop-resize for the whole batch (:func:`resized_crops`), and the pixel ops on cache-sized chunks."""
-        x = to_float_image(images)
+        What each image gets is :meth:`augment_one` with its own draw; this path only batches it. Images go
+        through in cache-sized chunks, each from its uint8 (or float) input to its place in the one output
+        tensor: chained elementwise passes over a whole (B*T*V) batch would stream every pass through memory,
+        and each full-size intermediate would be a fresh allocation (page faults cost as much as the pass on
+        these machines). Images that run the colour ops in the same order go side by side, so most chunks run
+        each op once on the whole chunk rather than on gathered subsets (episodic draws cover many frames)."""
         if params is None:
+            x = to_float_image(images)
             return x if mask is None else x * _expand_mask(mask, x.shape[:-3]).to(x.dtype)[..., None, None, None]
-        lead = tuple(x.shape[:-3])
-        if x.shape[-3:] != (3, self.image_size, self.image_size):
+        lead = tuple(images.shape[:-3])
+        if images.shape[-3:] != (3, self.image_size, self.image_size):
             raise ValueError(
-                f"augment expects (*, 3, {self.image_size}, {self.image_size}) images, got {tuple(x.shape)}; "
+                f"augment expects (*, 3, {self.image_size}, {self.image_size}) images, got {tuple(images.shape)}; "
                 "set image_size to the stored frame size"
             )
         try:
@@ -322,19 +326,36 @@ class ImageAugment:
         # draw[i] = which draw image i uses; a draw shared by many frames (episodic) is one group.
         draw = torch.arange(num_draws).reshape(params.shape).expand(lead).reshape(-1)
         flat = params.reshape(num_draws)
-        x = x.reshape(-1, *x.shape[-3:])
-        out = torch.zeros_like(x)
-        keep = torch.arange(x.shape[0]) if mask is None else _expand_mask(mask, lead).reshape(-1).cpu().nonzero()[:, 0]
-        x, draw = x[keep.to(x.device)], draw[keep]
-        x = self._crop_resize(x, draw, flat.crop)
-        per_image = flat[draw]
-        # The pixel ops run on chunks that stay in cache: each is a chain of elementwise passes, which on a
-        # whole (B*T*V) batch would stream every pass through memory (about 3x slower here).
-        for start in range(0, x.shape[0], PIXEL_CHUNK):
-            chunk = slice(start, start + PIXEL_CHUNK)
-            x[chunk] = self._pixel_ops(x[chunk], per_image[chunk])
-        out[keep.to(out.device)] = x
-        return out.reshape(*lead, *x.shape[-3:])
+        images = images.reshape(-1, *images.shape[-3:])
+        real = torch.arange(len(images)) if mask is None else _expand_mask(mask, lead).reshape(-1).cpu().nonzero()[:, 0]
+        order = real[self._jitter_groups(flat[draw[real]])]  # the images to augment, grouped by colour-op order
+        per_image = flat[draw[order]]
+        dtype = torch.float32 if images.dtype == torch.uint8 else images.dtype
+        out = (
+            images.new_zeros(images.shape, dtype=dtype)
+            if mask is not None
+            else images.new_empty(images.shape, dtype=dtype)
+        )
+        order = order.to(images.device)
+        for start, stop in _chunks(self._group_sizes(per_image), PIXEL_CHUNK):
+            p = per_image[start:stop]
+            x = self._crop_resize(to_float_image(images[order[start:stop]]), p.crop)  # the gather is a copy: ours
+            out.index_copy_(0, order[start:stop], self._pixel_ops(x, p))
+        return out.reshape(*lead, *out.shape[-3:])
+
+    @staticmethod
+    def _jitter_key(p: AugParams) -> torch.Tensor:
+        """(n,) the colour-op order each image runs, as one number (0: no jitter)."""
+        code = ((p.order[:, 0] * 4 + p.order[:, 1]) * 4 + p.order[:, 2]) * 4 + p.order[:, 3]
+        return torch.where(p.jitter, code + 1, 0)
+
+    def _jitter_groups(self, p: AugParams) -> torch.Tensor:
+        """A stable permutation that puts images with the same colour-op order (or no jitter) side by side."""
+        return torch.argsort(self._jitter_key(p), stable=True)
+
+    def _group_sizes(self, p: AugParams) -> list[int]:
+        """Lengths of the runs of equal colour-op order in ``p`` (sorted by :meth:`_jitter_groups`)."""
+        return torch.unique_consecutive(self._jitter_key(p), return_counts=True)[1].tolist()
 
     def augment_one(self, image: torch.Tensor, p: AugParams) -> torch.Tensor:
         """The plain reference of :meth:`apply`: one float (3, H, W) image in [0, 1] and one draw ``p`` (shape
@@ -358,15 +379,15 @@ class ImageAugment:
             x = x.flip(-1)
         return x[0]
 
-    def _crop_resize(self, x: torch.Tensor, draw: torch.Tensor, crops: torch.Tensor) -> torch.Tensor:
-        """Crop each image's box and resize it back to image_size, all images in one call (per-image boxes;
-        SSL draws one per image). Images whose box is the whole image are left bit-for-bit as they are."""
+    def _crop_resize(self, x: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+        """Crop each image's box (n, 4) and resize it back to image_size, all images in one call (per-image
+        boxes; SSL draws one per image). Images whose box is the whole image are left bit-for-bit as they are."""
         size = self.image_size
-        boxes = crops[draw].to(x.device)
+        boxes = boxes.to(x.device)
         idx = ((boxes[:, 2] != size) | (boxes[:, 3] != size)).nonzero().squeeze(1)
         if idx.numel() == 0:
             return x
-        return x.index_copy(0, idx, resized_crops(x[idx], boxes[idx], size))
+        return x.index_copy_(0, idx, resized_crops(x[idx], boxes[idx], size))
 
     def _pixel_ops(self, x: torch.Tensor, p: AugParams) -> torch.Tensor:
         """Everything after the crop, in MoCo v2's order (Chen et al. 2020b): colour jitter, grayscale, blur,
@@ -390,6 +411,11 @@ class ImageAugment:
         """torchvision's ColorJitter with a random order per image, in 4 stages: at stage k every jittered image
         applies its k-th op, so each op is one call per stage over all images that take it then (at most 16
         calls, whatever mix of the 24 orders the batch holds)."""
+        if bool(jitter.all()) and bool((order == order[0]).all()):  # one order for the chunk (apply sorts by it)
+            for j in order[0].tolist():
+                if self.strengths[j] > 0:
+                    x = COLOR_OPS[j](x, factors[:, j])
+            return x
         for stage in range(4):
             for j in range(4):
                 if self.strengths[j] == 0:  # torchvision skips an op whose strength is 0
@@ -455,6 +481,21 @@ COLOR_OPS = (
     adjust_saturation_with_gray_subtraction,
     adjust_hue_turns,
 )
+
+
+def _chunks(group_sizes: list[int], size: int) -> list[tuple[int, int]]:
+    """(start, stop) chunks of at most ``size`` images over consecutive groups: a chunk splits a group only
+    when the group alone is larger than ``size``, and small groups share a chunk (SSL's per-image draws)."""
+    chunks, start, stop = [], 0, 0
+    for group in group_sizes:
+        if stop - start + group > size and stop > start:  # the group does not fit: close the chunk
+            chunks.append((start, stop))
+            start = stop
+        stop += group
+        while stop - start > size:  # a group larger than a chunk fills whole chunks
+            chunks.append((start, start + size))
+            start += size
+    return chunks + ([(start, stop)] if stop > start else [])
 
 
 def _expand_mask(mask: torch.Tensor, lead: tuple[int, ...] | torch.Size) -> torch.Tensor:

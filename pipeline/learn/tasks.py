@@ -26,8 +26,9 @@ def make_rl_augment(aug_cfg: dict[str, Any], image_size: int) -> WeakAugment | S
 
 
 def images_to_tensor(images: np.ndarray) -> torch.Tensor:
-    """(..., H, W, 3) uint8 as stored -> (..., 3, H, W) uint8, the layout the encoders take."""
-    return torch.from_numpy(np.ascontiguousarray(images)).movedim(-1, -3)
+    """(..., H, W, 3) uint8 as stored -> (..., 3, H, W) uint8, the layout the encoders take, contiguous: a
+    channels-last view would carry its strides into every float copy and convolution after it."""
+    return torch.from_numpy(np.ascontiguousarray(images)).movedim(-1, -3).contiguous()
 
 
 class ImageNavTask:
@@ -39,11 +40,13 @@ class ImageNavTask:
         self.augment = make_rl_augment(augment_cfg, image_size)
 
     def inputs(self, batch: EpisodeBatch) -> dict[str, torch.Tensor]:
-        obs = np.stack([batch.data[k] for k in IMAGENAV_VIEWS], axis=2)  # (B, T, V, H, W, 3)
+        """``frames``: the real steps' panoramas packed, (n, V, 3, H, W) in episode order (padding never reaches
+        the augmentation or the encoder, and no epoch re-gathers it); ``goal``: (B, V, 3, H, W)."""
+        obs = np.stack([batch.data[k][batch.mask] for k in IMAGENAV_VIEWS], axis=1)  # (n, V, H, W, 3)
         goal = np.stack(
             [batch.constants[k] if k in batch.constants else batch.data[k][:, 0] for k in IMAGENAV_GOALS], 1
         )
-        out = {"rgb": images_to_tensor(obs), "goal": images_to_tensor(goal)}
+        out = {"frames": images_to_tensor(obs), "goal": images_to_tensor(goal)}
         if "prev_action" in batch.data:  # imitation batches carry it (frames may be drawn apart from their episode)
             out["prev_action"] = torch.from_numpy(batch.data["prev_action"].reshape(batch.mask.shape).astype(np.int64))
         return out
@@ -51,16 +54,36 @@ class ImageNavTask:
     def prepare(self, inputs: dict[str, torch.Tensor], mask: torch.Tensor, aug_seeds: list[int]) -> dict:
         """Augment every frame and goal once per update; epochs reuse the result (the draws do not change)."""
         aug = self.augment
-        rgb = aug.apply(inputs["rgb"], aug.params_for_episodes(aug_seeds, mask.shape[1]), mask)
+        params = aug.params_for_episodes(aug_seeds, mask.shape[1])
+        if params is not None:  # (B, 1 or T, V) draws -> one per packed frame
+            rows, steps = mask.cpu().nonzero(as_tuple=True)
+            params = params[rows, steps if params.shape[1] > 1 else torch.zeros_like(steps)]
+        frames = aug.apply(inputs["frames"], params)
         goal_params = [aug.params_for_goal(seed) for seed in aug_seeds]
         goal = aug.apply(inputs["goal"], None if goal_params[0] is None else AugParams.stack(goal_params))
-        return {"rgb": rgb, "goal": goal, **({"prev_action": inputs["prev_action"]} if "prev_action" in inputs else {})}
+        prev = {"prev_action": inputs["prev_action"]} if "prev_action" in inputs else {}
+        return {"frames": frames, "goal": goal, **prev}
 
     def forward(self, agent, prepared: dict, actions: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
         """The minibatch forward pass: log-probs, entropy and values of episodes ``idx``'s stored actions."""
         goal_features = agent.encode_goal(prepared["goal"][idx])  # once per episode (section 4.1)
         prev = prepared["prev_action"][idx] if "prev_action" in prepared else None  # else: the stored actions, shifted
-        return agent.evaluate_actions(prepared["rgb"][idx], goal_features, actions[idx], mask[idx], prev_actions=prev)
+        frames = episode_frames(prepared["frames"], mask, idx)
+        return agent.evaluate_frames(frames, goal_features, actions[idx], mask[idx], prev_actions=prev)
+
+
+def episode_frames(frames: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """The packed frames (n, ...) of episodes ``idx`` of a (B, T) ``mask``, in the order ``mask[idx]`` packs
+    them; all episodes in order is the tensor itself, not a copy (the value pass)."""
+    lengths = mask.sum(dim=1)
+    if len(idx) == len(lengths) and bool((idx == torch.arange(len(lengths), device=idx.device)).all()):
+        return frames
+    counts = lengths[idx]
+    starts = torch.cumsum(lengths, 0) - lengths
+    within = torch.arange(int(counts.sum()), device=idx.device) - torch.repeat_interleave(
+        torch.cumsum(counts, 0) - counts, counts
+    )
+    return frames[torch.repeat_interleave(starts[idx], counts) + within]
 
 
 ICEMAZE_FIELDS = {

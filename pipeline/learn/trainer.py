@@ -31,8 +31,8 @@ from pipeline.learn.ppo import (
 )
 from pipeline.learn.rewards import episode_rewards
 from pipeline.learn.ssl import MomentumContrast, SSLConfig, ssl_loss
-from pipeline.learn.tasks import ImageNavTask, make_task
-from pipeline.models.encoders import to_float_image
+from pipeline.learn.tasks import ImageNavTask, episode_frames, make_task
+from pipeline.models.encoders import Encoder, to_float_image
 from pipeline.store import Episode
 from pipeline.store.batches import collate
 
@@ -83,6 +83,7 @@ class SSLTrainConfig(SSLConfig):
             raise ConfigError(f"ssl.batch_size={self.batch_size} must be >= 2: the other panoramas are negatives")
 
 
+PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}  # the encoder's compute dtype for each (None: float32)
 DEVICE_FIX = 'set device to "cpu", "cuda", "cuda:N" (a GPU index) or "auto" (CUDA when present, else the CPU)'
 
 
@@ -117,9 +118,15 @@ class LearnerConfig:
     seed: int = 0
     # Where the learner's agent and tensors live; actors always act on the CPU. "auto": CUDA when present.
     device: str = "cpu"
+    # The dtype of the learner's encoder convolutions: "bf16" runs them under autocast (about 1.3x faster
+    # updates on a CPU with AMX, see docs/BENCHMARKS.md). Actors act in float32, so the learner's log-probs then
+    # differ from the stored ones by bf16 rounding (docs/ARCHITECTURE.md section 5); fp32 reproduces them.
+    precision: Literal["fp32", "bf16"] = "fp32"
 
     def __post_init__(self) -> None:
         check_device(self.device)
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"precision={self.precision!r} is not one of {list(PRECISIONS)}; fp32 is the default")
 
 
 @dataclass
@@ -191,6 +198,10 @@ class Learner:
         self.cfg = cfg
         self.device = self._resolve_device()
         self.agent = agent.to(self.device)  # before the optimiser and the SSL copy of the encoder
+        if cfg.precision != "fp32":
+            if not isinstance(getattr(agent, "encoder", None), Encoder):
+                raise ConfigError(f"precision={cfg.precision} applies to ImageNav's encoders; use fp32 for {env}")
+            agent.encoder.compute_dtype = PRECISIONS[cfg.precision]  # the EMA copy below inherits it
         self.env_config = env_config
         image_size = agent.kwargs.get("image_size", 64)
         augment = {"mode": cfg.augment.mode, "strong_in_rl": cfg.augment.strong_in_rl}
@@ -321,7 +332,7 @@ class Learner:
         v_loss = head_value_loss(self.agent.value_head, out.value_out, values[idx], returns[idx], mask, cfg)
         entropy = masked_mean(out.entropy, mask)
         loss = cfg.vf_coef * v_loss if value_only else total_loss(pg_loss, v_loss, entropy, cfg)
-        ssl_out = self._ssl_step(r.inputs["rgb"], r.mask, idx) if self.ssl and not value_only else None
+        ssl_out = self._ssl_step(r.inputs["frames"], r.mask, idx) if self.ssl and not value_only else None
         if ssl_out is not None:
             loss = loss + self.cfg.ssl.weight * ssl_out.loss
         return loss, (pg_loss, v_loss, entropy, approx_kl, clip_fraction), ssl_out
@@ -374,8 +385,8 @@ class Learner:
             group = episodes[start : start + batch_episodes]
             r = self._rollouts(group, None)
             goal = self.agent.encode_goal(to_float_image(r.inputs["goal"]))
-            rgb, prev = to_float_image(r.inputs["rgb"]), r.inputs.get("prev_action")
-            out = self.agent.evaluate_actions(rgb, goal, r.actions, r.mask, prev_actions=prev)
+            panoramas, prev = to_float_image(r.inputs["frames"]), r.inputs.get("prev_action")
+            out = self.agent.evaluate_frames(panoramas, goal, r.actions, r.mask, prev_actions=prev)
             nll -= float(out.log_prob.sum())
             hits += float(((out.logits.argmax(-1) == r.actions) & r.mask).sum())
             frames += int(r.mask.sum())
@@ -397,9 +408,10 @@ class Learner:
         if self.ssl is not None:
             yield from self.ssl.projection.parameters()
 
-    def _ssl_step(self, panoramas: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
-        """Section 4.4 on un-augmented panoramas drawn from the minibatch's real frames."""
-        frames = panoramas[idx][mask[idx]]  # (N, V, 3, H, W)
+    def _ssl_step(self, frames: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
+        """Section 4.4 on un-augmented panoramas drawn from the minibatch's real frames (packed, as
+        :func:`episode_frames` takes them)."""
+        frames = episode_frames(frames, mask, idx)  # (N, V, 3, H, W)
         if frames.shape[0] < 2:  # no negatives in a minibatch of a single 1-step episode: skip SSL there
             return None
         pick = torch.randperm(frames.shape[0], generator=self.generator)[: self.cfg.ssl.batch_size]

@@ -10,6 +10,7 @@ on what else is in the batch, or the learner could not reproduce the actor's log
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 from torch import nn
@@ -49,6 +50,21 @@ def _check_images(images: torch.Tensor, name: str) -> None:
         raise ValueError(f"{name} expects images of shape (N, 3, H, W), got {tuple(images.shape)}")
 
 
+class Encoder(nn.Module):
+    """What both encoders share: ``compute_dtype``, the dtype their convolutions run in. None (the default, and
+    what every actor uses) is float32; the learner's ``precision: bf16`` sets torch.bfloat16, which runs the
+    convolutions under autocast (AMX or AVX-512 BF16 on recent CPUs, tensor cores on GPUs) and hands float32
+    features on. It is a run setting, not a weight: checkpoints do not store it."""
+
+    compute_dtype: torch.dtype | None = None
+
+    def _convolve(self, convs: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+        if self.compute_dtype is None:
+            return convs(x)
+        with torch.autocast(x.device.type, dtype=self.compute_dtype):
+            return convs(x).float()
+
+
 class BasicBlock(nn.Module):
     """ResNet basic block (He et al. 2016) with GroupNorm, as in habitat's ResNet (Wijmans et al. 2019)."""
 
@@ -74,7 +90,7 @@ class BasicBlock(nn.Module):
         return self.relu(out + self.downsample(x))
 
 
-class ResNet18Half(nn.Module):
+class ResNet18Half(Encoder):
     """Half-width ResNet18 (channels 32-64-128-256), the paper's encoder (section 5.1), average-pooled to
     d=256.
 
@@ -110,13 +126,13 @@ class ResNet18Half(nn.Module):
     def feature_maps(self, images: torch.Tensor) -> torch.Tensor:
         """(N, 3, H, W) -> the last feature map (N, d, h, w), before pooling (mid-level goal fusion reads it)."""
         _check_images(images, "ResNet18Half")
-        return self.layers(self.stem(to_float_image(images)))
+        return self._convolve(lambda x: self.layers(self.stem(x)), to_float_image(images))
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.pool(self.feature_maps(images)).flatten(1)
 
 
-class SmallCNN(nn.Module):
+class SmallCNN(Encoder):
     """Nature-CNN-like encoder (Mnih et al. 2015 conv stack), the CPU default; we average-pool its last
     feature map instead of flattening it so that its output means what the paper's V_t means (section 4.1)."""
 
@@ -137,16 +153,16 @@ class SmallCNN(nn.Module):
     def feature_maps(self, images: torch.Tensor) -> torch.Tensor:
         """(N, 3, H, W) -> the last feature map (N, d, h, w), before pooling (mid-level goal fusion reads it)."""
         _check_images(images, "SmallCNN")
-        return self.convs(to_float_image(images) - 0.5)  # centre pixels around 0; there is no norm layer to do it
+        return self._convolve(self.convs, to_float_image(images) - 0.5)  # centred: there is no norm layer to do it
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return self.pool(self.feature_maps(images)).flatten(1)
 
 
-ENCODERS: dict[str, type[nn.Module]] = {"resnet18_half": ResNet18Half, "small_cnn": SmallCNN}
+ENCODERS: dict[str, type[Encoder]] = {"resnet18_half": ResNet18Half, "small_cnn": SmallCNN}
 
 
-def build_encoder(name: str, image_size: int = 64, **kwargs: int) -> nn.Module:
+def build_encoder(name: str, image_size: int = 64, **kwargs: int) -> Encoder:
     """Encoder by name, so a checkpoint that records ``encoder=name`` can be rebuilt (probes, resume, actors).
 
     The returned module has ``feature_dim`` (d) and ``image_size`` attributes.

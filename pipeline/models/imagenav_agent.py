@@ -39,6 +39,7 @@ from torch.distributions import Categorical
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav.actions import NUM_ACTIONS, STOP  # the env's action ids (section 3), env not loaded
 from pipeline.models.encoders import build_encoder, layer_init, recurrent_init
+from pipeline.models.gru import gru_sequence
 from pipeline.models.value_heads import build_value_head
 
 
@@ -225,9 +226,10 @@ class ImageNavAgent(nn.Module):
         return torch.cat([late, goal_mean, self.fusion(maps, goal_mean, goal_views)], dim=-1)
 
     def _core(self, x: torch.Tensor, hidden: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, T, in) -> (B, T, hidden_size) and the next state; a feed-forward core passes the state on."""
+        """(B, T, in) -> (B, T, hidden_size) and the next state; a feed-forward core passes the state on. The GRU
+        runs as :func:`gru_sequence` (nn.GRU's numbers, a batched backward) on the actors' and learner's paths."""
         if self.memory == "gru":
-            return self.gru(x, hidden)
+            return gru_sequence(self.gru, x, hidden)
         return self.core(x), hidden
 
     def initial_state(self, batch_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
@@ -273,20 +275,35 @@ class ImageNavAgent(nn.Module):
         prev_actions: torch.Tensor | None = None,
     ) -> EvalOutput:
         """Whole padded episodes at once. images (B, T, V, 3, H, W); goal_features (B, d); actions (B, T);
-        mask (B, T) true on real steps. Rows start at their episode's first step (hidden from zeros) unless
-        ``initial_hidden`` (1, B, hidden) is given. Padding sits at the end of a row, so it cannot leak into
-        earlier GRU outputs; padded frames are not encoded at all."""
+        mask (B, T) true on real steps; see :meth:`evaluate_frames`, which takes the real frames packed."""
+        return self.evaluate_frames(images[mask.bool()], goal_features, actions, mask, initial_hidden, prev_actions)
+
+    def evaluate_frames(
+        self,
+        frames: torch.Tensor,
+        goal_features: torch.Tensor,
+        actions: torch.Tensor,
+        mask: torch.Tensor,
+        initial_hidden: torch.Tensor | None = None,
+        prev_actions: torch.Tensor | None = None,
+    ) -> EvalOutput:
+        """Whole episodes, their real frames packed: frames (n, V, 3, H, W) in the order ``mask`` (B, T) holds
+        them (row by row); goal_features (B, d); actions (B, T). Rows start at their episode's first step
+        (hidden from zeros) unless ``initial_hidden`` (1, B, hidden) is given. Padding sits at the end of a row,
+        so it cannot leak into earlier GRU outputs; padded frames are never encoded."""
         b, t = mask.shape
         mask = mask.bool()
-        rows = torch.arange(b, device=images.device).unsqueeze(1).expand(b, t)[mask]
+        if frames.shape[0] != int(mask.sum()):
+            raise ValueError(f"{frames.shape[0]} packed frames for a mask of {int(mask.sum())} real steps")
+        rows = torch.arange(b, device=frames.device).unsqueeze(1).expand(b, t)[mask]
         if prev_actions is None and self.prev_action_embed is not None:
             prev_actions = previous_actions(actions)  # whole episodes: the stored actions, shifted
         prev = prev_actions[mask] if prev_actions is not None else None
-        real = self.core_inputs(images[mask], goal_features[rows], prev)  # only real frames go through the CNN
+        real = self.core_inputs(frames, goal_features[rows], prev)
         x = real.new_zeros(b, t, real.shape[-1])
         x[mask] = real
         if initial_hidden is None:
-            initial_hidden = self.initial_state(b, images.device)
+            initial_hidden = self.initial_state(b, frames.device)
         out, _ = self._core(x, initial_hidden)
         logits = self.actor(out)
         dist = Categorical(logits=logits)
