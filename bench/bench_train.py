@@ -16,7 +16,8 @@ The bound: with the two cores shared perfectly (collection overlapped with learn
 costs its env step on one core plus its learner share; ``bound = 2 / (1 / env_1core + 1 / learn_1thread)``,
 where ``env_1core`` is the native vector env's panoramic steps/s in one process (``bench_warp``'s env case, on
 the variant's settings, measured in this same invocation) and ``learn_1thread`` the learner's frames/s on one
-thread, read from a run with ``threads=1``. The synchronous loop (collect, then learn) cannot reach it: its own
+thread, read from a run with ``threads=1`` (of the same ``precision``: the ``-bf16`` variants have their own).
+The synchronous loop (collect, then learn) cannot reach it: its own
 bound is ``1 / (1 / collect + 1 / learn)``, which it meets by construction.
 """
 
@@ -53,7 +54,17 @@ VARIANTS: dict[str, tuple[list[str], tuple[str, int]]] = {
     ),
     # the learner on one thread (for the bound's learn_1thread)
     "native-low-1thread": (["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "threads=1"], ("gl-low", 8)),
+    # overlap with the learner's encoder convolutions in bfloat16 (precision=bf16), and its 1-thread learner
+    "overlap-low-bf16": (
+        ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "overlap=true", "threads=1", "precision=bf16"],
+        ("gl-low", 8),
+    ),
+    "native-low-1thread-bf16": (
+        ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "threads=1", "precision=bf16"],
+        ("gl-low", 8),
+    ),
 }
+BF16 = "-bf16"  # variants whose learner runs precision=bf16: their bound takes the bf16 1-thread learner
 
 
 def run_variant(config: str, overrides: list[str], iterations: int, episodes: int, out: Path) -> dict:
@@ -122,16 +133,23 @@ def main() -> None:
                 f"{s['collect_share']:.2f} | {s['end_to_end']:.1f} | {s['wall']:.1f} |",
                 flush=True,
             )
-    one_thread = next((rows[n]["learn"] for n in rows if n.endswith("1thread")), None)
+    one_thread = {
+        precision: rows[name]["learn"]
+        for precision, name in (("fp32", "native-low-1thread"), ("bf16", "native-low-1thread" + BF16))
+        if name in rows
+    }
     if one_thread:
         print("\n| variant | env steps/s, 1 core | learner frames/s, 1 thread | overlap bound | end to end / bound |")
         print("|---|---:|---:|---:|---:|")
         for name, s in rows.items():
+            if (precision := "bf16" if name.endswith(BF16) else "fp32") not in one_thread:
+                continue  # no 1-thread learner of this precision was run
             renderer, worlds = VARIANTS[name][1]
             env = env_rate(renderer, worlds, args.env_seconds)
-            bound = 2 / (1 / env + 1 / one_thread)
+            learn = one_thread[precision]
+            bound = 2 / (1 / env + 1 / learn)
             s.update(env_1core=env, bound=bound)
-            print(f"| {name} | {env:.1f} | {one_thread:.1f} | {bound:.1f} | {s['end_to_end'] / bound:.2f} |")
+            print(f"| {name} | {env:.1f} | {learn:.1f} | {bound:.1f} | {s['end_to_end'] / bound:.2f} |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
 
