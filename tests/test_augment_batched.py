@@ -6,6 +6,7 @@ from torch.nn import functional as F
 
 from pipeline.learn.augment import StrongAugment, WeakAugment, _chunks, resized_crops
 from pipeline.learn.tasks import episode_frames
+from pipeline.threads import one_thread
 
 SIZE = 64
 
@@ -55,3 +56,18 @@ def test_packed_frames_augment_as_the_padded_batch_does():
     idx = torch.tensor([2, 0])
     assert torch.equal(episode_frames(packed, mask, idx), padded[idx][mask[idx]])
     assert episode_frames(packed, mask, torch.arange(3)) is packed
+
+
+def test_one_thread_inside_and_the_count_given_back():
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        with one_thread():
+            assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 2
+        WeakAugment().apply(
+            torch.zeros(2, 3, SIZE, SIZE, dtype=torch.uint8), WeakAugment().sample((2,), torch.Generator())
+        )
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -48,6 +48,30 @@ def test_bounded_head_keeps_the_mean_in_the_box_with_one_state_independent_std()
     assert torch.allclose(out.log_std, torch.full_like(out.log_std, -1.2))
 
 
+@torch.no_grad()
+def test_one_batched_act_samples_what_one_act_per_row_does():
+    """The actors' single forward for N envs, each row drawing from its own generator, gives each row the
+    action, log-prob, value and LSTM state that acting on that row alone gives (what the actors did before)."""
+    torch.manual_seed(0)
+    agent = IceMazeAgent(**SMALL)
+    obs, start = fake_obs(3, seed=4), torch.tensor([True, False, True])
+    hidden = tuple(torch.randn(1, 3, 16, generator=torch.Generator().manual_seed(k)) for k in (1, 2))
+    batched = agent.act(obs, hidden, start, generator=[torch.Generator().manual_seed(10 + i) for i in range(3)])
+    for i in range(3):
+        row = agent.act(
+            {k: v[i : i + 1] for k, v in obs.items()},
+            (hidden[0][:, i : i + 1], hidden[1][:, i : i + 1]),
+            start[i : i + 1],
+            generator=torch.Generator().manual_seed(10 + i),
+        )
+        torch.testing.assert_close(batched.action[i], row.action[0], atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(batched.log_prob[i], row.log_prob[0], atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(batched.value[i], row.value[0], atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(batched.hidden[0][:, i], row.hidden[0][:, 0], atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="2 generators for 3 rows"):
+        agent.act(obs, hidden, start, generator=[torch.Generator(), torch.Generator()])
+
+
 def test_feedforward_memory_forgets_earlier_steps():
     """memory=none: the output at step t depends on step t only, unlike the LSTM's."""
     obs = fake_obs(1, 4)

@@ -40,6 +40,7 @@ from torch.nn import functional as F
 
 from pipeline.config import ConfigError
 from pipeline.models.encoders import to_float_image
+from pipeline.threads import one_thread
 
 AugMode = Literal["episodic", "inconsistent", "none"]
 AUG_MODES = ("episodic", "inconsistent", "none")
@@ -297,6 +298,10 @@ class ImageAugment:
 
     # ----------------------------------------------------------------------------------------- applying
     def apply(self, images: torch.Tensor, params: AugParams | None, mask: torch.Tensor | None = None) -> torch.Tensor:
+        with one_thread():
+            return self._apply(images, params, mask)
+
+    def _apply(self, images: torch.Tensor, params: AugParams | None, mask: torch.Tensor | None) -> torch.Tensor:
         """Augment images (*lead, 3, H, W) with params whose shape broadcasts to ``lead`` (e.g. (B, 1, V)
         against (B, T, V)). Each image is processed on its own, so results do not depend on the batch around
         it. ``mask`` (a leading part of ``lead``, e.g. (B, T)) skips padded frames; they come back as zeros.

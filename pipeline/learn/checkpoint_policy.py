@@ -104,25 +104,19 @@ class IceMazeCheckpointPolicy:
 
     @torch.no_grad()
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
-        inputs = icemaze_inputs(obs)
-        actions, log_probs, values = [], [], []
-        for i in range(self.num_envs):
-            hidden = (self.hidden[0][:, i : i + 1], self.hidden[1][:, i : i + 1])
-            out = self.agent.act(
-                {k: v[i : i + 1] for k, v in inputs.items()},
-                hidden,
-                self.start[i : i + 1],
-                generator=self.generators[i],
-                deterministic=self.deterministic,
-            )
-            self.hidden[0][:, i : i + 1], self.hidden[1][:, i : i + 1] = out.hidden
-            actions.append(out.action[0].numpy())  # unclipped: the env clips, the learner needs the sample
-            log_probs.append(float(out.log_prob))
-            values.append(float(out.value))
-        self.start[:] = False
-        return PolicyOutput(
-            np.stack(actions).astype(np.float32), np.asarray(log_probs, np.float32), np.asarray(values, np.float32)
+        # One forward for all envs; each samples from its own episode's generator (as ImageNav's policy does).
+        out = self.agent.act(
+            icemaze_inputs(obs),
+            self.hidden,
+            self.start,
+            generator=self.generators,
+            deterministic=self.deterministic,
         )
+        self.hidden = out.hidden
+        self.start[:] = False
+        actions, log_probs, values = (t.numpy() for t in (out.action, out.log_prob, out.value))
+        # The actions go out unclipped: the env clips, and the learner needs the sample.
+        return PolicyOutput(actions.astype(np.float32), log_probs.astype(np.float32), values.astype(np.float32))
 
 
 POLICIES = {"ImageNavAgent": ImageNavCheckpointPolicy, "IceMazeAgent": IceMazeCheckpointPolicy}

@@ -44,7 +44,7 @@ class _GRUSequence(torch.autograd.Function):
         states = x.new_empty(t + 1, b, hidden)  # h_0 .. h_T
         gates = x.new_empty(4, t, b, hidden)  # r, z, n, W_hn h + b_hn of every step
         states[0] = h0
-        w_hh_t = w_hh.t().contiguous()
+        w_hh_t = w_hh.t().contiguous() if t > 1 else w_hh.t()  # the copy pays off over many steps, not one
         for step in range(t):
             r, z, n, h_n, states[step + 1] = _gates(gi[step], states[step], w_hh_t, b_hh)
             gates[0, step], gates[1, step], gates[2, step], gates[3, step] = r, z, n, h_n

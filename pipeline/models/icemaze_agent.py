@@ -25,6 +25,7 @@ uint8 or float in [0, 1]; ``goal_delta`` (2,); ``imu`` (imu_dim,), with the head
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import torch
@@ -85,6 +86,16 @@ class ConvBranch(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+
+def gaussian_noise(mean: torch.Tensor, generator: torch.Generator | Sequence[torch.Generator] | None) -> torch.Tensor:
+    """Standard normal noise shaped like ``mean`` (N, A): from one generator, or row i from ``generator[i]``."""
+    like = {"device": mean.device, "dtype": mean.dtype}
+    if generator is None or isinstance(generator, torch.Generator):
+        return torch.randn(mean.shape, generator=generator, **like)
+    if len(generator) != len(mean):
+        raise ValueError(f"{len(generator)} generators for {len(mean)} rows: give one per row")
+    return torch.stack([torch.randn(mean.shape[1:], generator=g, **like) for g in generator])
 
 
 class IceMazeAgent(nn.Module):
@@ -241,21 +252,19 @@ class IceMazeAgent(nn.Module):
         obs: dict[str, torch.Tensor],
         hidden: LSTMState,
         episode_start: torch.Tensor,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | Sequence[torch.Generator] | None = None,
         deterministic: bool = False,
     ) -> ActOutput:
-        """One step for N actors; episode_start (N,) bool zeroes the LSTM state (CleanRL's ``1 - done``)."""
+        """One step for N actors; episode_start (N,) bool zeroes the LSTM state (CleanRL's ``1 - done``).
+        ``generator``: one for all rows, or one per row (each actor's episode draws its noise from its own, so
+        one batched forward samples what N forwards of one row would)."""
         keep = (~episode_start.bool()).float().view(1, -1, 1)
         hidden = (hidden[0] * keep, hidden[1] * keep)
         out, hidden = self._core(self.encode(obs).unsqueeze(1), hidden)
         h = out.squeeze(1)
         mean, log_std = self._gaussian(h)
         std = log_std.exp()
-        if deterministic:
-            action = mean
-        else:
-            noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-            action = mean + std * noise
+        action = mean if deterministic else mean + std * gaussian_noise(mean, generator)
         log_prob = Normal(mean, std).log_prob(action).sum(-1)
         value = self.value_head.value(self._critic(h, obs, action))
         return ActOutput(action, log_prob, value, hidden)
