@@ -298,10 +298,6 @@ class ImageAugment:
 
     # ----------------------------------------------------------------------------------------- applying
     def apply(self, images: torch.Tensor, params: AugParams | None, mask: torch.Tensor | None = None) -> torch.Tensor:
-        with one_thread():
-            return self._apply(images, params, mask)
-
-    def _apply(self, images: torch.Tensor, params: AugParams | None, mask: torch.Tensor | None) -> torch.Tensor:
         """Augment images (*lead, 3, H, W) with params whose shape broadcasts to ``lead`` (e.g. (B, 1, V)
         against (B, T, V)). Each image is processed on its own, so results do not depend on the batch around
         it. ``mask`` (a leading part of ``lead``, e.g. (B, T)) skips padded frames; they come back as zeros.
@@ -312,6 +308,11 @@ class ImageAugment:
         and each full-size intermediate would be a fresh allocation (page faults cost as much as the pass on
         these machines). Images that run the colour ops in the same order go side by side, so most chunks run
         each op once on the whole chunk rather than on gathered subsets (episodic draws cover many frames)."""
+        with one_thread():  # the ops below are chunk-sized (pipeline/threads.py)
+            return self._apply(images, params, mask)
+
+    def _apply(self, images: torch.Tensor, params: AugParams | None, mask: torch.Tensor | None) -> torch.Tensor:
+        """:meth:`apply` on one intra-op thread."""
         if params is None:
             x = to_float_image(images)
             return x if mask is None else x * _expand_mask(mask, x.shape[:-3]).to(x.dtype)[..., None, None, None]
@@ -385,8 +386,9 @@ class ImageAugment:
         return x[0]
 
     def _crop_resize(self, x: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
-        """Crop each image's box (n, 4) and resize it back to image_size, all images in one call (per-image
-        boxes; SSL draws one per image). Images whose box is the whole image are left bit-for-bit as they are."""
+        """Crop each image's box (n, 4) and resize it back to image_size, all images of the chunk in one call
+        (per-image boxes; SSL draws one per image). Images whose box is the whole image are left bit-for-bit as
+        they are."""
         size = self.image_size
         boxes = boxes.to(x.device)
         idx = ((boxes[:, 2] != size) | (boxes[:, 3] != size)).nonzero().squeeze(1)
