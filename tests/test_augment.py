@@ -7,7 +7,7 @@ import torch
 from torchvision.transforms.v2 import functional as TF
 
 from pipeline.config import ConfigError
-from pipeline.learn.augment import AugParams, StrongAugment, WeakAugment, crop_boxes, stream_seed
+from pipeline.learn.augment import RECENT_DRAWS, AugParams, StrongAugment, WeakAugment, crop_boxes, stream_seed
 
 T, V, SIZE = 6, 4, 64
 
@@ -238,3 +238,18 @@ def test_crop_boxes_fall_back_to_torchvisions_centre_crop():
         box = torch.stack(crop_boxes(u[..., 0], u[..., 1], u[..., 2], u[..., 3], height, width, (1.0, 1.0), ratio), 1)
         expected = RandomResizedCrop.get_params(torch.empty(3, height, width), [1.0, 1.0], list(ratio))
         assert (box == torch.tensor(expected)).all(), (box[0], expected)
+
+
+def test_kept_draws_are_the_draws_and_stay_bounded():
+    """An actor's per-step draws come from a bounded store of recent ones: the same numbers as drawing afresh
+    (episodic: one draw for every step of the episode), and never more than RECENT_DRAWS of them."""
+    episodic = WeakAugment("episodic")
+    first = episodic.params_for_step(5, 0)
+    assert episodic.params_for_step(5, 7) is first
+    assert first.equal(WeakAugment("episodic").params_for_step(5, 3))
+    inconsistent = WeakAugment("inconsistent")
+    for t in range(RECENT_DRAWS + 10):
+        inconsistent.params_for_step(1, t)
+    assert len(inconsistent._recent) == RECENT_DRAWS
+    assert inconsistent.params_for_step(1, 3).equal(WeakAugment("inconsistent").params_for_step(1, 3))
+    assert not inconsistent.params_for_step(1, 3).equal(inconsistent.params_for_step(1, 4))

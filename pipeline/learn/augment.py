@@ -49,6 +49,7 @@ RRC_TRIES = 10  # torchvision's RandomResizedCrop tries 10 times before falling 
 # Uniforms per draw, in column order: crop area and ratio per try, crop position (top, left), colour factors,
 # colour order, coins (jitter, grayscale, blur, flip), blur sigma.
 UNIFORM_COLUMNS = (RRC_TRIES, RRC_TRIES, 2, 4, 4, 4, 1)
+RECENT_DRAWS = 1024  # per-frame draws an augmentation keeps for the steps that ask for them again
 GOAL_STREAM = 1 << 62  # stream of the goal panorama's draw; frame streams are t + 1, far below this
 _MASK64 = (1 << 64) - 1
 
@@ -214,6 +215,7 @@ class ImageAugment:
         self.blur_kernel = blur_kernel
         self.blur_sigma = blur_sigma
         self.flip_p = flip_p
+        self._recent: dict[tuple[int, int], AugParams] = {}  # (seed, stream) -> draws; see params_for_step
 
     # ------------------------------------------------------------------------------------------ drawing
     def sample(self, shape: Sequence[int], generator: torch.Generator) -> AugParams:
@@ -253,12 +255,24 @@ class ImageAugment:
         """Draws (V,) for frame ``step`` of an episode: what an actor applies. None when mode is "none"."""
         if self.mode == "none":
             return None
-        return self.from_uniforms(self._step_uniforms(aug_seed, step))
+        # An actor asks for every step of its episode, and in episodic mode they are all stream 0's draw: keep
+        # the recent draws rather than seed a generator and redo RandomResizedCrop's tries each step.
+        key = (int(aug_seed), self._stream(step))
+        params = self._recent.get(key)
+        if params is None:
+            params = self.from_uniforms(self._step_uniforms(aug_seed, step))
+            if len(self._recent) >= RECENT_DRAWS:
+                del self._recent[next(iter(self._recent))]  # the oldest
+            self._recent[key] = params
+        return params
+
+    def _stream(self, step: int) -> int:
+        """The draw stream of frame ``step``: 0 for every frame when episodic, t + 1 otherwise."""
+        return 0 if self.mode == "episodic" else step + 1
 
     def _step_uniforms(self, aug_seed: int, step: int) -> torch.Tensor:
-        """(V, columns) uniforms of frame ``step``: stream 0 for every frame when episodic, t + 1 otherwise."""
-        stream = 0 if self.mode == "episodic" else step + 1
-        generator = make_generator(stream_seed(aug_seed, stream))
+        """(V, columns) uniforms of frame ``step`` (its stream: :meth:`_stream`)."""
+        generator = make_generator(stream_seed(aug_seed, self._stream(step)))
         return torch.rand(self.num_views, sum(UNIFORM_COLUMNS), generator=generator, dtype=torch.float64)
 
     def params_for_episode(self, aug_seed: int, num_frames: int | None = None) -> AugParams | None:
