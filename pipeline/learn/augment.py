@@ -348,7 +348,8 @@ class ImageAugment:
         flat = params.reshape(num_draws)
         images = images.reshape(-1, *images.shape[-3:])
         real = torch.arange(len(images)) if mask is None else _expand_mask(mask, lead).reshape(-1).cpu().nonzero()[:, 0]
-        order = real[self._jitter_groups(flat[draw[real]])]  # the images to augment, grouped by colour-op order
+        grouping, group_sizes = self._jitter_groups(flat[draw[real]])
+        order = real[grouping]  # the images to augment, grouped by colour-op order
         per_image = flat[draw[order]]
         dtype = torch.float32 if images.dtype == torch.uint8 else images.dtype
         out = (
@@ -357,25 +358,20 @@ class ImageAugment:
             else images.new_empty(images.shape, dtype=dtype)
         )
         order = order.to(images.device)
-        for start, stop in _chunks(self._group_sizes(per_image), PIXEL_CHUNK):
+        for start, stop in _chunks(group_sizes, PIXEL_CHUNK):
             p = per_image[start:stop]
             x = self._crop_resize(to_float_image(images[order[start:stop]]), p.crop)  # the gather is a copy: ours
             out.index_copy_(0, order[start:stop], self._pixel_ops(x, p))
         return out.reshape(*lead, *out.shape[-3:])
 
     @staticmethod
-    def _jitter_key(p: AugParams) -> torch.Tensor:
-        """(n,) the colour-op order each image runs, as one number (0: no jitter)."""
+    def _jitter_groups(p: AugParams) -> tuple[torch.Tensor, list[int]]:
+        """A stable permutation of ``p``'s images that puts those with the same colour-op order (or no jitter)
+        side by side, and the sizes of those groups in that order."""
         code = ((p.order[:, 0] * 4 + p.order[:, 1]) * 4 + p.order[:, 2]) * 4 + p.order[:, 3]
-        return torch.where(p.jitter, code + 1, 0)
-
-    def _jitter_groups(self, p: AugParams) -> torch.Tensor:
-        """A stable permutation that puts images with the same colour-op order (or no jitter) side by side."""
-        return torch.argsort(self._jitter_key(p), stable=True)
-
-    def _group_sizes(self, p: AugParams) -> list[int]:
-        """Lengths of the runs of equal colour-op order in ``p`` (sorted by :meth:`_jitter_groups`)."""
-        return torch.unique_consecutive(self._jitter_key(p), return_counts=True)[1].tolist()
+        key = torch.where(p.jitter, code + 1, 0)
+        perm = torch.argsort(key, stable=True)
+        return perm, torch.unique_consecutive(key[perm], return_counts=True)[1].tolist()
 
     def augment_one(self, image: torch.Tensor, p: AugParams) -> torch.Tensor:
         """The plain reference of :meth:`apply`: one float (3, H, W) image in [0, 1] and one draw ``p`` (shape
