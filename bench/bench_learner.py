@@ -17,6 +17,9 @@ minibatches, SSL when on. Frames/s counts frames of stored experience per update
 3. Episodic vs per-frame ("inconsistent") weak augmentation: the whole small_cnn PPO update in either mode.
 4. Torch threads and OpenMP's wait policy: the same small update in fresh processes with 2 threads and OpenMP's
    default waiting, 2 threads with ``OMP_WAIT_POLICY=passive``, and 1 thread.
+5. The network's ceiling: small_cnn PPO and PPO+SSL with both augmentations replaced by the identity (the
+   images only turned to floats; the draws still made), i.e. what the update would reach if augmenting were
+   free. The difference to table 1's rows is what the augmentations cost.
 
 Why passive by default: on a shared 2-core machine, OpenMP threads that spin at barriers while the other core
 runs someone else's job made an update 6-13x slower than one thread in our measurements (table 4 shows it).
@@ -55,6 +58,7 @@ import torch
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, resolve_env_config
+from pipeline.learn.augment import StrongAugment, to_float_image
 from pipeline.learn.loop import TrainConfig, build_agent
 from pipeline.learn.trainer import AugmentConfig, Learner, ModelConfig, SSLTrainConfig, resolve_device
 from pipeline.store import Episode, RolloutDataset
@@ -77,6 +81,7 @@ class Case:
     source: str  # "memory" or a store format
     episodes: list[Episode]  # what the update gets (shard cases read the same episodes from the shards)
     precision: str = "fp32"  # the learner's precision: bf16 runs the encoder's convolutions in bfloat16
+    augmented: bool = True  # False: table 5, both augmentations the identity
     learner: Learner | None = None
     runs: list[tuple[float, float, float]] = field(default_factory=list)  # (read s, wall s, cpu s)
     frames: int = 0
@@ -109,9 +114,26 @@ def make_dataset(root: Path, args) -> None:
     )
 
 
+class Unaugmented(StrongAugment):
+    """Table 5's SSL augmentation: the draws are made as usual, the images come back unchanged (as floats)."""
+
+    def apply(self, images: torch.Tensor, params, mask: torch.Tensor | None = None) -> torch.Tensor:
+        return to_float_image(images)
+
+
 def make_learner(
-    encoder: str, ssl: bool, mode: str, env_config: dict, image_size: int, device: str, precision: str = "fp32"
+    encoder: str,
+    ssl: bool,
+    mode: str,
+    env_config: dict,
+    image_size: int,
+    device: str,
+    precision: str = "fp32",
+    augmented: bool = True,
 ) -> Learner:
+    """A learner for one case; ``augmented=False`` is table 5's: weak mode "none" and :class:`Unaugmented` SSL."""
+    if not augmented:
+        mode = "none"
     cfg = TrainConfig(
         model=ModelConfig(encoder=encoder),
         augment=AugmentConfig(mode=mode),
@@ -120,7 +142,10 @@ def make_learner(
         device=device,
         precision=precision,
     )
-    return Learner(build_agent(cfg, image_size), cfg, env_config)
+    learner = Learner(build_agent(cfg, image_size), cfg, env_config)
+    if ssl and not augmented:
+        learner.ssl_augment = Unaugmented(mode="inconsistent", image_size=image_size)
+    return learner
 
 
 def shortest(episodes: list[Episode], n: int) -> list[Episode]:
@@ -231,12 +256,23 @@ def main() -> None:
             Case("small_cnn PPO+SSL", "small_cnn", True, "episodic", "memory", memory),
             Case("small_cnn PPO, bf16", "small_cnn", False, "episodic", "memory", memory, "bf16"),
             Case("small_cnn PPO+SSL, bf16", "small_cnn", True, "episodic", "memory", memory, "bf16"),
+            Case("small_cnn PPO, no augmentation", "small_cnn", False, "episodic", "memory", memory, augmented=False),
+            Case(
+                "small_cnn PPO+SSL, no augmentation", "small_cnn", True, "episodic", "memory", memory, augmented=False
+            ),
             Case("resnet18_half PPO", "resnet18_half", False, "episodic", "memory", few),
             Case("resnet18_half PPO+SSL", "resnet18_half", True, "episodic", "memory", few),
         ]
         for case in cases:
             case.learner = make_learner(
-                case.encoder, case.ssl, case.mode, env_config, args.resolution, args.device, case.precision
+                case.encoder,
+                case.ssl,
+                case.mode,
+                env_config,
+                args.resolution,
+                args.device,
+                case.precision,
+                case.augmented,
             )
         # Table 2's memory and shard cases share one learner, so only where the episodes come from differs,
         # and run back to back ``--trio-passes`` times a round: the read is a few percent of an update.
@@ -320,6 +356,16 @@ def report(cases: list[Case], threads: list, args, load_start: float, total_s: f
         f"| inconsistent (a draw per frame) | {inc:.2f} | {n / inc:.1f} | {inc / base:.2f} | {inc_cpu:.2f} | "
         f"{inc_cpu / base_cpu:.2f} |"
     )
+
+    print()
+    print(
+        "| small_cnn | with the augmentations: frames/s | without (ceiling): frames/s | augmentations' share "
+        "of the update |"
+    )
+    print("|---|---:|---:|---:|")
+    for loss, label in (("PPO", mem), ("PPO+SSL", "small_cnn PPO+SSL")):
+        free = f"small_cnn {loss}, no augmentation"
+        print(f"| {loss} | {n / wall(label):.1f} | {n / wall(free):.1f} | {1 - wall(free) / wall(label):.2f} |")
 
     if threads:
         print()

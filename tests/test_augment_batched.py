@@ -1,12 +1,13 @@
 """The batched strong augmentation: one crop-resize call for a batch of per-image boxes, and a jitter that never
 touches the caller's images. tests/test_augment.py holds it to the per-image reference."""
 
+import pytest
 import torch
 from torch.nn import functional as F
 
 from pipeline.learn.augment import StrongAugment, WeakAugment, _chunks, resized_crops
 from pipeline.learn.tasks import episode_frames
-from pipeline.threads import one_thread
+from pipeline.threads import fine_grained_ops, one_thread, threads_wait_passively
 
 SIZE = 64
 
@@ -58,16 +59,29 @@ def test_packed_frames_augment_as_the_padded_batch_does():
     assert episode_frames(packed, mask, torch.arange(3)) is packed
 
 
-def test_one_thread_inside_and_the_count_given_back():
+@pytest.mark.parametrize("policy", ["PASSIVE", "passive", "ACTIVE", None])
+def test_fine_grained_ops_on_one_thread_only_where_idle_threads_sleep(monkeypatch, policy):
+    if policy is None:
+        monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    else:
+        monkeypatch.setenv("OMP_WAIT_POLICY", policy)
+    passive = policy is not None and policy.upper() == "PASSIVE"
+    assert threads_wait_passively() == passive
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
         with one_thread():
             assert torch.get_num_threads() == 1
         assert torch.get_num_threads() == 2
-        WeakAugment().apply(
-            torch.zeros(2, 3, SIZE, SIZE, dtype=torch.uint8), WeakAugment().sample((2,), torch.Generator())
-        )
+        with fine_grained_ops():
+            assert torch.get_num_threads() == (1 if passive else 2)
+        assert torch.get_num_threads() == 2
+        seen = []
+        aug = WeakAugment()
+        inner = aug._apply
+        monkeypatch.setattr(aug, "_apply", lambda *a: seen.append(torch.get_num_threads()) or inner(*a))
+        aug.apply(torch.zeros(2, 3, SIZE, SIZE, dtype=torch.uint8), aug.sample((2,), torch.Generator()))
+        assert seen == [1 if passive else 2]  # the augmentation ran inside fine_grained_ops
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)

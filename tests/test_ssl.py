@@ -89,6 +89,22 @@ def test_ssl_loss_trains_the_online_branch_only_and_is_seeded():
     assert other.loss.item() != pytest.approx(out.loss.item(), abs=1e-6)
 
 
+def test_ssl_loss_views_are_two_independent_draws_one_call_each_would_give():
+    torch.manual_seed(0)
+    encoder = build_encoder("small_cnn").eval()
+    ssl = MomentumContrast(encoder, SSLConfig()).eval()
+    augment = StrongAugment(mode="inconsistent")
+    x = _panoramas()
+    out = ssl_loss(x, encoder, ssl, augment, torch.Generator().manual_seed(5), temperature=0.07)
+    generator = torch.Generator().manual_seed(5)  # the reference: each copy drawn and applied on its own
+    x1 = augment.apply(x, augment.sample(x.shape[:2], generator))
+    x2 = augment.apply(x, augment.sample(x.shape[:2], generator))
+    assert not torch.equal(x1, x2)  # the copies are independent draws
+    z1 = ssl.projection(encode_panorama(encoder, x1))
+    z2 = ssl.target_projection(encode_panorama(ssl.target_encoder, x2))
+    assert out.loss.item() == info_nce(z1, z2, 0.07).loss.item()
+
+
 def test_encode_panorama_averages_the_views():
     encoder = build_encoder("small_cnn")
     x = _panoramas(2)

@@ -40,7 +40,7 @@ from torch.nn import functional as F
 
 from pipeline.config import ConfigError
 from pipeline.models.encoders import to_float_image
-from pipeline.threads import one_thread
+from pipeline.threads import fine_grained_ops
 
 AugMode = Literal["episodic", "inconsistent", "none"]
 AUG_MODES = ("episodic", "inconsistent", "none")
@@ -322,11 +322,11 @@ class ImageAugment:
         and each full-size intermediate would be a fresh allocation (page faults cost as much as the pass on
         these machines). Images that run the colour ops in the same order go side by side, so most chunks run
         each op once on the whole chunk rather than on gathered subsets (episodic draws cover many frames)."""
-        with one_thread():  # the ops below are chunk-sized (pipeline/threads.py)
+        with fine_grained_ops():  # the ops below are chunk-sized (pipeline/threads.py)
             return self._apply(images, params, mask)
 
     def _apply(self, images: torch.Tensor, params: AugParams | None, mask: torch.Tensor | None) -> torch.Tensor:
-        """:meth:`apply` on one intra-op thread."""
+        """:meth:`apply`, inside :func:`fine_grained_ops` (one intra-op thread where idle threads sleep)."""
         if params is None:
             x = to_float_image(images)
             return x if mask is None else x * _expand_mask(mask, x.shape[:-3]).to(x.dtype)[..., None, None, None]
