@@ -252,6 +252,9 @@ def main() -> None:
         cases = [
             Case("small_cnn PPO, memory", "small_cnn", False, "episodic", "memory", memory),
             *(Case(f"small_cnn PPO, {f} shards", "small_cnn", False, "episodic", f, memory) for f in FORMATS),
+            # Table 1's own PPO learner: the trio's runs beside shard reads (whose decoder threads can outlast
+            # the read), so under actively waiting threads its memory runs vary more than the other cases'.
+            Case("small_cnn PPO", "small_cnn", False, "episodic", "memory", memory),
             Case("small_cnn PPO, inconsistent aug", "small_cnn", False, "inconsistent", "memory", memory),
             Case("small_cnn PPO+SSL", "small_cnn", True, "episodic", "memory", memory),
             Case("small_cnn PPO, bf16", "small_cnn", False, "episodic", "memory", memory, "bf16"),
@@ -317,7 +320,7 @@ def report(cases: list[Case], threads: list, args, load_start: float, total_s: f
     )
     print("|---|---|---:|---:|---:|---:|---:|---:|---|")
     for label, loss in (
-        ("small_cnn PPO, memory", "PPO"),
+        ("small_cnn PPO", "PPO"),
         ("small_cnn PPO+SSL", "PPO+SSL"),
         ("small_cnn PPO, bf16", "PPO, precision=bf16"),
         ("small_cnn PPO+SSL, bf16", "PPO+SSL, precision=bf16"),
@@ -351,6 +354,7 @@ def report(cases: list[Case], threads: list, args, load_start: float, total_s: f
     print("| small_cnn PPO, weak augmentation | update s (wall) | frames/s | wall vs episodic | CPU s | CPU vs epis. |")
     print("|---|---:|---:|---:|---:|---:|")
     inc, inc_cpu = wall("small_cnn PPO, inconsistent aug"), cpu("small_cnn PPO, inconsistent aug")
+    base, base_cpu = wall("small_cnn PPO"), cpu("small_cnn PPO")
     print(f"| episodic (one draw per episode) | {base:.2f} | {n / base:.1f} | 1.00 | {base_cpu:.2f} | 1.00 |")
     print(
         f"| inconsistent (a draw per frame) | {inc:.2f} | {n / inc:.1f} | {inc / base:.2f} | {inc_cpu:.2f} | "
@@ -363,7 +367,7 @@ def report(cases: list[Case], threads: list, args, load_start: float, total_s: f
         "of the update |"
     )
     print("|---|---:|---:|---:|")
-    for loss, label in (("PPO", mem), ("PPO+SSL", "small_cnn PPO+SSL")):
+    for loss, label in (("PPO", "small_cnn PPO"), ("PPO+SSL", "small_cnn PPO+SSL")):
         free = f"small_cnn {loss}, no augmentation"
         print(f"| {loss} | {n / wall(label):.1f} | {n / wall(free):.1f} | {1 - wall(free) / wall(label):.2f} |")
 

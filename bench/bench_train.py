@@ -19,6 +19,9 @@ the variant's settings, measured in this same invocation) and ``learn_1thread`` 
 thread, read from a run with ``threads=1`` (of the same ``precision``: the ``-bf16`` variants have their own).
 The synchronous loop (collect, then learn) cannot reach it: its own
 bound is ``1 / (1 / collect + 1 / learn)``, which it meets by construction.
+
+Every variant runs with ``OMP_WAIT_POLICY=PASSIVE`` (navpipe's default) but the ``-2active`` ones, whose
+learner takes both cores' threads with ``ACTIVE`` beside the spawned actor; their bound is the same one.
 """
 
 from __future__ import annotations
@@ -63,15 +66,34 @@ VARIANTS: dict[str, tuple[list[str], tuple[str, int]]] = {
         ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "threads=1", "precision=bf16"],
         ("gl-low", 8),
     ),
+    # overlap with the learner on 2 threads that spin (OMP_WAIT_POLICY=ACTIVE) beside the actor: the learner
+    # alone updates fastest that way, at the price of a core its idle thread keeps busy
+    "overlap-low-2active": (
+        ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "overlap=true", "threads=2"],
+        ("gl-low", 8),
+    ),
+    "overlap-low-2active-bf16": (
+        ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "overlap=true", "threads=2", "precision=bf16"],
+        ("gl-low", 8),
+    ),
 }
 BF16 = "-bf16"  # variants whose learner runs precision=bf16: their bound takes the bf16 1-thread learner
+ACTIVE = "-2active"  # variants whose processes run with OMP_WAIT_POLICY=ACTIVE (every other one: PASSIVE)
 
 
-def run_variant(config: str, overrides: list[str], iterations: int, episodes: int, out: Path) -> dict:
-    """One training run as a subprocess; its per-iteration records and the command's wall clock."""
+def wait_policy(name: str) -> str:
+    """The OMP_WAIT_POLICY a variant's training command starts with."""
+    return "ACTIVE" if ACTIVE in name else "PASSIVE"
+
+
+def run_variant(
+    config: str, overrides: list[str], iterations: int, episodes: int, out: Path, policy: str = "PASSIVE"
+) -> dict:
+    """One training run as a subprocess (OpenMP's wait policy ``policy``); its per-iteration records and the
+    command's wall clock."""
     argv = [sys.executable, "-m", "pipeline.cli", "train", "--config", config, "--run", str(out)]
     argv += [f"iterations={iterations}", f"episodes_per_iteration={episodes}", "eval_episodes=0", *overrides]
-    env = {**os.environ, "OMP_WAIT_POLICY": "PASSIVE"}
+    env = {**os.environ, "OMP_WAIT_POLICY": policy}
     start = time.perf_counter()
     subprocess.run(argv, cwd=ROOT, env=env, check=True, capture_output=True, text=True)
     wall = time.perf_counter() - start
@@ -125,7 +147,12 @@ def main() -> None:
         for name in args.variants:
             overrides, _ = VARIANTS[name]
             result = run_variant(
-                args.config, [*args.overrides, *overrides], args.iterations, args.episodes, Path(tmp) / name
+                args.config,
+                [*args.overrides, *overrides],
+                args.iterations,
+                args.episodes,
+                Path(tmp) / name,
+                wait_policy(name),
             )
             s = rows[name] = summarize(result)
             print(
