@@ -5,7 +5,7 @@ of a few images, chains of small ops. With OpenMP's passive waiting (navpipe's d
 starve the other processes on a shared machine) each op pays a thread wake-up, and an update on 2 threads ran
 slower than on 1 (docs/BENCHMARKS.md, "Learner"), so there the augmentation runs on one thread. Threads that
 spin (``OMP_WAIT_POLICY=ACTIVE``) or spin a while first (OpenMP's default) wake at once, and there splitting
-the same ops over 2 threads made an SSL update 1.3-1.5x faster (docs/BENCHMARKS.md, "Fourth session").
+the same ops over 2 threads made an SSL update 1.1-1.6x faster (docs/BENCHMARKS.md, "Fourth session").
 """
 
 from __future__ import annotations
