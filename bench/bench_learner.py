@@ -253,7 +253,7 @@ def main() -> None:
             Case("small_cnn PPO, memory", "small_cnn", False, "episodic", "memory", memory),
             *(Case(f"small_cnn PPO, {f} shards", "small_cnn", False, "episodic", f, memory) for f in FORMATS),
             # Table 1's own PPO learner, run like every other case; the trio's memory row is a second, independent
-            # measurement of the same update (the two differed by up to 1.5x in single runs on this VM).
+            # measurement of the same update (132.7 against 153.4 frames/s in one run on this VM).
             Case("small_cnn PPO", "small_cnn", False, "episodic", "memory", memory),
             Case("small_cnn PPO, inconsistent aug", "small_cnn", False, "inconsistent", "memory", memory),
             Case("small_cnn PPO+SSL", "small_cnn", True, "episodic", "memory", memory),
