@@ -81,7 +81,7 @@ class Case:
     source: str  # "memory" or a store format
     episodes: list[Episode]  # what the update gets (shard cases read the same episodes from the shards)
     precision: str = "fp32"  # the learner's precision: bf16 runs the encoder's convolutions in bfloat16
-    augmented: bool = True  # False: table 5, both augmentations the identity
+    augmented: bool = True  # False: table 5, the SSL augmentation the identity too (with mode "none")
     learner: Learner | None = None
     runs: list[tuple[float, float, float]] = field(default_factory=list)  # (read s, wall s, cpu s)
     frames: int = 0
@@ -131,9 +131,8 @@ def make_learner(
     precision: str = "fp32",
     augmented: bool = True,
 ) -> Learner:
-    """A learner for one case; ``augmented=False`` is table 5's: weak mode "none" and :class:`Unaugmented` SSL."""
-    if not augmented:
-        mode = "none"
+    """A learner for one case; ``augmented=False`` (table 5's, with weak ``mode`` "none") makes its SSL
+    augmentation :class:`Unaugmented` as well."""
     cfg = TrainConfig(
         model=ModelConfig(encoder=encoder),
         augment=AugmentConfig(mode=mode),
@@ -259,10 +258,8 @@ def main() -> None:
             Case("small_cnn PPO+SSL", "small_cnn", True, "episodic", "memory", memory),
             Case("small_cnn PPO, bf16", "small_cnn", False, "episodic", "memory", memory, "bf16"),
             Case("small_cnn PPO+SSL, bf16", "small_cnn", True, "episodic", "memory", memory, "bf16"),
-            Case("small_cnn PPO, no augmentation", "small_cnn", False, "episodic", "memory", memory, augmented=False),
-            Case(
-                "small_cnn PPO+SSL, no augmentation", "small_cnn", True, "episodic", "memory", memory, augmented=False
-            ),
+            Case("small_cnn PPO, no augmentation", "small_cnn", False, "none", "memory", memory, augmented=False),
+            Case("small_cnn PPO+SSL, no augmentation", "small_cnn", True, "none", "memory", memory, augmented=False),
             Case("resnet18_half PPO", "resnet18_half", False, "episodic", "memory", few),
             Case("resnet18_half PPO+SSL", "resnet18_half", True, "episodic", "memory", few),
         ]

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 
 import torch
 
@@ -37,11 +37,6 @@ def one_thread() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-@contextmanager
-def fine_grained_ops() -> Iterator[None]:
+def fine_grained_ops() -> AbstractContextManager[None]:
     """Chains of small torch ops: on one intra-op thread when idle threads sleep, on all of them otherwise."""
-    if threads_wait_passively():
-        with one_thread():
-            yield
-    else:
-        yield
+    return one_thread() if threads_wait_passively() else nullcontext()
