@@ -82,7 +82,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as tmp:
         dataset = Path(args.dataset) if args.dataset else make_dataset(Path(tmp), args.episodes)
-        labels = open_label_datasets((str(dataset),), "navpipe/ImageNav-v0")
+        labels = open_label_datasets((str(dataset),), "navpipe/ImageNav-v1")
         counts = labels[0].counts()
         t0 = time.perf_counter()
         cache = EpisodeCache()

@@ -226,7 +226,7 @@ def test_in_memory_batches_are_seeded_and_the_cache_picks_up_new_shards(tmp_path
     add(2)
     cfg = ImitationConfig(steps_per_iteration=3, batch_episodes=2, in_memory=True)
     cache = EpisodeCache()
-    ds = open_label_datasets((str(out),), "navpipe/ImageNav-v0")
+    ds = open_label_datasets((str(out),), "navpipe/ImageNav-v1")
 
     def ids(iteration: int) -> list[list[int]]:
         batches = imitation_batches(ds, cfg, 0, iteration, IMAGENAV_VIEWS, cache)
@@ -234,7 +234,7 @@ def test_in_memory_batches_are_seeded_and_the_cache_picks_up_new_shards(tmp_path
 
     assert ids(0) == ids(0) and sorted(i for g in ids(0)[:1] for i in g) == [0, 1]
     add(2)  # DAgger's aggregate grows: the next iteration's batches draw from the new shard too
-    ds = open_label_datasets((str(out),), "navpipe/ImageNav-v0")
+    ds = open_label_datasets((str(out),), "navpipe/ImageNav-v1")
     assert {i for g in ids(1) for i in g} == {0, 1, 2, 3} and len(cache.episodes()) == 4
     small = load_config(TrainConfig, overrides=["model.hidden_size=32"])
     val = Learner(build_agent(small, 64), small, {}, "imagenav").imitation_validation(cache.episodes(), 3)

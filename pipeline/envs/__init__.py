@@ -3,7 +3,10 @@
 
 import gymnasium
 
-IMAGENAV_ID = "navpipe/ImageNav-v0"
+# v1: each panorama camera has its 90-degree field of view (v0's had MuJoCo's default 45 degrees, half the
+# circle). Only v1 can be made; v0 datasets stay readable (the store keeps v0's layout).
+IMAGENAV_ID = "navpipe/ImageNav-v1"
+IMAGENAV_V0_ID = "navpipe/ImageNav-v0"
 ICEMAZE_ID = "navpipe/IceMaze-v0"
 
 

@@ -15,7 +15,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from pipeline.envs import ICEMAZE_ID, IMAGENAV_ID
+from pipeline.envs import ICEMAZE_ID, IMAGENAV_ID, IMAGENAV_V0_ID
 from pipeline.errors import NavpipeError
 
 # A render-free stand-in with ImageNav's spaces and info (pipeline.actors.synthetic), for store tests and benches.
@@ -77,6 +77,7 @@ ICEMAZE_LAYOUT = EnvLayout(
 
 LAYOUTS = {
     IMAGENAV_ID: IMAGENAV_LAYOUT,
+    IMAGENAV_V0_ID: dataclasses.replace(IMAGENAV_LAYOUT, env_id=IMAGENAV_V0_ID),  # read-only: v0 datasets
     ICEMAZE_ID: ICEMAZE_LAYOUT,
     SYNTHETIC_ID: dataclasses.replace(IMAGENAV_LAYOUT, env_id=SYNTHETIC_ID),
 }

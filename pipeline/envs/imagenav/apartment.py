@@ -608,6 +608,9 @@ def generate_apartment(seed: int, config: LayoutConfig | None = None) -> Apartme
 # ---- MJCF -------------------------------------------------------------------------------------------------------
 
 
+VIEW_FOV_DEGREES = 90.0  # each of the 4 panorama cameras: 4 x 90 = the full circle
+
+
 def _fmt(values) -> str:
     return " ".join(f"{v:.4g}" for v in values)
 
@@ -615,8 +618,10 @@ def _fmt(values) -> str:
 def apartment_mjcf(apt: Apartment, eye_height: float, resolution: int, visual_xml: str = "") -> str:
     """MJCF of the apartment with a mocap ``agent`` body carrying 4 cameras at 0/90/180/270 degrees.
 
-    The cameras look counter-clockwise from the agent heading: view k looks at heading + k * 90 degrees. All
-    geoms have collisions off: the agent moves on the 2-D grid, MuJoCo only draws.
+    The cameras look counter-clockwise from the agent heading: view k looks at heading + k * 90 degrees. Each has
+    a 90-degree field of view (``fovy``; its images are square, so horizontally too), so the 4 views tile the
+    circle: the right edge of view k + 1 is the left edge of view k. ``<global fovy>`` would set only the free
+    camera. All geoms have collisions off: the agent moves on the 2-D grid, MuJoCo only draws.
     """
     assets = []
     for room_id, floor in apt.floors.items():
@@ -641,12 +646,13 @@ def apartment_mjcf(apt: Apartment, eye_height: float, resolution: int, visual_xm
     for k in range(4):
         phi = k * math.pi / 2
         # MuJoCo cameras look along their -z axis with +y up: x axis = (sin phi, -cos phi, 0), y axis = +z.
-        cameras.append(f'<camera name="view{k}" xyaxes="{_fmt((math.sin(phi), -math.cos(phi), 0, 0, 0, 1))}"/>')
+        axes = _fmt((math.sin(phi), -math.cos(phi), 0, 0, 0, 1))
+        cameras.append(f'<camera name="view{k}" xyaxes="{axes}" fovy="{VIEW_FOV_DEGREES:g}"/>')
     extent = max(apt.width, apt.height)
     return f"""<mujoco model="apartment_{apt.seed}">
   <statistic extent="{extent:.3f}" center="{apt.width / 2:.3f} {apt.height / 2:.3f} 1"/>
   <visual>
-    <global fovy="90" offwidth="{4 * resolution}" offheight="{resolution}"/>
+    <global offwidth="{4 * resolution}" offheight="{resolution}"/>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
     <map znear="{0.05 / extent:.5f}" zfar="{3.0:.1f}"/>
     {visual_xml}

@@ -1,4 +1,4 @@
-"""``navpipe/ImageNav-v0``: find where a goal panorama was taken, from 4-view RGB panoramas only.
+"""``navpipe/ImageNav-v1``: find where a goal panorama was taken, from 4-view RGB panoramas only.
 
 Task as in the paper (section 3): actions MOVE_FORWARD 0.25 m, TURN_LEFT / TURN_RIGHT 10 degrees, STOP; success is
 STOP within 1 m geodesic distance of the goal; at most 500 steps. The agent is a disk moving on the 2-D grid of

@@ -1,6 +1,6 @@
 """Scripted ImageNav policies on one env: the oracle (a geodesic follower) and a random walker.
 
-Both act on one env (``env.unwrapped`` of a ``navpipe/ImageNav-v0``). The oracle reads privileged state (the
+Both act on one env (``env.unwrapped`` of a ``navpipe/ImageNav-v1``). The oracle reads privileged state (the
 geodesic field of the episode's goal), so it is a reference for what the task allows, never a learner input.
 """
 

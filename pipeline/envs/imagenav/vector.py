@@ -1,7 +1,7 @@
-"""``navpipe/ImageNav-v0``'s native vector env: N worlds stepped as arrays, their panoramas rendered in one
+"""``navpipe/ImageNav-v1``'s native vector env: N worlds stepped as arrays, their panoramas rendered in one
 batch per scene.
 
-    envs = gym.make_vec("navpipe/ImageNav-v0", num_envs=32, vectorization_mode="vector_entry_point",
+    envs = gym.make_vec("navpipe/ImageNav-v1", num_envs=32, vectorization_mode="vector_entry_point",
                         config={"renderer": "warp"}, device="cpu")
 
 It plays what a :class:`gymnasium.vector.SyncVectorEnv` of single envs plays, seeded the same way (sub-env i
