@@ -1,12 +1,14 @@
-"""The learner under torchrun (issue 15): 2 CPU ranks (gloo, 127.0.0.1) write the checkpoints 1 process writes.
+"""The learner under torchrun: 2 CPU ranks (gloo, 127.0.0.1) write the checkpoints 1 process writes.
 
 A tiny IceMaze run without images whose episodes end at different steps (starts near the goal), with the LSTM,
 observation normalisation and advantage normalisation on, so padding, recurrence and every statistic the ranks
-must share are exercised. Each rank uses one thread.
+must share are exercised; and a tiny ImageNav run with panoramas, SSL and bf16 encoders, so the packed frames
+and the SSL batch drawn across ranks are too (in fp32 and bf16). Each rank uses one thread.
 """
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -37,6 +39,21 @@ TINY = [
     "threads=1",
     "iterations=2",
 ]
+IMAGENAV_TINY = [
+    "env=imagenav",
+    "episodes_per_iteration=4",
+    "actors=1",
+    "envs_per_actor=2",
+    "eval_episodes=0",
+    "env_config.max_steps=12",
+    "env_config.difficulty=easy",
+    "env_config.layout={max_rooms: 3}",
+    "model.hidden_size=32",
+    "ssl.enabled=true",
+    "ssl.batch_size=8",
+    "threads=1",
+    "iterations=1",
+]
 ENV = {**os.environ, "GLOO_SOCKET_IFNAME": "lo", "OMP_NUM_THREADS": "1"}
 TORCHRUN = [str(Path(sys.executable).with_name("torchrun")), "--standalone", "--nproc-per-node", "2"]
 
@@ -57,11 +74,11 @@ def _weights(run: Path, version: int) -> dict[str, torch.Tensor]:
     return load_file(str(run / "checkpoints" / f"ckpt_{version:06d}" / "model.safetensors"))
 
 
-def _assert_same_checkpoint(a: Path, b: Path, version: int) -> None:
+def _assert_same_checkpoint(a: Path, b: Path, version: int, tolerance: float = 1e-5) -> None:
     wa, wb = _weights(a, version), _weights(b, version)
     assert wa.keys() == wb.keys()
     worst = max((wa[k].double() - wb[k].double()).abs().max().item() for k in wa)
-    assert worst < 1e-5, f"checkpoint {version} differs by {worst}"
+    assert worst < tolerance, f"checkpoint {version} differs by {worst}"
 
 
 def _played(run: Path) -> tuple[list[int], np.ndarray]:
@@ -133,3 +150,77 @@ def test_a_torchrun_restart_goes_on_with_the_run_it_created(tmp_path, monkeypatc
     assert _restarted_with(tmp_path / "run", cfg)
     assert not _restarted_with(tmp_path / "run", load_config(TrainConfig, overrides=[*TINY, "iterations=3"]))
     assert not _restarted_with(tmp_path / "other", cfg)
+
+
+# fp32: IceMaze's tolerance. bf16 rounds each rank's part of a weight gradient to bfloat16 where one process
+# rounds the sum (round(a) + round(b) against round(a + b)), and Adam's first steps carry that into the weights:
+# measured 5.7e-5 after this run's 8 steps, which moved the weights by up to 9.4e-4.
+PRECISION_TOLERANCE = {"fp32": 1e-5, "bf16": 1e-4}
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_two_ranks_train_imagenav_with_ssl_as_one_process(precision, tmp_path):
+    """Packed panoramas and SSL under torchrun: checkpoint 1 and the logged SSL loss are one process's. With 4
+    episodes in 2 minibatches, some minibatches hold episodes of one rank only, so a rank without frames of its
+    own still joins the SSL step."""
+    args = [*IMAGENAV_TINY, f"precision={precision}"]
+    one, two = tmp_path / "one", tmp_path / "two"
+    _finish(_train("--run", str(one), *args, ranks=1), timeout=300)
+    _finish(_train("--run-dir", str(two), *args, ranks=2), timeout=300)
+    _assert_same_checkpoint(one, two, 1, PRECISION_TOLERANCE[precision])
+    single, ranked = (json.loads((run / "logs.jsonl").read_text()) for run in (one, two))
+    assert single["frames"] == ranked["frames"]
+    rel = 1e-4 if precision == "fp32" else 1e-3
+    for key in ("policy_loss", "value_loss", "ssl_loss", "ssl_accuracy", "grad_norm"):
+        assert ranked[key] == pytest.approx(single[key], rel=rel, abs=1e-6), key
+
+
+REFUSED = {
+    "algo=bc": "algo=bc trains on one process",
+    "algo=dagger": "algo=dagger trains on one process",
+    "overlap=true": "overlap=true trains on one process",
+    "device=cuda:1": "each rank takes the GPU of its LOCAL_RANK",
+    "ppo.num_minibatches=1 episodes_per_iteration=1": "is below the 2 ranks",
+}
+TRAINS_ON_RANKS = [  # learner options that train under torchrun (the tests above run several of them)
+    [],
+    ["ssl.enabled=true", "precision=bf16", "env=imagenav", "augment.mode=inconsistent", "augment.strong_in_rl=true"],
+    ["max_policy_lag=1", "value_warmup_iterations=1", "ppo.target_kl=0.05", "model.value_head=hl_gauss"],
+    ["model.memory=none", "device=auto", "ray=local", "ppo.normalize_advantages=false"],
+]
+
+
+def _config(*overrides: str):
+    from pipeline.config import load_config
+    from pipeline.learn.loop import TrainConfig
+
+    extra = ["imitation.label=info.oracle_action", "imitation.datasets=[x]"] if "algo=dagger" in overrides else []
+    return load_config(TrainConfig, overrides=[*TINY, *extra, *overrides])
+
+
+@pytest.mark.parametrize("override", sorted(REFUSED))
+def test_an_option_that_cannot_train_on_ranks_is_refused_in_one_line(override):
+    from pipeline.config import ConfigError
+    from pipeline.learn.distributed_run import check_ranked
+
+    with pytest.raises(ConfigError, match=re.escape(REFUSED[override])) as refused:
+        check_ranked(_config(*override.split()), world=2)
+    assert "\n" not in str(refused.value)
+
+
+@pytest.mark.parametrize("overrides", TRAINS_ON_RANKS, ids=lambda o: " ".join(o) or "defaults")
+def test_every_other_learner_option_passes_the_check(overrides):
+    from pipeline.learn.distributed_run import check_ranked
+
+    check_ranked(_config(*overrides), world=2)
+
+
+def test_a_refused_option_stops_every_rank_before_rank_0_writes(tmp_path):
+    """Each rank prints the one-line refusal and exits; no run folder is created."""
+    root = tmp_path / "run"
+    proc = _train("--run-dir", str(root), *TINY, "overlap=true", ranks=2)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode != 0
+    lines = [line for line in out.splitlines() if "navpipe train: error:" in line]
+    assert len(lines) == 2 and all("overlap=true trains on one process" in line for line in lines), out
+    assert not root.exists()

@@ -11,10 +11,11 @@ plain one; it is written out because the agents are driven through several metho
 one ``forward``, which DDP's hooks need.
 
 Advantages are normalised with statistics of all ranks' frames, the IceMaze observation statistics merge all
-ranks' frames, and the logged losses are frame-weighted over all ranks. SSL draws its panoramas and
-augmentations from a generator of its own per rank, seeded from the shared one, and contrasts each rank's
-frames among themselves (in-batch negatives per rank, as in DD-PPO's per-worker batches), so an SSL run is
-valid but not bit-equal to one process.
+ranks' frames, and the logged losses are frame-weighted over all ranks. SSL is one process's step on every
+rank: the shared generator picks the same panoramas of the minibatch's frames, numbered as one process packs
+them, the ranks that hold them hand them to all, and every rank computes the same InfoNCE loss over the same
+in-batch negatives and back-propagates it times 1 / R. So an SSL run too steps as one process does; the price
+is that each rank computes the whole SSL batch (``ssl.batch_size`` panoramas), which is not divided among them.
 
 With ``device`` cuda (or auto on a GPU node) each rank runs on the GPU of its LOCAL_RANK: the sums over ranks of
 CUDA tensors go over nccl, and what is gathered as objects goes from the CPU.
@@ -34,7 +35,6 @@ from pipeline.learn.ppo import (
 )
 from pipeline.learn.rank_episodes import EpisodeStub
 from pipeline.learn.ranks import Ranks
-from pipeline.learn.ssl import ssl_loss
 from pipeline.learn.trainer import Learner, LearnerConfig
 from pipeline.store import Episode
 
@@ -51,7 +51,8 @@ class DistributedLearner(Learner):
     ) -> None:
         super().__init__(agent, cfg, env_config, env)
         self.ranks = ranks
-        self.ssl_generator = torch.Generator()
+        self._lengths = torch.zeros(0, dtype=torch.long)  # per update: every episode's steps, in global order
+        self._slot = torch.zeros(0, dtype=torch.long)  # per update: each episode's row on this rank (-1: another's)
         modules = [agent, *((self.ssl,) if self.ssl else ())]  # the SSL module holds its projection and EMA branch
         ranks.broadcast_tensors([t for m in modules for t in m.state_dict().values()])
 
@@ -80,19 +81,15 @@ class DistributedLearner(Learner):
             raise ConfigError(f"rank {self.ranks.rank} holds none of the {len(episodes)} episodes; collect more")
         slot = torch.full((len(episodes),), -1, dtype=torch.long)
         slot[own] = torch.arange(len(own))
+        self._slot, self._lengths = slot, torch.tensor([len(ep) for ep in episodes], dtype=torch.long)
         r = self._rollouts([episodes[i] for i in own], self.cfg.reward)
         prepared = self._prepare(r)
         values, advantages, returns = self._advantages(prepared, r)
-        if self.ssl is not None:  # one draw of the shared generator, so it stays in step on every rank
-            base = int(torch.randint(0, 2**62, (1,), generator=self.generator))
-            self.ssl_generator.manual_seed(base + self.ranks.rank)
         stats: dict[str, list[float]] = {}
         self.agent.train()
         for _epoch in range(cfg.update_epochs):
             for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
-                local = slot[idx]
-                local = local[local >= 0].to(self.device)  # slots and minibatches are drawn on the CPU
-                losses, grad_norm, ssl_stats = self._step(prepared, r, local, values, advantages, returns, value_only)
+                losses, grad_norm, ssl_stats = self._step(prepared, r, idx, values, advantages, returns, value_only)
                 for name, value in zip(STATS, losses.tolist(), strict=True):
                     stats.setdefault(name, []).append(value)
                 stats.setdefault("grad_norm", []).append(grad_norm)
@@ -107,24 +104,33 @@ class DistributedLearner(Learner):
         out.update(self._batch_stats(values, returns, r))
         return out
 
-    def _step(self, prepared, r, local, values, advantages, returns, value_only) -> tuple[torch.Tensor, float, dict]:
-        """One gradient step on a global minibatch: this rank's part of it is ``local`` (rows of ``r``, maybe none).
+    def _step(self, prepared, r, idx, values, advantages, returns, value_only) -> tuple[torch.Tensor, float, dict]:
+        """One gradient step on global minibatch ``idx`` (positions in the global episode list, on the CPU); this
+        rank's part of it may be empty.
 
         Returns the frame-weighted losses over all ranks (policy, value, entropy, KL, clip fraction), the norm
-        of the summed gradient before clipping, and this rank's SSL statistics.
+        of the summed gradient before clipping, and the SSL statistics (the same on every rank).
         """
         cfg = self.cfg.ppo
+        local = self._slot[idx]
+        local = local[local >= 0].to(self.device)  # this rank's rows of ``r``, in the minibatch's order
         frames = r.mask[local].sum().to(torch.float64)
         weight = float(frames / self.ranks.all_sum(frames))  # every rank joins the sum, with or without frames
         self.optimizer.zero_grad(set_to_none=True)
         parts = torch.zeros(len(STATS), dtype=torch.float64)
-        ssl_stats: dict[str, float] = {}
+        loss = None
         if len(local):
-            loss, losses, ssl_out = self._minibatch_loss(prepared, r, local, values, advantages, returns, value_only)
-            if ssl_out is not None:
-                ssl_stats = {"ssl_loss": ssl_out.loss.item(), "ssl_accuracy": float(ssl_out.accuracy)}
-            (loss * weight).backward()
+            loss, losses = self._ppo_loss(prepared, r, local, values, advantages, returns, value_only)
+            loss = loss * weight
             parts = torch.tensor([t.item() for t in losses], dtype=torch.float64) * weight
+        ssl_stats: dict[str, float] = {}
+        ssl_out = self._ssl_step(r.inputs["frames"], r.mask, idx) if self.ssl and not value_only else None
+        if ssl_out is not None:  # the same loss on every rank: its gradients sum to one process's
+            ssl_stats = {"ssl_loss": ssl_out.loss.item(), "ssl_accuracy": float(ssl_out.accuracy)}
+            ssl_term = self.cfg.ssl.weight * ssl_out.loss / self.ranks.world
+            loss = ssl_term if loss is None else loss + ssl_term
+        if loss is not None:
+            loss.backward()
         if value_only:
             self._keep_only_value_grads()
         self._sum_gradients()
@@ -149,16 +155,27 @@ class DistributedLearner(Learner):
             p.grad = flat[offset : offset + p.numel()].view_as(p).clone()
             offset += p.numel()
 
-    def _ssl_step(self, panoramas: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
-        """Learner._ssl_step on this rank's frames, drawing from the rank's own generator."""
-        frames = panoramas[idx][mask[idx]]
-        if frames.shape[0] < 2:
-            return None
-        pick = torch.randperm(frames.shape[0], generator=self.ssl_generator)[: self.cfg.ssl.batch_size]
-        frames = frames[pick.to(frames.device)]  # drawn on the CPU generator
-        return ssl_loss(
-            frames, self.agent.encoder, self.ssl, self.ssl_augment, self.ssl_generator, self.cfg.ssl.temperature
-        )
+    # ---------------------------------------------------------------------------------------------- SSL
+    def _ssl_frame_count(self, mask: torch.Tensor, idx: torch.Tensor) -> int:
+        """The real frames of global minibatch ``idx`` on all ranks, as one process counts them."""
+        return int(self._lengths[idx].sum())
+
+    def _ssl_panoramas(self, frames: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor, pick: torch.Tensor):
+        """Frames ``pick`` of global minibatch ``idx``, numbered as one process packs its episodes' frames: each
+        rank contributes those of its own episodes and every rank gets them all (gathered from the CPU)."""
+        lengths = self._lengths[idx]
+        ends = torch.cumsum(lengths, 0)
+        position = torch.searchsorted(ends, pick, right=True)  # which episode of the minibatch holds each pick
+        step = pick - (ends - lengths)[position]
+        row = self._slot[idx[position]]
+        mine = (row >= 0).nonzero().squeeze(1)
+        local_lengths = mask.sum(dim=1).cpu()
+        local_starts = torch.cumsum(local_lengths, 0) - local_lengths
+        own = frames[(local_starts[row[mine]] + step[mine]).to(frames.device)].cpu()
+        out = torch.empty((len(pick), *frames.shape[1:]), dtype=frames.dtype)
+        for which, part in self.ranks.gather((mine, own)):
+            out[which] = part
+        return out.to(frames.device)
 
     # ---------------------------------------------------------------------------------- global statistics
     def _normalize(self, advantages: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

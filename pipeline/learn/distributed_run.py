@@ -9,6 +9,8 @@ rank reads its own part of the iteration's episodes (``rank_episodes.py``) and a
 Every rank starts from the latest checkpoint (weights, optimiser, generator), so ``--resume`` goes on under
 torchrun exactly as on one process. torchrun's own restarts (``--max-restarts``) rerun the same command line: a
 start whose run folder already holds this very config continues it, as ``--resume`` would.
+
+What does not train on ranks is refused on every rank before any of them joins or writes (:func:`check_ranked`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import re
 from pathlib import Path
 
 import torch
@@ -26,23 +29,35 @@ from pipeline.learn.checkpoint import remove_checkpoint_temps
 from pipeline.learn.ddp import DistributedLearner
 from pipeline.learn.loop import Run, TrainConfig, run_lock
 from pipeline.learn.rank_episodes import global_episodes, read_share
-from pipeline.learn.ranks import Ranks, torchrun_ranks
+from pipeline.learn.ranks import Ranks, torchrun_ranks, torchrun_world_size
 from pipeline.store import RolloutDataset
 from pipeline.store.manifest import is_dataset
+
+
+def check_ranked(cfg: TrainConfig, world: int) -> None:
+    """Refuse, in one line, a config that cannot train on ``world`` ranks; every other option trains as on one
+    process (tests/test_torchrun.py)."""
+    if cfg.algo != "ppo":  # behaviour cloning's steps have no rank-summed form (DistributedLearner)
+        raise ConfigError(f"algo={cfg.algo} trains on one process: launch it without torchrun")
+    if cfg.overlap:  # the background collection would reach rank 0's collectives from a second thread
+        raise ConfigError("overlap=true trains on one process: launch it without torchrun, or set overlap=false")
+    if re.fullmatch(r"cuda:\d+", cfg.device):
+        raise ConfigError(
+            f"device={cfg.device}: under torchrun each rank takes the GPU of its LOCAL_RANK; set device=cuda or "
+            "device=auto"
+        )
+    if cfg.episodes_per_iteration < world:
+        raise ConfigError(
+            f"episodes_per_iteration={cfg.episodes_per_iteration} is below the {world} ranks: each rank learns "
+            "from whole episodes of its own; collect more per iteration or start fewer ranks"
+        )
 
 
 class DistributedRun(Run):
     """A :class:`Run` whose learner is spread over torchrun's ranks; rank 0 does everything else."""
 
     def __init__(self, root: Path, cfg: TrainConfig, ranks: Ranks) -> None:
-        if cfg.algo != "ppo" or cfg.overlap:
-            what = "overlap=true" if cfg.overlap else f"algo={cfg.algo}"
-            raise ConfigError(f"{what} trains on one process: launch it without torchrun")
-        if cfg.episodes_per_iteration < ranks.world:
-            raise ConfigError(
-                f"episodes_per_iteration={cfg.episodes_per_iteration} is below the {ranks.world} ranks: each "
-                "rank learns from whole episodes of its own; collect more per iteration or start fewer ranks"
-            )
+        check_ranked(cfg, ranks.world)
         super().__init__(root, cfg)
         self.ranks = ranks
 
@@ -117,6 +132,7 @@ def open_run(root: Path, cfg: TrainConfig | None, ranks: Ranks) -> DistributedRu
 
 def train_on_ranks(root: Path, cfg: TrainConfig | None, ray: str | None, show_progress: bool) -> tuple[bool, Path]:
     """``navpipe train`` on this rank; returns (whether this is rank 0, the latest checkpoint)."""
+    check_ranked(cfg if cfg is not None else Run.resume(root).cfg, torchrun_world_size())
     with torchrun_ranks() as ranks:
         run = open_run(root, cfg, ranks)
         if ray is not None:

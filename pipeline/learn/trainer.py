@@ -322,7 +322,15 @@ class Learner:
 
     def _minibatch_loss(self, prepared, r: Rollouts, idx, values, advantages, returns, value_only: bool):
         """The PPO (+ SSL) loss of episodes ``idx`` with its parts (policy, value, entropy, KL, clip fraction) and
-        the SSL output (None without SSL): one definition for one process and for every DDP rank."""
+        the SSL output (None without SSL)."""
+        loss, parts = self._ppo_loss(prepared, r, idx, values, advantages, returns, value_only)
+        ssl_out = self._ssl_step(r.inputs["frames"], r.mask, idx) if self.ssl and not value_only else None
+        if ssl_out is not None:
+            loss = loss + self.cfg.ssl.weight * ssl_out.loss
+        return loss, parts, ssl_out
+
+    def _ppo_loss(self, prepared, r: Rollouts, idx, values, advantages, returns, value_only: bool):
+        """The PPO loss of episodes ``idx`` and its parts: one definition for one process and every DDP rank."""
         cfg = self.cfg.ppo
         mask = r.mask[idx]
         out = self._forward(prepared, r, idx)
@@ -332,10 +340,7 @@ class Learner:
         v_loss = head_value_loss(self.agent.value_head, out.value_out, values[idx], returns[idx], mask, cfg)
         entropy = masked_mean(out.entropy, mask)
         loss = cfg.vf_coef * v_loss if value_only else total_loss(pg_loss, v_loss, entropy, cfg)
-        ssl_out = self._ssl_step(r.inputs["frames"], r.mask, idx) if self.ssl and not value_only else None
-        if ssl_out is not None:
-            loss = loss + self.cfg.ssl.weight * ssl_out.loss
-        return loss, (pg_loss, v_loss, entropy, approx_kl, clip_fraction), ssl_out
+        return loss, (pg_loss, v_loss, entropy, approx_kl, clip_fraction)
 
     def _keep_only_value_grads(self) -> None:
         """Drop every gradient but the value head's (Adam skips parameters whose grad is None)."""
@@ -409,13 +414,25 @@ class Learner:
             yield from self.ssl.projection.parameters()
 
     def _ssl_step(self, frames: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor):
-        """Section 4.4 on un-augmented panoramas drawn from the minibatch's real frames (packed, as
-        :func:`episode_frames` takes them)."""
-        frames = episode_frames(frames, mask, idx)  # (N, V, 3, H, W)
-        if frames.shape[0] < 2:  # no negatives in a minibatch of a single 1-step episode: skip SSL there
+        """Section 4.4 on un-augmented panoramas drawn from the minibatch's real frames, numbered as
+        :func:`episode_frames` packs them (one definition for one process and every DDP rank)."""
+        count = self._ssl_frame_count(mask, idx)
+        if count < 2:  # no negatives in a minibatch of a single 1-step episode: skip SSL there
             return None
-        pick = torch.randperm(frames.shape[0], generator=self.generator)[: self.cfg.ssl.batch_size]
-        frames = frames[pick.to(frames.device)]  # drawn on the CPU generator
+        pick = torch.randperm(count, generator=self.generator)[: self.cfg.ssl.batch_size]
         return ssl_loss(
-            frames, self.agent.encoder, self.ssl, self.ssl_augment, self.generator, self.cfg.ssl.temperature
+            self._ssl_panoramas(frames, mask, idx, pick),
+            self.agent.encoder,
+            self.ssl,
+            self.ssl_augment,
+            self.generator,
+            self.cfg.ssl.temperature,
         )
+
+    def _ssl_frame_count(self, mask: torch.Tensor, idx: torch.Tensor) -> int:
+        """How many real frames minibatch ``idx`` holds (under DDP: on all ranks)."""
+        return int(mask[idx].sum())
+
+    def _ssl_panoramas(self, frames: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor, pick: torch.Tensor):
+        """Frames ``pick`` (drawn on the CPU) of minibatch ``idx``'s packed frames, (N, V, 3, H, W)."""
+        return episode_frames(frames, mask, idx)[pick.to(frames.device)]
