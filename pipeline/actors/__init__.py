@@ -1,19 +1,14 @@
 """Actors: processes that play an env with a behaviour policy and write every episode to the store.
 
 Public face: :func:`collect` with a :class:`CollectConfig` (what ``navpipe collect`` runs), the
-:class:`Policy` protocol with :class:`RandomPolicy`, :class:`OraclePolicy` and :class:`CheckpointPolicy`, and
-:func:`register_checkpoint_loader`, the hook through which the learner makes checkpoints playable.
+:class:`Policy` protocol (defined in ``pipeline/policy.py``) with :class:`RandomPolicy`, :class:`OraclePolicy`
+and :class:`CheckpointPolicy`, and :func:`register_checkpoint_loader`, the hook through which the learner makes
+checkpoints playable.
 """
 
 from pipeline.actors.collect import CollectConfig, CollectResult, collect, dataset_root
-from pipeline.actors.policies import (
-    CheckpointPolicy,
-    OraclePolicy,
-    Policy,
-    PolicyOutput,
-    RandomPolicy,
-    register_checkpoint_loader,
-)
+from pipeline.actors.policies import CheckpointPolicy, OraclePolicy, RandomPolicy, register_checkpoint_loader
+from pipeline.policy import Policy, PolicyOutput
 
 __all__ = [
     "CheckpointPolicy",

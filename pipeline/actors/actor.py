@@ -22,8 +22,8 @@ from typing import IO, Any
 import numpy as np
 
 from pipeline.actors.envs import env_entry, make_policy, make_vector_env
-from pipeline.actors.policies import Policy
 from pipeline.errors import NavpipeError
+from pipeline.policy import Policy
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.episode import EpisodeRecorder, to_jsonable
 from pipeline.store.shards import PendingShard, ShardInfo

@@ -1,4 +1,4 @@
-"""Behaviour policies the actors run: one small protocol, random and oracle now, checkpoints through a hook.
+"""Behaviour policies the actors run: random, oracle and DAgger's mixture, checkpoints through a hook.
 
 A policy acts on the batched observation of an actor's vector env and returns, per sub-env, the action, its
 log-probability under the policy (stored as ``policy.log_prob``, for the PPO ratio) and a value estimate
@@ -11,31 +11,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import gymnasium
 import numpy as np
 
 from pipeline.errors import NavpipeError
-
-
-@dataclass
-class PolicyOutput:
-    """Per sub-env: ``actions`` (batched like the action space), ``log_probs`` and ``values`` (float32, (N,))."""
-
-    actions: np.ndarray
-    log_probs: np.ndarray
-    values: np.ndarray
-
-
-class Policy(Protocol):
-    name: str  # "random", "oracle", or the checkpoint path
-    version: int  # stored as policy.version; the learner's iteration for checkpoints, 0 otherwise
-
-    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None: ...
-    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput: ...
+from pipeline.policy import Policy, PolicyOutput
 
 
 def uniform_log_prob(space: gymnasium.Space) -> float:

@@ -17,11 +17,11 @@ import gymnasium
 import numpy as np
 import torch
 
-from pipeline.actors.policies import PolicyOutput
 from pipeline.errors import NavpipeError
 from pipeline.learn.augment import make_generator
 from pipeline.learn.checkpoint import load_agent
 from pipeline.learn.tasks import icemaze_inputs, images_to_tensor, make_rl_augment
+from pipeline.policy import PolicyOutput
 
 
 class ImageNavCheckpointPolicy:
