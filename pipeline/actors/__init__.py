@@ -6,7 +6,7 @@ and :class:`CheckpointPolicy`, and :func:`register_checkpoint_loader`, the hook 
 checkpoints playable.
 """
 
-from pipeline.actors.collect import CollectConfig, CollectResult, collect, dataset_root
+from pipeline.actors.collect import CollectConfig, CollectResult, collect
 from pipeline.actors.policies import CheckpointPolicy, OraclePolicy, RandomPolicy, register_checkpoint_loader
 from pipeline.policy import Policy, PolicyOutput
 
@@ -19,6 +19,5 @@ __all__ = [
     "PolicyOutput",
     "RandomPolicy",
     "collect",
-    "dataset_root",
     "register_checkpoint_loader",
 ]

@@ -31,12 +31,10 @@ from pipeline.actors.envs import VECTOR_ENVS, check_policy_spec, env_entry, make
 from pipeline.actors.policies import CheckpointPolicy
 from pipeline.config import ConfigError, save_config
 from pipeline.errors import NavpipeError
-from pipeline.store.dataset import RolloutDataset
+from pipeline.store.dataset import RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.manifest import FORMATS, StoreError, config_hash, locked
 from pipeline.store.schema import build_schema
 from pipeline.store.shards import remove_untrusted
-
-STORE_ROOT = Path("datasets")
 
 
 @dataclass
@@ -113,12 +111,6 @@ class CollectResult:
         return self.frames / max(self.seconds, 1e-9)
 
 
-def dataset_root(out: str) -> Path:
-    """A bare name goes under the store root ``datasets/``; a path is taken as given."""
-    path = Path(out)
-    return STORE_ROOT / path if len(path.parts) == 1 and not path.is_absolute() else path
-
-
 def _probe_schema(entry, env_config: dict[str, Any], policy: str | None = None):
     """Build the schema from one real env: its spaces and the info of one reset.
 
@@ -160,15 +152,6 @@ def _split_work(total: int, actors: int) -> list[tuple[int, int]]:
         out.append((offset, count))
         offset += count
     return [w for w in out if w[1] > 0]
-
-
-def covered_seed_indices(ds: RolloutDataset, seed: int) -> set[int]:
-    """Seed indices of ``seed`` that the dataset's shards cover (each shard records its [start, end) range)."""
-    covered: set[int] = set()
-    for record in ds.manifest.shards:
-        if record.seed == seed and record.seed_index_start >= 0:
-            covered.update(range(record.seed_index_start, record.seed_index_end))
-    return covered
 
 
 def _first_index(ds: RolloutDataset, cfg: CollectConfig) -> int:

@@ -20,8 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.actors import dataset_root
-    from pipeline.store import RolloutDataset, export_lerobot
+    from pipeline.store import RolloutDataset, dataset_root, export_lerobot
 
     root = dataset_root(args.dataset)
     out = export_lerobot(root, args.out, repo_id=args.repo_id)

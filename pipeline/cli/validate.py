@@ -19,8 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.actors import dataset_root
-    from pipeline.store import validate_dataset
+    from pipeline.store import dataset_root, validate_dataset
 
     report = validate_dataset(dataset_root(args.dataset))
     print(report.render(), file=sys.stdout if report.ok else sys.stderr)

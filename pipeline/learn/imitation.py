@@ -32,10 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.actors.collect import dataset_root
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav.oracle import goal_in_agent_frame
-from pipeline.store import Episode, RolloutDataset
+from pipeline.store import Episode, RolloutDataset, dataset_root
 from pipeline.store.batches import shuffled
 from pipeline.store.manifest import ShardRecord
 

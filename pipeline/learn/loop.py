@@ -35,7 +35,7 @@ import torch
 from tqdm import tqdm
 
 from pipeline.actors.actor import contiguous_runs
-from pipeline.actors.collect import CollectConfig, collect, covered_seed_indices
+from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_config, to_dict
 from pipeline.errors import NavpipeError
@@ -61,7 +61,7 @@ from pipeline.learn.imitation import (
 from pipeline.learn.tasks import IMAGENAV_VIEWS
 from pipeline.learn.trainer import Learner, LearnerConfig
 from pipeline.metrics import episode_summary
-from pipeline.store import RolloutDataset
+from pipeline.store import RolloutDataset, covered_seed_indices
 from pipeline.store.manifest import is_dataset
 
 

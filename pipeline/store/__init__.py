@@ -15,7 +15,7 @@ Writing (actors): ``RolloutDataset.open_for_append(root, env_id, env_config, sch
 """
 
 from pipeline.store.batches import EpisodeBatch, iter_batches
-from pipeline.store.dataset import RolloutDataset
+from pipeline.store.dataset import STORE_ROOT, RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.episode import Episode, EpisodeRecorder
 from pipeline.store.export import export_lerobot
 from pipeline.store.manifest import FORMATS, ShardRecord, StoreError
@@ -33,10 +33,13 @@ __all__ = [
     "RolloutDataset",
     "Schema",
     "ShardInfo",
+    "STORE_ROOT",
     "ShardRecord",
     "StoreError",
     "ValidationReport",
     "build_schema",
+    "covered_seed_indices",
+    "dataset_root",
     "export_lerobot",
     "iter_batches",
     "layout_for",

@@ -34,6 +34,14 @@ from pipeline.store.readers import read_record
 from pipeline.store.schema import Schema
 from pipeline.store.shards import PendingShard, ShardInfo
 
+STORE_ROOT = Path("datasets")
+
+
+def dataset_root(out: str | Path) -> Path:
+    """A bare name goes under the store root ``datasets/``; a path is taken as given."""
+    path = Path(out)
+    return STORE_ROOT / path if len(path.parts) == 1 and not path.is_absolute() else path
+
 
 def _config_diff(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     keys = sorted((set(old) | set(new)) - {"split"})
@@ -214,3 +222,12 @@ class RolloutDataset:
         return (
             f"RolloutDataset({str(self.root)!r}, env={self.manifest.env_id}, formats={self.formats}, {json.dumps(c)})"
         )
+
+
+def covered_seed_indices(ds: RolloutDataset, seed: int) -> set[int]:
+    """Seed indices of ``seed`` that the dataset's shards cover (each shard records its [start, end) range)."""
+    covered: set[int] = set()
+    for record in ds.manifest.shards:
+        if record.seed == seed and record.seed_index_start >= 0:
+            covered.update(range(record.seed_index_start, record.seed_index_end))
+    return covered
