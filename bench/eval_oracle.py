@@ -26,7 +26,7 @@ def main() -> None:
     env = ImageNavEnv({"resolution": args.resolution, "split": "test", "episode_set": "test-v1"})
     policy = GeodesicFollower(env) if args.policy == "oracle" else RandomWalker(seed=0)
     results: dict[str, list] = {d: [] for d in DIFFICULTIES}
-    for index in tqdm(range(len(env._episode_set)), desc=f"{args.policy} on test-v1", unit="ep"):
+    for index in tqdm(range(len(env.episode_source.episode_set)), desc=f"{args.policy} on test-v1", unit="ep"):
         obs, info = env.reset(options={"episode_index": index})
         done = False
         while not done:

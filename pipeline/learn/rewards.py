@@ -1,9 +1,9 @@
 """Rewards recomputed from what an episode stored, so one dataset serves every reward variant (docs/ARCHITECTURE.md 5).
 
-ImageNav (paper eq. 2 and 3): ``dense`` = success_reward * success - (d_{t+1} - d_t) + slack, ``sparse`` =
-success_reward * success + slack, with d the geodesic distance before and after the step and success true
-only on a STOP within the success distance. IceMaze: the seed's three functions, from
-``pipeline.envs.icemaze.rewards`` (the env computes its own reward with the same functions).
+Each env's own reward functions do the arithmetic, so a recomputed reward is the one the actor got: ImageNav's
+:func:`pipeline.envs.imagenav.rules.rewards` (paper eq. 2 and 3, the constants from the stored env config, the
+defaults from ``ImageNavConfig``), from the geodesic distance before and after each step and its success;
+IceMaze's seed functions, from ``pipeline.envs.icemaze.rewards``.
 """
 
 from __future__ import annotations
@@ -15,20 +15,18 @@ import numpy as np
 from pipeline.errors import NavpipeError
 from pipeline.store import Episode
 
-IMAGENAV_REWARDS = ("dense", "sparse")
-
 
 def imagenav_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) -> np.ndarray:
-    """(T,) float32 rewards of an ImageNav episode under ``reward``."""
-    if reward not in IMAGENAV_REWARDS:
-        raise NavpipeError(f"reward={reward!r} is not an ImageNav reward; use one of {list(IMAGENAV_REWARDS)}")
-    success = episode.next_info("success").astype(np.float64).reshape(-1)
-    rewards = env_config.get("success_reward", 2.5) * success + env_config.get("slack_reward", -0.01)
-    if reward == "dense":
-        before = episode.data["info.geodesic_distance"].astype(np.float64).reshape(-1)
-        after = episode.next_info("geodesic_distance").astype(np.float64).reshape(-1)
-        rewards = rewards - (after - before)
-    return rewards.astype(np.float32)
+    """(T,) float32 rewards of an ImageNav episode under ``reward``, with ``env_config``'s reward constants."""
+    from pipeline.envs.imagenav import rules
+    from pipeline.envs.imagenav.env import make_config
+
+    if reward not in rules.REWARDS:
+        raise NavpipeError(f"reward={reward!r} is not an ImageNav reward; use one of {list(rules.REWARDS)}")
+    success = episode.next_info("success").astype(bool).reshape(-1)
+    before = episode.data["info.geodesic_distance"].astype(np.float64).reshape(-1)
+    after = episode.next_info("geodesic_distance").astype(np.float64).reshape(-1)
+    return rules.rewards(make_config(env_config), success, before, after, kind=reward).astype(np.float32)
 
 
 def icemaze_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) -> np.ndarray:

@@ -12,6 +12,7 @@ import dataclasses
 import json
 import math
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
@@ -23,9 +24,15 @@ import mujoco
 import numpy as np
 
 from pipeline.config import ConfigError, from_dict
-from pipeline.envs.angles import wrap_angle
-from pipeline.envs.imagenav import rooms
-from pipeline.envs.imagenav.actions import ACTION_NAMES, MOVE_FORWARD, NUM_ACTIONS, STOP, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav import rooms, rules
+from pipeline.envs.imagenav.actions import (  # the action ids, importable from the env too
+    ACTION_NAMES,
+    MOVE_FORWARD,  # noqa: F401
+    NUM_ACTIONS,
+    STOP,  # noqa: F401
+    TURN_LEFT,  # noqa: F401
+    TURN_RIGHT,  # noqa: F401
+)
 from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig, apartment_mjcf, generate_apartment
 from pipeline.envs.imagenav.episodes import (
     DIFFICULTIES,
@@ -35,7 +42,7 @@ from pipeline.envs.imagenav.episodes import (
     sample_episode,
 )
 from pipeline.envs.imagenav.geodesic import GeodesicField
-from pipeline.envs.imagenav.oracle import follower_action, goal_in_agent_frame
+from pipeline.envs.imagenav.world_grids import WorldGrids
 from pipeline.envs.rendering import GEOM_DETAIL, MultiCameraRenderer, visual_xml
 
 ROOM_TYPES = rooms.ROOM_TYPES
@@ -116,8 +123,8 @@ class ImageNavConfig:
             raise ConfigError(f"geom_detail={self.geom_detail!r} is not one of {list(GEOM_DETAIL)}")
         if self.renderer not in ("gl", "warp"):
             raise ConfigError(f"renderer={self.renderer!r} is not one of ['gl', 'warp']")
-        if self.reward not in ("dense", "sparse"):
-            raise ConfigError(f"reward={self.reward!r} is not one of ['dense', 'sparse']")
+        if self.reward not in rules.REWARDS:
+            raise ConfigError(f"reward={self.reward!r} is not one of {list(rules.REWARDS)}")
         if self.scene_split not in SCENE_SPLITS:
             raise ConfigError(f"scene_split={self.scene_split!r} is not one of {list(SCENE_SPLITS)}")
         if self.split not in ("train", "test"):
@@ -260,6 +267,72 @@ class Scene:
             self.batch_renderer.close()
 
 
+class EpisodeSource:
+    """The episodes one world plays: a fixed episode set in order, else episodes drawn from the split's scenes.
+
+    The single env holds one; the vector env one per world, all loading scenes from its shared cache, so a world
+    seeded like a single env draws the same episodes. ``next`` draws with the generator it is given (the env's
+    ``np_random``), so seeding stays the env's business.
+    """
+
+    def __init__(
+        self, config: ImageNavConfig, episode_set: list[EpisodeSpec] | None, load_scene: Callable[[int], Scene]
+    ):
+        self.config = config
+        self.episode_set = episode_set
+        self.load_scene = load_scene
+        self.cursor = 0  # the episode set's next index
+
+    def next(self, options: dict, rng: np.random.Generator) -> tuple[EpisodeSpec, GeodesicField | None]:
+        """The next episode and its goal's geodesic field where drawing it computed one (None: not yet).
+
+        ``options`` (those of ``reset``) may give the episode (``episode``), pick an index of the episode set
+        (``episode_index``), or fix the scene (``scene_id``) or the ``difficulty`` of a drawn one.
+        """
+        if "episode" in options:
+            ep = options["episode"]
+            return (ep if isinstance(ep, EpisodeSpec) else EpisodeSpec.from_dict(ep)), None
+        if self.episode_set is not None:
+            index = int(options.get("episode_index", self.cursor))
+            self.cursor = index + 1
+            return self.episode_set[index % len(self.episode_set)], None
+        return self._draw(options, rng)
+
+    def _draw(self, options: dict, rng: np.random.Generator) -> tuple[EpisodeSpec, GeodesicField]:
+        """A random scene and difficulty (unless ``options`` fix them), then an episode in it; a scene without
+        episodes of that difficulty gives way to another, up to 20 tries."""
+        cfg = self.config
+        scene_ids = cfg.scene_ids()
+        for _ in range(20):
+            if "scene_id" in options:
+                scene_id = int(options["scene_id"])
+            else:
+                scene_id = int(scene_ids[int(rng.integers(len(scene_ids)))])
+            difficulty = options.get("difficulty", cfg.difficulty)
+            if difficulty == "any":
+                difficulty = list(DIFFICULTIES)[int(rng.integers(3))]
+            if difficulty not in DIFFICULTIES:
+                raise ConfigError(f"difficulty={difficulty!r} is not one of {list(DIFFICULTIES)}")
+            seed = int(rng.integers(2**31 - 1))
+            scene = self.load_scene(scene_id)
+            try:
+                return sample_episode(
+                    scene.navigable,
+                    scene.apartment.resolution,
+                    np.random.default_rng(seed),
+                    difficulty,
+                    episode_id=f"{cfg.split}-{scene_id:03d}-{seed:010d}",
+                    scene_id=scene_id,
+                    split=cfg.split,
+                    seed=seed,
+                    band=cfg.start_distance,
+                )
+            except NoEpisodeError:
+                if "scene_id" in options:
+                    raise
+        raise NoEpisodeError("no scene of this split has episodes of the requested difficulty")
+
+
 class ImageNavEnv(gym.Env):
     """Image-goal navigation in procedurally generated apartments (see the module docstring)."""
 
@@ -277,14 +350,15 @@ class ImageNavEnv(gym.Env):
         self.room_types = list(ROOM_TYPES)
         self._scenes: OrderedDict[int, Scene] = OrderedDict()
         self._scene: Scene | None = None
-        self._episode_set: list[EpisodeSpec] | None = None
-        self._episode_cursor = 0
+        episode_set = None
         if self.config.episode_set:
             try:
-                self._episode_set, meta = read_episode_set(resolve_episode_set(self.config.episode_set))
+                episode_set, meta = read_episode_set(resolve_episode_set(self.config.episode_set))
             except (FileNotFoundError, ValueError) as exc:
                 raise ConfigError(f"episode_set={self.config.episode_set!r}: {exc}") from None
             self._check_episode_set(meta)
+        self.episode_source = EpisodeSource(self.config, episode_set, self._load_scene)
+        self._grids = WorldGrids(1, self.config.layout.grid_resolution)  # this world's grids, for the rules
         self.episode: EpisodeSpec | None = None
         self.geodesic: GeodesicField | None = None
         self._rgb: np.ndarray | None = None
@@ -340,52 +414,15 @@ class ImageNavEnv(gym.Env):
         return self._scene.navigable
 
     # ---- episodes -----------------------------------------------------------------------------------------
-    def _next_episode(self, options: dict) -> tuple[EpisodeSpec, GeodesicField | None]:
-        if "episode" in options:
-            ep = options["episode"]
-            return (ep if isinstance(ep, EpisodeSpec) else EpisodeSpec.from_dict(ep)), None
-        if self._episode_set is not None:
-            index = int(options.get("episode_index", self._episode_cursor))
-            self._episode_cursor = index + 1
-            return self._episode_set[index % len(self._episode_set)], None
-        scene_ids = self.config.scene_ids()
-        for _ in range(20):
-            if "scene_id" in options:
-                scene_id = int(options["scene_id"])
-            else:
-                scene_id = int(scene_ids[int(self.np_random.integers(len(scene_ids)))])
-            difficulty = options.get("difficulty", self.config.difficulty)
-            if difficulty == "any":
-                difficulty = list(DIFFICULTIES)[int(self.np_random.integers(3))]
-            if difficulty not in DIFFICULTIES:
-                raise ConfigError(f"difficulty={difficulty!r} is not one of {list(DIFFICULTIES)}")
-            seed = int(self.np_random.integers(2**31 - 1))
-            scene = self._load_scene(scene_id)
-            try:
-                return sample_episode(
-                    scene.navigable,
-                    scene.apartment.resolution,
-                    np.random.default_rng(seed),
-                    difficulty,
-                    episode_id=f"{self.config.split}-{scene_id:03d}-{seed:010d}",
-                    scene_id=scene_id,
-                    split=self.config.split,
-                    seed=seed,
-                    band=self.config.start_distance,
-                )
-            except NoEpisodeError:
-                if "scene_id" in options:
-                    raise
-        raise NoEpisodeError("no scene of this split has episodes of the requested difficulty")
-
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        episode, field_ = self._next_episode(options or {})
+        episode, field_ = self.episode_source.next(options or {}, self.np_random)
         self._scene = self._load_scene(episode.scene_id)
         self.episode = episode
         self.geodesic = field_ or GeodesicField(
             self._scene.navigable, episode.goal[:2], self._scene.apartment.resolution
         )
+        self._grids.set_world(0, self._scene, self.geodesic, ray_steps(self._scene.apartment))
         self._pose = np.array(episode.start, dtype=np.float64)
         self._steps = 0
         self._path_length = 0.0
@@ -394,32 +431,15 @@ class ImageNavEnv(gym.Env):
         obs = self._observe()
         return obs, self._info(success=False, collided=False, done=False)
 
-    # ---- dynamics -----------------------------------------------------------------------------------------
+    # ---- dynamics: ImageNav's rules (:mod:`.rules`) on this one world ---------------------------------------
+    @property
+    def grids(self) -> WorldGrids:
+        """The current world's grids (N = 1), which the rules read; for the scripted follower."""
+        return self._grids
+
     def is_free(self, x: float, y: float) -> bool:
         """Whether the agent's centre may stand at (x, y)."""
-        apt = self._scene.apartment
-        if not (0 <= x < apt.width and 0 <= y < apt.height):
-            return False
-        return bool(self._scene.navigable[apt.to_cell(x, y)])
-
-    def segment_free(self, x0: float, y0: float, x1: float, y1: float) -> bool:
-        """Checks points every half grid cell along the move, so a step cannot tunnel through a thin wall."""
-        n = max(2, int(math.hypot(x1 - x0, y1 - y0) / (self._scene.apartment.resolution / 2)) + 1)
-        return all(self.is_free(x0 + (x1 - x0) * t, y0 + (y1 - y0) * t) for t in np.linspace(0.0, 1.0, n)[1:])
-
-    def _move_forward(self) -> bool:
-        """Move along the heading; returns whether the agent collided."""
-        x, y, yaw = self._pose
-        dx, dy = self.config.forward_step * math.cos(yaw), self.config.forward_step * math.sin(yaw)
-        candidates = [(dx, dy)]
-        if self.config.slide:  # habitat-style sliding: keep the larger free component of the blocked move
-            candidates += sorted([(dx, 0.0), (0.0, dy)], key=lambda d: -abs(d[0] + d[1]))
-        for i, (mx, my) in enumerate(candidates):
-            if (mx or my) and self.segment_free(x, y, x + mx, y + my):
-                self._pose[:2] = (x + mx, y + my)
-                self._path_length += math.hypot(mx, my)
-                return i > 0
-        return True
+        return bool(rules.is_free(self._grids, np.array([x]), np.array([y]), np.zeros(1, np.int64))[0])
 
     def step(self, action):
         if self.episode is None:
@@ -430,27 +450,15 @@ class ImageNavEnv(gym.Env):
                 f"action {action} is not one of {', '.join(f'{i} {n}' for i, n in enumerate(ACTION_NAMES))}"
             )
         self._steps += 1
-        collided = False
-        if action == MOVE_FORWARD:
-            collided = self._move_forward()
-        elif action in (TURN_LEFT, TURN_RIGHT):
-            sign = 1.0 if action == TURN_LEFT else -1.0
-            self._pose[2] = wrap_angle(self._pose[2] + sign * math.radians(self.config.turn_degrees))
-        previous, self._distance = self._distance, self.geodesic(*self._pose[:2])
-        terminated = action == STOP
-        success = terminated and self._distance <= self.config.success_distance
-        truncated = not terminated and self._steps >= self.config.max_steps
-        reward = self.config.success_reward * success + self.config.slack_reward
-        if self.config.reward == "dense":
-            reward -= self._distance - previous  # paper eq. 2: minus the change in geodesic distance
-        obs = self._observe()
-        return (
-            obs,
-            float(reward),
-            terminated,
-            truncated,
-            self._info(success, collided, terminated or truncated),
-        )
+        distance, steps, actions = np.array([self._distance]), np.array([self._steps]), np.array([action])
+        out = rules.step(self._grids, self._pose[None], distance, steps, actions, self.config)
+        self._pose = out.pose[0]
+        self._path_length += float(out.moved[0])
+        self._distance = float(out.distance[0])
+        end = out.outcome
+        terminated, truncated, success = bool(end.terminated[0]), bool(end.truncated[0]), bool(end.success[0])
+        info = self._info(success, bool(out.collided[0]), terminated or truncated)
+        return self._observe(), float(out.reward[0]), terminated, truncated, info
 
     # ---- observations -------------------------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:
@@ -458,32 +466,21 @@ class ImageNavEnv(gym.Env):
         self._rgb = self._scene.render(x, y, yaw, self.config.eye_height)
         return {"rgb": self._rgb, "goal": self._goal.copy()}
 
-    def spl(self, success: bool) -> float:
-        """Success weighted by path length (Anderson et al. 2018, habitat's definition)."""
-        d0 = self.episode.geodesic_distance
-        return float(success) * d0 / max(d0, self._path_length)
-
     def _info(self, success: bool, collided: bool, done: bool) -> dict[str, Any]:
         ep = self.episode
         x, y, yaw = self._pose
-        cfg = self.config
-        goal_distance, goal_bearing = goal_in_agent_frame(self._pose, ep.goal)
+        pose, d0 = self._pose[None], np.array([ep.geodesic_distance])
+        goal_distance, goal_bearing = rules.goal_in_agent_frame(pose, np.array([ep.goal], dtype=np.float64))
+        spl = float(rules.spl(np.array([success]), d0, np.array([self._path_length]))[0]) if done else 0.0
         return {
             "geodesic_distance": float(self._distance),
             # Free dense supervision (stored at every step, whatever policy acts): the geodesic follower's action
             # from this pose, and the goal's distance and bearing from the agent. Labels, never policy inputs.
-            "oracle_action": follower_action(
-                self,
-                (x, y, yaw),
-                cfg.forward_step,
-                cfg.turn_degrees,
-                cfg.success_distance,
-                cfg.success_distance - cfg.forward_step,
-            ),  # fmt: skip
-            "goal_distance": goal_distance,
-            "goal_bearing": goal_bearing,
+            "oracle_action": int(rules.follower_actions(self._grids, pose, self.config)[0]),
+            "goal_distance": float(goal_distance[0]),
+            "goal_bearing": float(goal_bearing[0]),
             "success": bool(success),
-            "spl": self.spl(success) if done else 0.0,
+            "spl": spl,
             "path_length": float(self._path_length),
             "collided": bool(collided),
             "room_type": self._scene.view_room_types(x, y, yaw),

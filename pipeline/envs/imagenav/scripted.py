@@ -8,26 +8,23 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.envs.imagenav import rules
 from pipeline.envs.imagenav.env import ImageNavEnv
-from pipeline.envs.imagenav.oracle import follower_action
 
 
 class GeodesicFollower:
-    """Plays :func:`pipeline.envs.imagenav.oracle.follower_action`, the action the env also stores as
-    ``info["oracle_action"]`` (with the default ``stop_distance``)."""
+    """Plays :func:`pipeline.envs.imagenav.rules.follower_actions` on the env's world, the action the env also
+    stores as ``info["oracle_action"]`` (with the default ``stop_distance``)."""
 
     deterministic = True
 
     def __init__(self, env, stop_distance: float | None = None):
         self.env: ImageNavEnv = env.unwrapped
-        cfg = self.env.config
-        self.stop_distance = stop_distance if stop_distance is not None else cfg.success_distance - cfg.forward_step
+        self.stop_distance = stop_distance  # None: the rule's default, one forward step inside the success radius
 
     def act(self, obs=None, info=None) -> int:
-        cfg = self.env.config
-        return follower_action(
-            self.env, tuple(self.env.pose), cfg.forward_step, cfg.turn_degrees, cfg.success_distance, self.stop_distance
-        )
+        env = self.env
+        return int(rules.follower_actions(env.grids, env.pose[None], env.config, self.stop_distance)[0])
 
 
 class RandomWalker:

@@ -5,11 +5,12 @@ batch per scene.
                         config={"renderer": "warp"}, device="cpu")
 
 It plays what a :class:`gymnasium.vector.SyncVectorEnv` of single envs plays, seeded the same way (sub-env i
-gets ``seed + i``): the same episodes, rewards, terminations and info keys (tests/test_vector_env.py). What
-differs is how: episodes are drawn by the single env's own code (:meth:`ImageNavEnv._next_episode` on one small
-state object per world), kinematics, collisions, geodesic look-ups, the oracle's action and the room labels are
-array operations over all worlds (:mod:`.world_grids`), and the panoramas of every world in one scene are one
-render call (one Warp launch with ``renderer: warp``; GL renders them one by one). Observations are uint8
+gets ``seed + i``): the same episodes, rewards, terminations and info keys (tests/test_vector_env.py), because
+both play by the same code: each world draws its episodes from an :class:`EpisodeSource`, as a single env does,
+and ImageNav's rules (:mod:`.rules`: moves, collisions, success, reward, the oracle's action) are functions over
+arrays of worlds that the single env calls with one. What the vector env adds: the room labels of every world in
+one array operation (:mod:`.world_grids`), and the panoramas of every world in one scene in one render call
+(one Warp launch with ``renderer: warp``; GL renders them one by one). Observations are uint8
 ``(N, 4, H, W, 3)`` arrays, or torch tensors on ``device`` when it is CUDA (``tensors=True`` asks for tensors on
 the CPU too). Autoreset: ``next_step`` (Gymnasium's default) or ``disabled`` (reset finished worlds with
 ``reset(options={"reset_mask": ...})``, as the actors do).
@@ -17,7 +18,6 @@ the CPU too). Autoreset: ``next_step`` (Gymnasium's default) or ``disabled`` (re
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
 from typing import Any
 
@@ -28,45 +28,14 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from pipeline.config import ConfigError
-from pipeline.envs.angles import wrap_angle
-from pipeline.envs.imagenav.actions import ACTION_NAMES, MOVE_FORWARD, NUM_ACTIONS, STOP, TURN_LEFT, TURN_RIGHT
-from pipeline.envs.imagenav.env import ImageNavEnv, Scene, load_apartment, ray_steps
+from pipeline.envs.imagenav import rules
+from pipeline.envs.imagenav.actions import ACTION_NAMES, NUM_ACTIONS
+from pipeline.envs.imagenav.env import EpisodeSource, ImageNavEnv, Scene, load_apartment, ray_steps
 from pipeline.envs.imagenav.geodesic import GeodesicField
 from pipeline.envs.imagenav.world_grids import WorldGrids
 
 SCENE_CACHE = 256  # compiled scenes kept; each holds an MjModel and its renderer's buffers
 AUTORESET_MODES = {"next_step": AutoresetMode.NEXT_STEP, "disabled": AutoresetMode.DISABLED}
-
-
-def _exact(fn, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``fn`` (math.hypot, math.atan2) elementwise, bit for bit as the single env's scalar code computes it; numpy's
-    versions differ in the last bit now and then. Cheap: one C call per world."""
-    return np.fromiter(map(fn, a.tolist(), b.tolist()), np.float64, len(a))
-
-
-class _WorldEpisodes:
-    """What :meth:`ImageNavEnv._next_episode` reads of an env, for one world: config, random generator,
-    episode-set cursor and a scene loader (the vector env's shared cache). The method itself is the single
-    env's, unchanged, so a world draws exactly the episodes a single env seeded the same way draws."""
-
-    _next_episode = ImageNavEnv._next_episode
-
-    def __init__(self, config, episode_set, load_scene):
-        self.config = config
-        self._episode_set = episode_set
-        self._episode_cursor = 0
-        self._load_scene = load_scene
-        self._np_random: np.random.Generator | None = None
-
-    @property
-    def np_random(self) -> np.random.Generator:
-        if self._np_random is None:  # gym.Env's rule: unseeded, a random seed on first use
-            self._np_random, _ = seeding.np_random()
-        return self._np_random
-
-    def seed(self, seed: int | None) -> None:
-        if seed is not None:
-            self._np_random, _ = seeding.np_random(seed)
 
 
 class ImageNavVectorEnv(gym.vector.VectorEnv):
@@ -98,8 +67,9 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._scenes: OrderedDict[int, Scene] = OrderedDict()
-        episode_set = self._template._episode_set
-        self._worlds = [_WorldEpisodes(cfg, episode_set, self._scene) for _ in range(num_envs)]
+        episode_set = self._template.episode_source.episode_set
+        self._sources = [EpisodeSource(cfg, episode_set, self._scene) for _ in range(num_envs)]
+        self._rngs: list[np.random.Generator | None] = [None] * num_envs  # each world's, seeded as a single env's
         self._grids = WorldGrids(num_envs, cfg.layout.grid_resolution)
         self._episodes: list[Any] = [None] * num_envs
         self._scene_of = np.full(num_envs, -1, np.int64)
@@ -181,7 +151,8 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         seeds = self._seeds(seed)
         worlds = np.flatnonzero(mask)
         for i in worlds:
-            self._worlds[i].seed(seeds[i])
+            if seeds[i] is not None:
+                self._rngs[i], _ = seeding.np_random(seeds[i])
         self._start_episodes(worlds, options)
         self._ended[worlds] = False
         none = np.zeros(self.num_envs, bool)
@@ -208,9 +179,15 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
             goals = self._episode_arrays["goal_pose"][worlds]
             self._goal[worlds] = self._render(goals, self._scene_of[worlds], tensors=False)
 
+    def _rng(self, i: int) -> np.random.Generator:
+        """World i's generator; gym.Env's rule: unseeded, a random seed on first use."""
+        if self._rngs[i] is None:
+            self._rngs[i], _ = seeding.np_random()
+        return self._rngs[i]
+
     def _start_episode(self, i: int, options: dict) -> None:
         """World i's part of ImageNavEnv.reset: draw the episode, load its scene and its goal's field."""
-        episode, field_ = self._worlds[i]._next_episode(options)
+        episode, field_ = self._sources[i].next(options, self._rng(i))
         scene = self._scene(episode.scene_id)
         field_ = field_ or GeodesicField(scene.navigable, episode.goal[:2], scene.apartment.resolution)
         self._grids.set_world(i, scene, field_, ray_steps(scene.apartment))
@@ -237,58 +214,16 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
                 f"worlds {np.flatnonzero(self._ended).tolist()} ended; with autoreset_mode=disabled reset them "
                 "with reset(options={'reset_mask': ...}) before stepping"
             )
-        act = np.where(restart, -1, actions)
-        previous = self._distance.copy()
+        act = np.where(restart, rules.NO_ACTION, actions)
         self._steps += ~restart
-        collided = self._move(act == MOVE_FORWARD)
-        turn = math.radians(self.config.turn_degrees)
-        sign = np.where(act == TURN_LEFT, 1.0, np.where(act == TURN_RIGHT, -1.0, 0.0))
-        turning = sign != 0
-        self._pose[turning, 2] = wrap_angle(self._pose[turning, 2] + sign[turning] * turn)
-        w = np.arange(self.num_envs)
-        self._distance = self._grids.geodesic_at(self._pose[:, 0], self._pose[:, 1], w)
-        terminated = act == STOP
-        success = terminated & (self._distance <= self.config.success_distance)
-        truncated = ~terminated & ~restart & (self._steps >= self.config.max_steps)
-        reward = self.config.success_reward * success + self.config.slack_reward
-        if self.config.reward == "dense":
-            reward = reward - (self._distance - previous)
+        out = rules.step(self._grids, self._pose, self._distance, self._steps, act, self.config)
+        self._pose, self._distance = out.pose, out.distance
+        self._path_length += out.moved
         self._start_episodes(np.flatnonzero(restart), {})  # NEXT_STEP: finished worlds start anew instead
-        reward[restart] = 0.0
-        self._ended = terminated | truncated
-        info = self._infos(success, collided, self._ended)
-        return self._observe(), reward.astype(np.float64), terminated, truncated, info
-
-    def _move(self, moving: np.ndarray) -> np.ndarray:
-        """ImageNavEnv._move_forward for the moving worlds; returns who collided (a slide counts)."""
-        collided = np.zeros(self.num_envs, bool)
-        idx = np.flatnonzero(moving)
-        if idx.size == 0:
-            return collided
-        fs = self.config.forward_step
-        x, y, yaw = self._pose[idx, 0], self._pose[idx, 1], self._pose[idx, 2]
-        dx, dy = fs * np.cos(yaw), fs * np.sin(yaw)
-        candidates = [(dx, dy)]
-        if self.config.slide:  # the larger free component first, as the single env sorts them
-            zero = np.zeros_like(dx)
-            first_x = -np.abs(dx + zero) <= -np.abs(zero + dy)
-            candidates.append((np.where(first_x, dx, zero), np.where(first_x, zero, dy)))
-            candidates.append((np.where(first_x, zero, dx), np.where(first_x, dy, zero)))
-        pending = np.ones(idx.size, bool)
-        for rank, (mx, my) in enumerate(candidates):
-            try_ = pending & ((mx != 0) | (my != 0))
-            if not try_.any():
-                continue
-            t = np.flatnonzero(try_)
-            nx, ny = x[t] + mx[t], y[t] + my[t]
-            ok = self._grids.segment_free(x[t], y[t], nx, ny, idx[t])
-            done = t[ok]
-            self._pose[idx[done], 0], self._pose[idx[done], 1] = nx[ok], ny[ok]
-            self._path_length[idx[done]] += _exact(math.hypot, mx[done], my[done])
-            collided[idx[done]] = rank > 0
-            pending[done] = False
-        collided[idx[pending]] = True
-        return collided
+        end = out.outcome
+        self._ended = end.terminated | end.truncated
+        info = self._infos(end.success, out.collided, self._ended)
+        return self._observe(), out.reward, end.terminated, end.truncated, info
 
     # ---- observations and info ----------------------------------------------------------------------------
     def _observe(self, worlds: np.ndarray | None = None) -> dict[str, Any]:
@@ -309,24 +244,16 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
 
     def _infos(self, success: np.ndarray, collided: np.ndarray, done: np.ndarray) -> dict[str, Any]:
         """The single env's info keys, each an array over worlds with its ``_key`` mask (Gymnasium's layout)."""
-        cfg, pose, ep = self.config, self._pose, self._episode_arrays
-        goal = ep["goal_pose"]
-        dx, dy = goal[:, 0] - pose[:, 0], goal[:, 1] - pose[:, 1]
-        d0 = ep["d0"]
-        spl = np.where(done, success * d0 / np.maximum(d0, self._path_length), 0.0)
-        oracle = self._grids.oracle_actions(
-            pose,
-            cfg.forward_step,
-            cfg.turn_degrees,
-            cfg.success_distance,
-            cfg.success_distance - cfg.forward_step,
-        )
+        pose, ep = self._pose, self._episode_arrays
+        goal, d0 = ep["goal_pose"], ep["d0"]
+        goal_distance, goal_bearing = rules.goal_in_agent_frame(pose, goal)
+        spl = np.where(done, rules.spl(success, d0, self._path_length), 0.0)
         episodes = self._episodes
         info = {
             "geodesic_distance": self._distance.copy(),
-            "oracle_action": oracle,
-            "goal_distance": _exact(math.hypot, dx, dy),
-            "goal_bearing": wrap_angle(_exact(math.atan2, dy, dx) - pose[:, 2]),
+            "oracle_action": rules.follower_actions(self._grids, pose, self.config),
+            "goal_distance": goal_distance,
+            "goal_bearing": goal_bearing,
             "success": success.astype(bool),
             "spl": spl.astype(np.float64),
             "path_length": self._path_length.copy(),
