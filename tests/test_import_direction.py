@@ -29,12 +29,32 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "models": (("pipeline.models",), ("leaves", "envs")),
     "actors": (("pipeline.actors",), ("leaves", "policy", "envs", "store", "models")),
     "metrics": (("pipeline.metrics",), ("leaves", "envs", "store")),
-    "learn": (("pipeline.learn",), ("leaves", "policy", "envs", "store", "models", "actors", "metrics")),
+    # Relative pose: pair labels, batches, the loss and the controller policy sit below the learner (whose
+    # checkpoint loader plays a relpose checkpoint); its training stage sits above (it writes checkpoints).
+    "relpose": (("pipeline.relpose",), ("leaves", "policy", "envs", "store", "models")),
+    "learn": (("pipeline.learn",), ("leaves", "policy", "envs", "store", "models", "actors", "metrics", "relpose")),
+    "relpose.train": (("pipeline.relpose.train",), ("leaves", "envs", "store", "models", "learn", "relpose")),
     "report": (("pipeline.report",), ("leaves", "envs", "store", "metrics")),
-    "probes": (("probes",), ("leaves", "policy", "envs", "store", "models", "actors", "metrics", "learn", "report")),
+    "probes": (
+        ("probes",),
+        ("leaves", "policy", "envs", "store", "models", "actors", "metrics", "relpose", "learn", "report"),
+    ),
     "cli": (
         ("pipeline.cli",),
-        ("leaves", "policy", "envs", "store", "models", "actors", "metrics", "learn", "report", "probes"),
+        (
+            "leaves",
+            "policy",
+            "envs",
+            "store",
+            "models",
+            "actors",
+            "metrics",
+            "relpose",
+            "learn",
+            "relpose.train",
+            "report",
+            "probes",
+        ),
     ),
 }
 

@@ -23,8 +23,14 @@ def _pole_scene(renderer: str, bearings: list[float]) -> Scene:
     apt = load_apartment(cfg.scene_seed, 0, cfg.layout)
     cx, cy = apt.width / 2, apt.height / 2
     poles = [
-        Geom("box", (cx + POLE_DISTANCE * math.cos(b), cy + POLE_DISTANCE * math.sin(b), EYE), (0.06, 0.06, 0.5),
-             (1, 0, 0, 1), 0, "pole")
+        Geom(
+            "box",
+            (cx + POLE_DISTANCE * math.cos(b), cy + POLE_DISTANCE * math.sin(b), EYE),
+            (0.06, 0.06, 0.5),
+            (1, 0, 0, 1),
+            0,
+            "pole",
+        )
         for b in bearings
     ]
     return Scene(0, dataclasses.replace(apt, geoms=poles), cfg)

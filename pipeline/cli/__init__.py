@@ -23,6 +23,7 @@ COMMANDS = (
     "validate",
     "export",
     "train",
+    "relpose",
     "eval",
     "probe",
     "report",

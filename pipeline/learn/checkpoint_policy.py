@@ -129,6 +129,10 @@ def load_policy(path: Path, observation_space: gymnasium.Space, action_space: gy
         # thread, torch's OpenMP workers spin-wait for descheduled peers (measured: 6x slower acting).
         torch.set_num_threads(1)
     agent, ckpt = load_agent(path)
+    if ckpt.meta["agent"] == "RelPoseNet":  # a relative-pose network plays as the controller over its estimate
+        from pipeline.relpose.controller import RelPosePolicy
+
+        return RelPosePolicy(agent, ckpt, Path(path), num_envs)
     cls = POLICIES.get(ckpt.meta["agent"])
     if cls is None:
         raise NavpipeError(f"{path}: no actor policy for agent {ckpt.meta['agent']!r}")

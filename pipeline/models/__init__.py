@@ -1,8 +1,10 @@
-"""Learner-side models: visual encoders, the ImageNav and IceMaze agents, and value heads."""
+"""Learner-side models: visual encoders, the ImageNav and IceMaze agents, value heads, and the relative-pose
+network."""
 
 from pipeline.models.encoders import ENCODERS, ResNet18Half, SmallCNN, build_encoder
 from pipeline.models.icemaze_agent import IceMazeAgent
 from pipeline.models.imagenav_agent import ImageNavAgent
+from pipeline.models.relpose import RelPoseNet
 from pipeline.models.value_heads import HLGaussValueHead, ScalarValueHead, build_value_head
 
 __all__ = [
@@ -10,6 +12,7 @@ __all__ = [
     "HLGaussValueHead",
     "IceMazeAgent",
     "ImageNavAgent",
+    "RelPoseNet",
     "ResNet18Half",
     "ScalarValueHead",
     "SmallCNN",

@@ -1,0 +1,274 @@
+"""The relative-pose training stage (``navpipe relpose``): all-pairs batches from stored frames, held-out metrics.
+
+A run folder holds ``config.yaml``, ``logs.jsonl`` (one line per evaluation: pairs seen, wall time, pairs/s and
+every ``relpose/*`` figure) and ``checkpoints/ckpt_<step>/`` (the network, loadable without pickle). Training
+stops at ``minutes`` of wall time (or ``max_steps``), so fusions compare at equal wall time.
+
+Held-out figures come from fixed pairs of the evaluation dataset (test scenes) in ``eval_band``:
+
+- ``relpose/bearing_median_deg``, ``relpose/bearing_within20``, ``relpose/bearing_within45``;
+- ``relpose/distance_median_m`` (absolute error), and ``relpose/near_distance_median_m`` for pairs under 1.5 m
+  (what stopping needs);
+- ``relpose/yaw_median_deg``;
+- controls: ``relpose/shuffled_bearing_median_deg`` (each pair's B taken from another scene: what the model gets
+  from A alone, a prior for where open floor lies) and the constant guesses ``relpose/constant_bearing_median_deg``
+  and ``relpose/constant_distance_median_m`` (the training pairs' circular median bearing and median distance).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.config import ConfigError, save_config, to_dict
+from pipeline.errors import NavpipeError
+from pipeline.learn.checkpoint import save_checkpoint
+from pipeline.models.relpose import FUSIONS, RelPoseNet
+from pipeline.relpose.controller import ControllerConfig
+from pipeline.relpose.geometry import column_to_angle, relative_pose, shift_to_yaw, wrap
+from pipeline.relpose.loss import circular_peak, expected_distance, relpose_loss
+from pipeline.relpose.pairs import (
+    FrameBank,
+    band_pairs,
+    goal_pairs,
+    load_frames,
+    pair_targets,
+    quarter_turn,
+    scene_batch,
+    shuffled_partners,
+    turned_bank,
+)
+
+# The CPU-scale ImageNav task (configs/train/imagenav_cpu_bc.yaml's): 2-3 rooms, EASY, 100 steps, 64 px.
+CPU_TASK = {
+    "resolution": 64, "difficulty": "easy", "max_steps": 100, "layout": {"min_rooms": 2, "max_rooms": 3},
+    "scene_split": "v2",
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RelPoseConfig:
+    """One relative-pose training run."""
+
+    datasets: tuple[str, ...] = ("datasets/imagenav_oracle_v2",)  # training frames (training scenes)
+    eval_dataset: str = "datasets/imagenav_oracle_test"  # held-out frames (test scenes)
+    fusion: str = "correlation"  # late | mid | correlation (pipeline/models/relpose.py)
+    image_size: int = 64  # the datasets' view resolution
+    dim: int = 64  # feature channels per strip column
+    width: int = 32  # encoder conv width
+    hidden: int = 48  # channels of the fusion trunk
+    local_shifts: int = 3  # correlation: local shifts each side, in feature columns
+    distance_bins: int = 32
+    max_distance: float = 5.0  # metres covered by the distance bins
+    frame_stride: int = 2  # keep every k-th stored frame of each episode
+    max_episodes: int = 0  # per training dataset; 0: all
+    eval_max_episodes: int = 0
+    scenes_per_batch: int = 12
+    frames_per_scene: int = 16  # encoded frames per scene; every in-band pair among them is scored
+    band: tuple[float, float] = (0.0, 4.0)  # training pairs' distance band, metres
+    eval_band: tuple[float, float] = (1.0, 3.5)  # EASY range
+    eval_pairs: int = 3000
+    minutes: float = 30.0  # wall-clock budget of the run
+    max_steps: int = 0  # 0: until ``minutes``
+    eval_every: int = 100  # gradient steps between evaluations (and checkpoints)
+    learning_rate: float = 1e-3
+    weight_decay: float = 1e-4
+    yaw_weight: float = 0.5
+    brightness: float = 0.2  # per-frame brightness jitter (+-) in training; 0: none
+    seed: int = 0
+    threads: int = 2
+    # What a checkpoint plays as a policy (``navpipe eval --checkpoint <run>``): the controller over the estimate,
+    # on this ImageNav task (the one the training frames came from).
+    env: str = "imagenav"
+    env_config: dict[str, Any] = field(default_factory=lambda: dict(CPU_TASK))
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.fusion in FUSIONS, f"fusion={self.fusion!r}: use one of {list(FUSIONS)}"),
+            (len(self.datasets) > 0, "datasets is empty: name at least one ImageNav dataset with panoramas and poses"),
+            (0 <= self.band[0] < self.band[1], f"band={self.band} must be (low, high) metres with 0 <= low < high"),
+            (0 <= self.eval_band[0] < self.eval_band[1], f"eval_band={self.eval_band} must be (low, high) metres"),
+            (self.frames_per_scene >= 2, f"frames_per_scene={self.frames_per_scene} must be at least 2 (a pair)"),
+            (self.scenes_per_batch >= 1, f"scenes_per_batch={self.scenes_per_batch} must be at least 1"),
+            (self.minutes > 0 or self.max_steps > 0, "set minutes > 0 or max_steps > 0, or the run never trains"),
+            (self.frame_stride >= 1, f"frame_stride={self.frame_stride} must be at least 1"),
+            (self.image_size % 8 == 0, f"image_size={self.image_size} must be a multiple of 8 (the encoder stride)"),
+            (self.eval_every >= 1, f"eval_every={self.eval_every} must be at least 1"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
+
+    def network(self) -> RelPoseNet:
+        return RelPoseNet(
+            self.fusion, self.image_size, self.dim, self.width, self.hidden, self.local_shifts,
+            self.distance_bins, self.max_distance,
+        )  # fmt: skip
+
+
+def degrees(x: np.ndarray) -> np.ndarray:
+    return np.degrees(np.abs(wrap(x)))
+
+
+@torch.no_grad()
+def predict(
+    net: RelPoseNet, bank: FrameBank, pairs: list[tuple[np.ndarray, np.ndarray]], chunk: int = 256
+) -> list[dict[str, np.ndarray]]:
+    """Bearing, yaw (radians) and distance (metres) predicted for each list of pairs (a[i], b[i]) of ``bank``
+    frames; each frame is encoded once for all the lists."""
+    net.eval()
+    frames, inverse = np.unique(np.concatenate([x for ab in pairs for x in ab]), return_inverse=True)
+    feats = torch.cat(
+        [net.encode(torch.from_numpy(bank.strips[frames[i : i + chunk]])) for i in range(0, len(frames), chunk)]
+    )
+    results, offset = [], 0
+    for a, _ in pairs:
+        ia = torch.from_numpy(inverse[offset : offset + len(a)])
+        ib = torch.from_numpy(inverse[offset + len(a) : offset + 2 * len(a)])
+        offset += 2 * len(a)
+        out: dict[str, list[np.ndarray]] = {"bearing": [], "yaw": [], "distance": []}
+        for i in range(0, len(a), chunk):
+            logits = net.pair_logits(feats[ia[i : i + chunk]], feats[ib[i : i + chunk]])
+            out["bearing"].append(column_to_angle(circular_peak(logits.bearing).numpy(), net.columns))
+            out["yaw"].append(shift_to_yaw(circular_peak(logits.yaw).numpy(), net.columns))
+            out["distance"].append(expected_distance(logits.distance, net.max_distance).numpy())
+        results.append({k: np.concatenate(v) for k, v in out.items()})
+    return results
+
+
+@dataclass
+class HeldOut:
+    """The fixed held-out pairs, their shuffled control, the near pairs, and the constant guesses."""
+
+    bank: FrameBank
+    a: np.ndarray
+    b: np.ndarray
+    b_shuffled: np.ndarray
+    near_a: np.ndarray
+    near_b: np.ndarray
+    constant_bearing: float
+    constant_distance: float
+
+
+def held_out(cfg: RelPoseConfig, train: FrameBank) -> HeldOut:
+    """Held-out pairs: frames of the evaluation episodes and their goals, each frame turned by random quarters
+    (so the bearings cover the circle as an agent's do), and the constant guesses from training pairs."""
+    bank = turned_bank(load_frames([cfg.eval_dataset], cfg.frame_stride, cfg.eval_max_episodes), cfg.seed + 1)
+    a, b = goal_pairs(bank, cfg.eval_pairs, cfg.eval_band, cfg.seed + 1)
+    near_a, near_b = goal_pairs(bank, cfg.eval_pairs // 3, (0.0, 1.5), cfg.seed + 2)
+    turned = turned_bank(train, cfg.seed + 3)
+    ta, tb = goal_pairs(turned, cfg.eval_pairs, cfg.eval_band, cfg.seed + 3)  # constants from training pairs
+    bearing, distance, _ = relative_pose(turned.poses[ta], turned.poses[tb])
+    grid = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    constant = grid[np.argmin([np.median(degrees(bearing - g)) for g in grid])]
+    return HeldOut(bank, a, b, shuffled_partners(bank, a, b, cfg.seed + 4), near_a, near_b, float(constant),
+                   float(np.median(distance)))  # fmt: skip
+
+
+def evaluate(net: RelPoseNet, h: HeldOut) -> dict[str, float]:
+    """The ``relpose/*`` figures of ``net`` on the held-out pairs."""
+    bearing, distance, yaw = relative_pose(h.bank.poses[h.a], h.bank.poses[h.b])
+    pred, shuffled, near = predict(net, h.bank, [(h.a, h.b), (h.a, h.b_shuffled), (h.near_a, h.near_b)])
+    near_distance = relative_pose(h.bank.poses[h.near_a], h.bank.poses[h.near_b])[1]
+    err = degrees(pred["bearing"] - bearing)
+    return {
+        "relpose/bearing_median_deg": float(np.median(err)),
+        "relpose/bearing_within20": float(np.mean(err <= 20)),
+        "relpose/bearing_within45": float(np.mean(err <= 45)),
+        "relpose/distance_median_m": float(np.median(np.abs(pred["distance"] - distance))),
+        "relpose/near_distance_median_m": float(np.median(np.abs(near["distance"] - near_distance))),
+        "relpose/yaw_median_deg": float(np.median(degrees(pred["yaw"] - yaw))),
+        "relpose/shuffled_bearing_median_deg": float(np.median(degrees(shuffled["bearing"] - bearing))),
+        "relpose/constant_bearing_median_deg": float(np.median(degrees(h.constant_bearing - bearing))),
+        "relpose/constant_distance_median_m": float(np.median(np.abs(h.constant_distance - distance))),
+    }
+
+
+def batch_loss(
+    net: RelPoseNet, bank: FrameBank, index: np.ndarray, cfg: RelPoseConfig, rng: np.random.Generator
+) -> tuple[torch.Tensor, int, dict[str, float]]:
+    """The loss of every in-band pair among the frames ``index``, each frame encoded once."""
+    i, j = band_pairs(bank, index, cfg.band)
+    strips, poses = quarter_turn(bank.strips[index], bank.poses[index], rng.integers(4, size=len(index)))
+    strips = torch.from_numpy(strips)
+    if cfg.brightness > 0:  # the same jitter for a frame in every pair it is in
+        scale = torch.from_numpy(rng.uniform(1 - cfg.brightness, 1 + cfg.brightness, len(index)).astype(np.float32))
+        strips = (strips.float() * scale[:, None, None, None]).clamp_(0, 255).to(torch.uint8)
+    feats = net.encode(strips)
+    logits = net.pair_logits(feats[torch.from_numpy(i)], feats[torch.from_numpy(j)])
+    targets = pair_targets(poses[i], poses[j], net.columns)
+    loss, parts = relpose_loss(logits, targets, net.max_distance, cfg.yaw_weight)
+    return loss, len(i), parts
+
+
+def train_relpose(cfg: RelPoseConfig, run: Path, show_progress: bool = True) -> Path:
+    """Train until the budget is spent; returns the last checkpoint's folder."""
+    run = Path(run)
+    if (run / "logs.jsonl").exists():
+        raise NavpipeError(f"{run} already holds a relpose run; pass another --run")
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    train = load_frames(cfg.datasets, cfg.frame_stride, cfg.max_episodes)
+    h = held_out(cfg, train)  # every input is read and checked before anything is written
+    run.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, run / "config.yaml")
+    net = cfg.network()
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
+    start, pairs_seen, step, last = time.monotonic(), 0, 0, None
+    budget = cfg.minutes * 60 if cfg.minutes > 0 else math.inf
+    log = (run / "logs.jsonl").open("a")
+    train_seconds = 0.0
+    while True:
+        done = (cfg.max_steps and step >= cfg.max_steps) or time.monotonic() - start >= budget
+        if step % cfg.eval_every == 0 or done:
+            line = _log_line(net, h, step, pairs_seen, time.monotonic() - start, train_seconds, len(train))
+            log.write(json.dumps(line) + "\n")
+            log.flush()
+            last = save_checkpoint(run, step, net, config=to_dict(cfg), frames=pairs_seen, extra={"metrics": line})
+            if show_progress:
+                print(_summary(line), flush=True)
+        if done:
+            break
+        t0 = time.monotonic()
+        net.train()
+        index = scene_batch(train, cfg.scenes_per_batch, cfg.frames_per_scene, rng)
+        loss, pairs, _ = batch_loss(net, train, index, cfg, rng)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        train_seconds += time.monotonic() - t0
+        pairs_seen += pairs
+        step += 1
+    log.close()
+    return last
+
+
+def _log_line(net, h, step, pairs_seen, wall, train_seconds, frames) -> dict[str, Any]:
+    return {
+        "step": step,
+        "pairs_seen": pairs_seen,
+        "wall_s": round(wall, 1),
+        "pairs_per_s": round(pairs_seen / train_seconds, 1) if train_seconds else 0.0,
+        "train_frames": frames,
+        **evaluate(net, h),
+    }
+
+
+def _summary(line: dict[str, Any]) -> str:
+    m = {k.removeprefix("relpose/"): v for k, v in line.items()}
+    return (
+        f"step {m['step']} pairs {m['pairs_seen']} ({m['pairs_per_s']:.0f}/s): bearing "
+        f"{m['bearing_median_deg']:.1f} deg (shuffled {m['shuffled_bearing_median_deg']:.1f}, "
+        f"constant {m['constant_bearing_median_deg']:.1f}), within20 {m['bearing_within20']:.2f}, "
+        f"distance {m['distance_median_m']:.2f} m (constant {m['constant_distance_median_m']:.2f}), "
+        f"near {m['near_distance_median_m']:.2f} m, yaw {m['yaw_median_deg']:.1f} deg"
+    )

@@ -1,0 +1,40 @@
+"""The relative-pose controller: given the true pose it reaches the goal in a tiny scene; its rules act as named."""
+
+import math
+
+import numpy as np
+
+from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav.env import ImageNavEnv
+from pipeline.relpose.controller import ControllerConfig, PoseController, TruePosePolicy
+
+TINY = {"resolution": 8, "difficulty": "easy", "max_steps": 60, "layout": {"min_rooms": 1, "max_rooms": 1}}
+
+
+def test_the_controller_given_the_true_pose_reaches_the_goal_in_a_one_room_scene():
+    env = ImageNavEnv(TINY)
+    policy = TruePosePolicy(1)
+    successes = 0
+    for episode in range(6):
+        obs, info = env.reset(seed=episode)
+        policy.reset(0, episode)
+        done = False
+        while not done:
+            batched = {k: np.asarray(v)[None] for k, v in obs.items()}
+            action = int(policy.act(batched, [info]).actions[0])
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        successes += bool(info["success"])
+    env.close()
+    assert successes >= 5, successes  # one room: no detours, the straight line is the path
+
+
+def test_the_rules_turn_toward_walk_stop_and_escape():
+    c = PoseController(ControllerConfig(turn_threshold_deg=15, stop_distance=0.8, escape_turns=2, escape_steps=1))
+    assert c.act(math.radians(40), 2.0, False) == TURN_LEFT
+    assert c.act(math.radians(-40), 2.0, False) == TURN_RIGHT
+    assert c.act(math.radians(5), 2.0, False) == MOVE_FORWARD
+    # Blocked: turn away (the goal's side first), walk, then steer by the estimate again.
+    assert [c.act(math.radians(5), 2.0, i == 0) for i in range(3)] == [TURN_LEFT, TURN_LEFT, MOVE_FORWARD]
+    assert c.act(math.radians(-40), 2.0, False) == TURN_RIGHT
+    assert c.act(0.0, 0.5, False) == STOP
