@@ -4,7 +4,9 @@ A checkpoint is a folder ``<run>/checkpoints/ckpt_<version>/`` holding
 
 - ``model.safetensors``: the agent's weights (safetensors: loading runs no pickled code),
 - ``meta.json``: format, policy version, the agent class and the keyword arguments that rebuild it (encoder name
-  included, so probes can load just the encoder), frames seen, and the run config,
+  included, so probes can load just the encoder), frames seen, the run config, and ``weights_sha256``, the
+  sha256 of ``model.safetensors``, verified on every load as a shard's files are (a checkpoint written before
+  the field existed loads unverified),
 - ``trainer.pt`` (optional): optimizer and RNG states for ``--resume``, loaded with ``weights_only=True``.
 
 Both are written from the CPU whatever device the learner trained on, so a checkpoint of a GPU run loads on a
@@ -16,6 +18,9 @@ atomically, so a reader never sees a half-written checkpoint and a crash leaves 
 
 from __future__ import annotations
 
+import errno
+import hashlib
+import io
 import json
 import os
 import pickle
@@ -27,12 +32,13 @@ from typing import Any
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load, save
 
 from pipeline.errors import NavpipeError
 from pipeline.store.manifest import fsync_path
 
 CHECKPOINT_FORMAT = "navpipe-checkpoint-v1"
+WEIGHTS_FILE = "model.safetensors"
 
 
 @dataclass
@@ -47,9 +53,9 @@ class Checkpoint:
 
 
 def _agent_classes() -> dict[str, type]:
-    from pipeline.models import IceMazeAgent, ImageNavAgent, RelPoseNet
+    from pipeline.models import IceMazeAgent, ImageNavAgent
 
-    return {"ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent, "RelPoseNet": RelPoseNet}
+    return {"ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent}
 
 
 def _write_bytes_synced(path: Path, data: bytes) -> None:
@@ -86,15 +92,39 @@ def save_checkpoint(
     trainer_state: dict[str, Any] | None = None,
     extra: dict[str, Any] | None = None,
 ) -> Path:
-    """Write checkpoint ``version`` of ``agent`` and make it the run's latest; returns its folder."""
+    """Write checkpoint ``version`` of ``agent`` and make it the run's latest; returns its folder. A write that
+    fails (a full disk) leaves the previous checkpoint current and raises one NavpipeError saying so."""
     root = Path(run_dir) / "checkpoints"
-    root.mkdir(parents=True, exist_ok=True)
-    final = checkpoint_dir(run_dir, version)
     tmp = root / f".tmp-ckpt_{version:06d}-{os.getpid()}"
+    try:
+        return _publish_checkpoint(root, tmp, version, agent, config, frames, trainer_state, extra)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        hint = "free space on that disk" if exc.errno == errno.ENOSPC else "make the run folder writable"
+        raise NavpipeError(
+            f"cannot write checkpoint {version} under {root}: {exc.strerror or exc}; {hint}, then continue with "
+            f"navpipe train --resume {Path(run_dir)}"
+        ) from None
+
+
+def _publish_checkpoint(
+    root: Path,
+    tmp: Path,
+    version: int,
+    agent: torch.nn.Module,
+    config: dict[str, Any] | None,
+    frames: int,
+    trainer_state: dict[str, Any] | None,
+    extra: dict[str, Any] | None,
+) -> Path:
+    """save_checkpoint's writes. Each file is serialised in memory first, so a full disk is an OSError of the
+    write itself (torch.save straight to a file reports it as a bare ``basic_ios::clear``)."""
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"ckpt_{version:06d}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    state = {k: v.detach().cpu().contiguous() for k, v in agent.state_dict().items()}
-    save_file(state, str(tmp / "model.safetensors"))
+    weights = save({k: v.detach().cpu().contiguous() for k, v in agent.state_dict().items()})
+    _write_bytes_synced(tmp / WEIGHTS_FILE, weights)
     meta = {
         "format": CHECKPOINT_FORMAT,
         "version": int(version),
@@ -102,13 +132,14 @@ def save_checkpoint(
         "agent_kwargs": getattr(agent, "kwargs", {}),
         "frames": int(frames),
         "config": config or {},
+        "weights_sha256": hashlib.sha256(weights).hexdigest(),
         **(extra or {}),
     }
     _write_bytes_synced(tmp / "meta.json", json.dumps(meta, indent=2, sort_keys=True).encode())
     if trainer_state is not None:
-        torch.save(on_cpu(trainer_state), tmp / "trainer.pt")
-    with open(tmp / "model.safetensors", "rb+") as f:
-        os.fsync(f.fileno())
+        buffer = io.BytesIO()
+        torch.save(on_cpu(trainer_state), buffer)
+        _write_bytes_synced(tmp / "trainer.pt", buffer.getvalue())
     fsync_path(tmp)
     if final.exists():  # re-publishing a version (resume after a crash between rename and `latest`)
         shutil.rmtree(final)
@@ -193,11 +224,19 @@ def read_meta(path: str | Path) -> dict[str, Any]:
 
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
+    """A checkpoint's meta and weights, the weights verified against the sha256 its meta.json records."""
     path = resolve_checkpoint(path)
     meta = read_meta(path)
-    file = path / "model.safetensors"
+    file = path / WEIGHTS_FILE
     try:
-        state_dict = load_file(str(file))
+        data = file.read_bytes()
+    except OSError as exc:
+        raise _damaged_by(file, exc) from None
+    expected = meta.get("weights_sha256")
+    if expected is not None and hashlib.sha256(data).hexdigest() != expected:
+        raise _damaged(file, "its sha256 differs from the weights_sha256 in meta.json: the bytes were altered")
+    try:
+        state_dict = load(data)
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
         raise _damaged_by(file, exc) from None
     return Checkpoint(path, meta, state_dict)
@@ -223,10 +262,32 @@ def load_agent(path: str | Path) -> tuple[torch.nn.Module, Checkpoint]:
     agent = rebuild_agent(ckpt.meta, ckpt.path / "meta.json")
     try:
         agent.load_state_dict(ckpt.state_dict, strict=True)
-    except RuntimeError as exc:
-        raise NavpipeError(f"{ckpt.path}: weights do not fit a {ckpt.meta['agent']}: {exc}") from None
+    except RuntimeError:
+        problem = state_dict_mismatch(agent.state_dict(), ckpt.state_dict)
+        raise NavpipeError(
+            f"{ckpt.path}: weights do not fit a {ckpt.meta['agent']} built from its meta.json ({problem}); the "
+            "checkpoint's files do not belong together: use another checkpoint or restore it from a copy"
+        ) from None
     agent.eval()
     return agent, ckpt
+
+
+def _first(keys: set[str], limit: int = 3) -> str:
+    names = sorted(keys)
+    return ", ".join(names[:limit]) + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def state_dict_mismatch(expected: dict[str, torch.Tensor], found: dict[str, torch.Tensor]) -> str:
+    """In a few words, how ``found`` differs from ``expected``: the first few missing, unexpected and
+    wrongly-shaped keys (torch's own message is a line per key)."""
+    missing, unexpected = set(expected) - set(found), set(found) - set(expected)
+    shapes = {k for k in set(expected) & set(found) if expected[k].shape != found[k].shape}
+    parts = [
+        *([f"missing {_first(missing)}"] if missing else []),
+        *([f"unexpected {_first(unexpected)}"] if unexpected else []),
+        *([f"other shapes of {_first(shapes)}"] if shapes else []),
+    ]
+    return "; ".join(parts) or "tensors differ"
 
 
 def load_trainer_state(path: str | Path) -> dict[str, Any] | None:
@@ -273,6 +334,7 @@ def load_encoder(path: str | Path, expect: str | None = None) -> tuple[torch.nn.
     encoder = build_encoder(name, image_size=spec["image_size"], **kwargs.get("encoder_kwargs", {}))
     try:
         encoder.load_state_dict(weights, strict=True)
-    except RuntimeError as exc:
-        raise NavpipeError(f"{ckpt.path}: encoder weights do not fit {name!r}: {exc}") from None
+    except RuntimeError:
+        problem = state_dict_mismatch(encoder.state_dict(), weights)
+        raise NavpipeError(f"{ckpt.path}: encoder weights do not fit {name!r} ({problem})") from None
     return encoder, spec
