@@ -10,7 +10,7 @@ Episodes are streamed from the shards, never all held in memory: each iteration 
 dataset in an order drawn from (seed, iteration) and passes their episodes through a bounded shuffle buffer, so
 an iteration is the same whether the run was resumed or not.
 
-More learning per stored frame (issue 13), each a config field:
+More learning per stored frame, each a config field:
 
 - ``frames_per_episode``: a batch takes that many random frames of each episode instead of all of them (for a
   feed-forward agent, ``model.memory: none``, whose frames are independent samples): more episodes, scenes and
@@ -171,8 +171,9 @@ def validation_episodes(cfg: ImitationConfig, env_id: str) -> list[Episode]:
     return with_labels(with_prev_actions(episodes[: cfg.validation_episodes]), cfg.label)
 
 
-def open_label_datasets(paths: tuple[str, ...], env_id: str) -> list[RolloutDataset]:
-    """The named datasets, each checked to hold episodes of ``env_id``."""
+def open_label_datasets(paths: tuple[str, ...], env_id: str, image_size: int | None = None) -> list[RolloutDataset]:
+    """The named datasets, each checked to hold episodes of ``env_id`` (rendered at ``image_size`` px, when
+    given), so a dataset that cannot train the agent is refused before the run writes or collects anything."""
     if not paths:
         raise ConfigError("algo=bc needs imitation.datasets: one or more stored datasets of oracle episodes")
     out = []
@@ -182,6 +183,12 @@ def open_label_datasets(paths: tuple[str, ...], env_id: str) -> list[RolloutData
             raise ConfigError(f"imitation dataset {path} holds {ds.manifest.env_id} episodes, not {env_id}")
         if ds.counts()["episodes"] == 0:
             raise ConfigError(f"imitation dataset {path} holds no episodes; collect some with --policy oracle")
+        stored = ds.manifest.env_config.get("resolution")
+        if image_size is not None and stored is not None and int(stored) != int(image_size):
+            raise ConfigError(
+                f"imitation dataset {path} holds {stored} px views, but the agent takes {image_size} px: collect "
+                f"it again with resolution={image_size}, or train with env_config.resolution={stored}"
+            )
         out.append(ds)
     return out
 

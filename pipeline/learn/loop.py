@@ -226,6 +226,30 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
     )
 
 
+AGENT_OF_ENV = {"imagenav": "ImageNavAgent", "icemaze": "IceMazeAgent"}
+
+
+def check_init_agent(agent: torch.nn.Module, source: str, env: str, image_size: int) -> None:
+    """Refuse an ``init_from`` agent that cannot play this run's env: another env's agent, another image size,
+    or weights that are not finite (they would train to NaN from the first update)."""
+    name, want = type(agent).__name__, AGENT_OF_ENV.get(env)
+    if want is not None and name != want:
+        raise NavpipeError(
+            f"init_from {source} is a {name}, but env={env} trains a {want}: init from a checkpoint of an {env} run"
+        )
+    size = getattr(agent, "kwargs", {}).get("image_size")
+    if size is not None and int(size) != image_size:
+        raise NavpipeError(
+            f"init_from {source} is a {size} px model, but this run's env renders {image_size} px views: set "
+            f"env_config.resolution={size} or init from a {image_size} px checkpoint"
+        )
+    bad = next((k for k, v in agent.state_dict().items() if v.is_floating_point() and not v.isfinite().all()), None)
+    if bad is not None:
+        raise NavpipeError(
+            f"init_from {source} holds non-finite weights ({bad} has NaN or inf): init from an earlier checkpoint"
+        )
+
+
 @contextlib.contextmanager
 def run_lock(root: Path) -> Iterator[None]:
     """Hold ``root/train.lock``: one trainer per run folder (the kernel releases it if the trainer is killed)."""
@@ -260,15 +284,18 @@ class Run:
 
     @classmethod
     def create(cls, root: str | Path, cfg: TrainConfig) -> Run:
+        """A new run folder; every input is checked first, so bad input leaves nothing that blocks a rerun."""
         root = Path(root)
         if (root / "checkpoints" / "latest").exists():
             raise NavpipeError(f"{root} already holds a run; continue it with --resume {root} or pick a new --run")
+        run = cls(root, cfg)
+        run.label_datasets(run.initial_agent())
         try:
             root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise NavpipeError(f"cannot create run folder {root}: {exc.strerror}; pick a writable --run") from None
         save_config(cfg, root / "config.yaml")
-        return cls(root, cfg)
+        return run
 
     @classmethod
     def resume(cls, root: str | Path) -> Run:
@@ -277,6 +304,29 @@ class Run:
             raise NavpipeError(f"{root} is not a training run (no config.yaml); start one with navpipe train")
         cfg = from_dict(TrainConfig, read_yaml_mapping(root / "config.yaml"))
         return cls(root, cfg)
+
+    # ---------------------------------------------------------------------------------------------- inputs
+    def initial_agent(self) -> torch.nn.Module:
+        """The agent checkpoint 0 holds: ``init_from``'s, checked to fit this run's env, or a new one."""
+        if not self.cfg.init_from:
+            return build_agent(self.cfg, self.image_size)
+        agent = load_agent(self.cfg.init_from)[0]
+        check_init_agent(agent, self.cfg.init_from, self.cfg.env, self.image_size)
+        return agent
+
+    def label_datasets(self, agent: torch.nn.Module) -> list[RolloutDataset]:
+        """The labelled datasets imitation reads beside the run's own (none for PPO), each checked to fit the
+        run's env and ``agent``; a ``validation_dataset`` is checked the same way."""
+        cfg = self.cfg
+        if cfg.algo == "ppo":
+            return []
+        size = getattr(agent, "kwargs", {}).get("image_size")
+        if cfg.imitation.validation_dataset:
+            open_label_datasets((cfg.imitation.validation_dataset,), self.entry.gym_id, size)
+        # BC reads its named datasets; DAgger reads them too (if any) beside its own aggregate.
+        if cfg.algo == "dagger" and not cfg.imitation.datasets:
+            return []
+        return open_label_datasets(cfg.imitation.datasets, self.entry.gym_id, size)
 
     # ---------------------------------------------------------------------------------------------- phases
     def phase_for(self, version: int) -> int:
@@ -449,12 +499,14 @@ class Run:
         torch.set_num_threads(cfg.threads)
         checkpoint = latest_checkpoint(self.root)
         if checkpoint is None:
-            agent = load_agent(cfg.init_from)[0] if cfg.init_from else build_agent(cfg, self.image_size)
+            agent = self.initial_agent()
+            labels = self.label_datasets(agent)  # before checkpoint 0: bad input must leave no run behind
             learner = self.make_learner(agent)
             checkpoint = self.write_checkpoint(0, agent, config=to_dict(cfg), trainer_state=learner.trainer_state())
             frames_total = 0
         else:
             agent, ckpt = load_agent(checkpoint)
+            labels = self.label_datasets(agent)
             learner = self.make_learner(agent)
             state = load_trainer_state(checkpoint)
             if state is not None:
@@ -464,9 +516,6 @@ class Run:
         writer = self._tensorboard()
         self._recover_log(checkpoint, writer)
         bar = tqdm(total=cfg.iterations, initial=version, desc="train", unit="it", disable=not show_progress)
-        # BC reads its named datasets; DAgger reads them too (if any) beside its own aggregate.
-        reads_labels = cfg.algo == "bc" or (cfg.algo == "dagger" and bool(cfg.imitation.datasets))
-        labels = open_label_datasets(cfg.imitation.datasets, self.entry.gym_id) if reads_labels else []
         held_out = validation_episodes(cfg.imitation, self.entry.gym_id) if cfg.algo in ("bc", "dagger") else []
         ahead: BackgroundCollection | None = None  # overlap: the next block, played while this one is learned
         while version < cfg.iterations:
