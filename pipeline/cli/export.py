@@ -20,10 +20,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.store import RolloutDataset, dataset_root, export_lerobot
+    from pipeline.store import dataset_root, export_lerobot
+    from pipeline.store.export import exported_counts
 
     root = dataset_root(args.dataset)
     out = export_lerobot(root, args.out, repo_id=args.repo_id)
-    counts = RolloutDataset.open(root).counts()
+    counts = exported_counts(out)
     print(f"exported {counts['episodes']} episodes, {counts['frames']} frames of {root} to {out} (LeRobot v3)")
     return 0

@@ -4,11 +4,13 @@ Merging is lerobot's own ``aggregate_datasets``, so the result is exactly what l
 same shards. Shards that exist only as MCAP are first rewritten as LeRobot shards through our LeRobot writer.
 The per-episode metadata (``meta/navpipe_episodes.jsonl``) is concatenated with the episode indices the
 aggregation assigned. The export is built in a temporary folder next to ``out`` and renamed at the end, so an
-interrupted export leaves no half dataset under ``out``.
+interrupted export leaves no half dataset under ``out``. ``out`` may not lie inside a dataset, whose ``shards/``
+the store owns (validate calls a stranger there a leftover and the next collect deletes it).
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import shutil
 import tempfile
@@ -18,7 +20,7 @@ import yaml
 
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.lerobot_writer import EPISODES_JSONL, LeRobotShardWriter
-from pipeline.store.manifest import ShardRecord, StoreError
+from pipeline.store.manifest import ShardRecord, StoreError, is_dataset
 from pipeline.store.readers import read_record, verified_shard
 
 LICENSE = "apache-2.0"
@@ -74,41 +76,95 @@ def _card_text(ds: RolloutDataset, repo_id: str, sources: list[tuple[ShardRecord
     )
 
 
+def _enclosing_dataset(out: Path) -> Path | None:
+    """The dataset folder ``out`` would lie in (itself included), if any."""
+    for folder in [out, *out.parents]:
+        if is_dataset(folder):
+            return folder
+    return None
+
+
+def _check_target(out: Path) -> None:
+    """Refuse, before anything is written, an ``out`` that cannot become a new export of its own."""
+    if out.exists() or out.is_symlink():
+        raise StoreError(f"{out} already exists; export into a new folder")
+    inside = _enclosing_dataset(out.resolve())
+    if inside is not None:
+        raise StoreError(
+            f"{out} lies inside the dataset {inside}, whose folders the store owns (a later collect would delete "
+            "the export); export to a folder outside any dataset"
+        )
+    parent = next((p for p in out.parents if p.exists()), None)
+    if parent is not None and not parent.is_dir():
+        raise StoreError(f"{parent} is a file, so {out} cannot be created in it; export to a folder path")
+
+
+def _write_error(out: Path, exc: OSError) -> StoreError:
+    """An OSError of the export's writes as one line naming the problem and the fix."""
+    fix = {
+        errno.ENOSPC: "free space on that disk or export to another one",
+        errno.EDQUOT: "free space on that disk or export to another one",
+        errno.EACCES: "export to a folder you may write",
+        errno.EPERM: "export to a folder you may write",
+        errno.EROFS: "export to a folder on a writable disk",
+        errno.ENAMETOOLONG: "pick a shorter export path",
+    }.get(exc.errno, "check the export path and rerun")
+    where = f" ({exc.filename})" if exc.filename else ""
+    return StoreError(f"cannot write the export {out}: {exc.strerror or exc}{where}; {fix} (nothing was exported)")
+
+
+def exported_counts(out: str | Path) -> dict[str, int]:
+    """Episodes and frames an export holds (its own LeRobot info.json, not the source's count, which a
+    collect may have grown during the export)."""
+    info = json.loads((Path(out) / "meta" / "info.json").read_text())
+    return {"episodes": int(info["total_episodes"]), "frames": int(info["total_frames"])}
+
+
 def export_lerobot(root: str | Path, out: str | Path, repo_id: str | None = None) -> Path:
     """Write ``out``: one LeRobot v3 dataset holding every committed episode of ``root``, plus README.md."""
+    ds = RolloutDataset.open(root)
+    out = Path(out)
+    repo_id = repo_id or f"navpipe/{Path(root).name}"
+    if not ds.shards():
+        raise StoreError(f"{root} has no committed shards to export; collect some first")
+    try:
+        _check_target(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        # A short prefix: the scratch folder's name must stay within NAME_MAX however long out's name is.
+        scratch = Path(tempfile.mkdtemp(prefix=f".{out.name[:64]}.export-", dir=out.parent))
+    except OSError as exc:
+        raise _write_error(out, exc) from None
+    try:
+        _build_export(ds, scratch, out, repo_id)
+    except OSError as exc:
+        raise _write_error(out, exc) from None
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return out
+
+
+def _build_export(ds: RolloutDataset, scratch: Path, out: Path, repo_id: str) -> None:
+    """Aggregate ``ds``'s shards into ``scratch`` and rename the result to ``out``."""
     from lerobot.datasets.aggregate import aggregate_datasets
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
-    ds = RolloutDataset.open(root)
-    out = Path(out)
-    repo_id = repo_id or f"navpipe/{Path(root).name}"
-    if out.exists():
-        raise StoreError(f"{out} already exists; export into a new folder")
-    if not ds.shards():
-        raise StoreError(f"{root} has no committed shards to export; collect some first")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}.export-", dir=out.parent))
-    try:
-        sources = _lerobot_sources(ds, scratch / "converted")
-        staged = scratch / "dataset"
-        aggregate_datasets(
-            repo_ids=[f"navpipe/{r.shard_id}" for r, _ in sources],
-            aggr_repo_id=repo_id,
-            roots=[p for _, p in sources],
-            aggr_root=staged,
-        )
-        _merge_episode_meta(sources, staged)
-        info = LeRobotDatasetMetadata(repo_id, root=staged).info
-        card = create_lerobot_dataset_card(
-            tags=["navpipe", "navigation", ds.manifest.env_id.split("/")[-1]],
-            dataset_info=info,
-            license=LICENSE,
-            repo_id=repo_id,
-            dataset_description=_card_text(ds, repo_id, sources),
-        )
-        card.save(str(staged / "README.md"))
-        staged.rename(out)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    return out
+    sources = _lerobot_sources(ds, scratch / "converted")
+    staged = scratch / "dataset"
+    aggregate_datasets(
+        repo_ids=[f"navpipe/{r.shard_id}" for r, _ in sources],
+        aggr_repo_id=repo_id,
+        roots=[p for _, p in sources],
+        aggr_root=staged,
+    )
+    _merge_episode_meta(sources, staged)
+    info = LeRobotDatasetMetadata(repo_id, root=staged).info
+    card = create_lerobot_dataset_card(
+        tags=["navpipe", "navigation", ds.manifest.env_id.split("/")[-1]],
+        dataset_info=info,
+        license=LICENSE,
+        repo_id=repo_id,
+        dataset_description=_card_text(ds, repo_id, sources),
+    )
+    card.save(str(staged / "README.md"))
+    staged.rename(out)
