@@ -10,6 +10,7 @@ another stored (``collect`` -> ``train``/``eval`` -> ``probe`` -> ``report``), a
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
@@ -23,7 +24,6 @@ COMMANDS = (
     "validate",
     "export",
     "train",
-    "relpose",
     "eval",
     "probe",
     "report",
@@ -44,6 +44,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# What to do about an OSError no stage turned into a NavpipeError (a path the user typed, a full disk).
+OS_ERROR_FIXES = {
+    errno.ENOSPC: "free space on that disk (or write to another one) and rerun",
+    errno.EDQUOT: "free space on that disk (or write to another one) and rerun",
+    errno.ENAMETOOLONG: "use a shorter path (at most 255 characters per folder or file name)",
+    errno.EACCES: "pick a folder you may write, or ask for its permissions",
+    errno.EPERM: "pick a folder you may write, or ask for its permissions",
+    errno.EROFS: "pick a folder on a writable disk",
+    errno.ENOTDIR: "a part of the path is a file, not a folder: pick another path",
+    errno.EEXIST: "pick a path that does not exist yet",
+}
+
+
+def os_error_line(exc: OSError) -> str:
+    """One line for an OSError: what failed, on which path, and the fix."""
+    where = f" ({exc.filename})" if exc.filename else ""
+    fix = OS_ERROR_FIXES.get(exc.errno, "check the paths given and rerun")
+    return f"{exc.strerror or exc}{where}; {fix}"
+
+
 def main(argv: list[str] | None = None) -> int:
     # MUJOCO_GL is set by pipeline/__init__.py, which ran before this module. Idle OpenMP threads must sleep,
     # not spin: on 2 shared cores spinning made a learner update 17x slower (docs/BENCHMARKS.md, Learner). Read
@@ -56,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except NavpipeError as exc:
         print(f"navpipe {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"navpipe {args.command}: error: {os_error_line(exc)}", file=sys.stderr)
         return 2
 
 

@@ -24,7 +24,10 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.config import load_config
     from pipeline.envs.imagenav.env import ImageNavConfig
     from pipeline.envs.imagenav.episode_sets import write_default_set
+    from pipeline.errors import NavpipeError
 
+    if args.per_difficulty < 1:
+        raise NavpipeError(f"--per-difficulty={args.per_difficulty} must be at least 1")
     config = load_config(ImageNavConfig, overrides=args.overrides)
     path = write_default_set(args.out, config, args.split, args.per_difficulty, args.seed)
     print(f"wrote {path}")

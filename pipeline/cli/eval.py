@@ -34,6 +34,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise NavpipeError(f"--episodes={args.episodes} must be at least 1")
+    if args.actors < 1:
+        raise NavpipeError(f"--actors={args.actors} must be at least 1 (actor processes playing the episodes)")
     checkpoint = resolve_checkpoint(args.checkpoint)
     run_config = load_checkpoint(checkpoint).meta.get("config", {})
     env_config = apply_overrides(dict(run_config.get("env_config", {})), args.overrides)

@@ -11,8 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from pipeline.config import ConfigError, read_yaml_mapping
 from pipeline.errors import NavpipeError
 from pipeline.store import RolloutDataset
 from pipeline.store.manifest import is_dataset
@@ -123,6 +122,14 @@ def find_evals(root: Path) -> list[EvalResult]:
     return sorted(found, key=lambda e: (e.version, e.episodes))
 
 
+def run_config(path: Path) -> dict[str, Any]:
+    """A run's config.yaml as a mapping, or one line naming the problem (YAML's own message spans lines)."""
+    try:
+        return read_yaml_mapping(path)
+    except ConfigError as exc:
+        raise NavpipeError(f"{exc}; restore it from a copy of the run") from None
+
+
 def load_run(path: str | Path, name: str | None = None) -> RunData:
     """Read a run folder, or raise NavpipeError naming what the folder is instead and what to pass."""
     root = Path(path)
@@ -132,10 +139,7 @@ def load_run(path: str | Path, name: str | None = None) -> RunData:
         raise NavpipeError(f"{root} is a file, not a run folder; pass a folder written by navpipe train --run")
     if not (root / "config.yaml").is_file() or not (root / "logs.jsonl").is_file():
         raise NavpipeError(_not_a_run_hint(root))
-    try:
-        config = yaml.safe_load((root / "config.yaml").read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise NavpipeError(f"{root}/config.yaml is not valid YAML ({exc}); restore it from the run") from None
+    config = run_config(root / "config.yaml")
     logs = read_logs(root / "logs.jsonl")
     if not logs:
         raise NavpipeError(f"run {root} has not logged an iteration yet; report on it after its first iteration")
