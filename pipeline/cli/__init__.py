@@ -24,6 +24,7 @@ COMMANDS = (
     "validate",
     "export",
     "train",
+    "relpose",
     "eval",
     "probe",
     "report",

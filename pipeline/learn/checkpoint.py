@@ -53,9 +53,9 @@ class Checkpoint:
 
 
 def _agent_classes() -> dict[str, type]:
-    from pipeline.models import IceMazeAgent, ImageNavAgent
+    from pipeline.models import IceMazeAgent, ImageNavAgent, RelPoseNet
 
-    return {"ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent}
+    return {"ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent, "RelPoseNet": RelPoseNet}
 
 
 def _write_bytes_synced(path: Path, data: bytes) -> None:
