@@ -231,3 +231,20 @@ def covered_seed_indices(ds: RolloutDataset, seed: int) -> set[int]:
         if record.seed == seed and record.seed_index_start >= 0:
             covered.update(range(record.seed_index_start, record.seed_index_end))
     return covered
+
+
+def seed_holes(ds: RolloutDataset, seed: int) -> list[int]:
+    """Indices of ``seed`` below its highest stored one that no shard covers: a collection killed before it
+    committed them (or one started at a later ``first_index``). A collect plays them before appending."""
+    covered = covered_seed_indices(ds, seed)
+    return [i for i in range(max(covered, default=-1)) if i not in covered]
+
+
+def incomplete_shards(ds: RolloutDataset) -> dict[str, list[str]]:
+    """Shard id -> the dataset's formats it lacks: a reader of such a format silently misses its episodes."""
+    have: dict[str, set[str]] = {}
+    for record in ds.manifest.shards:
+        have.setdefault(record.shard_id, set()).add(record.format)
+    return {
+        sid: [f for f in ds.formats if f not in fmts] for sid, fmts in sorted(have.items()) if fmts != set(ds.formats)
+    }

@@ -3,7 +3,9 @@
 Until :meth:`PendingShard.commit` returns, nothing a reader trusts has changed: readers go through the manifest,
 and the manifest lists a shard only after its files are complete and durable under their final name. An actor
 killed at any point leaves at worst a ``.tmp.<pid>.*`` entry (or, killed between rename and manifest update, an
-unlisted shard); :func:`remove_untrusted` clears both before the next collection appends.
+unlisted shard); :func:`remove_untrusted` clears both before the next collection appends. A shard written in
+several formats is recorded in one manifest update (:func:`commit_together`), so a kill never lists one format
+of it without the others.
 """
 
 from __future__ import annotations
@@ -26,7 +28,10 @@ from pipeline.store.manifest import (
     fsync_path,
     is_plain_name,
     load_manifest,
+    locked,
+    save_manifest,
     shard_files,
+    shard_location,
     shard_relpath,
 )
 from pipeline.store.mcap_writer import McapShardWriter
@@ -82,7 +87,8 @@ class PendingShard:
         self.format = fmt
         self.final = self.root / shard_relpath(info.shard_id, fmt)
         self.tmp = self.root / SHARDS_DIR / f"{TMP_PREFIX}{os.getpid()}.{info.shard_id}.{fmt}"
-        self.tmp.parent.mkdir(parents=True, exist_ok=True)
+        # Not parents=True: a dataset folder removed under a late writer (a dead driver's staging) stays removed.
+        self.tmp.parent.mkdir(exist_ok=True)
         if fmt == "lerobot":
             self.writer: ShardWriter = LeRobotShardWriter(self.tmp, schema, repo_id=f"navpipe/{info.shard_id}")
         else:
@@ -101,6 +107,12 @@ class PendingShard:
 
     def commit(self) -> ShardRecord:
         """Finalize, fsync, rename into place, then record in the manifest: only now is the shard visible."""
+        record = self.finish()
+        add_shard(self.root, record)
+        return record
+
+    def finish(self) -> ShardRecord:
+        """Finalize, fsync and rename into place; the record is not yet in the manifest (the shard is unlisted)."""
         self.writer.close()
         _fsync_tree(self.tmp)
         files = checksums(self.tmp)
@@ -128,12 +140,57 @@ class PendingShard:
             bytes=size,
             files=files,
         )
-        add_shard(self.root, record)
         return record
 
     def abort(self) -> None:
         self.writer.abort()
         _remove(self.tmp)
+
+
+def commit_together(root: Path, shards: list[PendingShard]) -> list[ShardRecord]:
+    """Commit one shard's formats with a single manifest update: listed in all of them or in none.
+
+    Should one format fail to finish, the others (already renamed, still unlisted) are removed with it.
+    """
+    records: list[ShardRecord] = []
+    try:
+        for shard in shards:
+            records.append(shard.finish())
+    except BaseException:
+        for record in records:
+            _remove(Path(root) / record.path)
+        for shard in shards[len(records) :]:
+            shard.abort()
+        raise
+    record_shards(root, records)
+    return records
+
+
+def record_shards(root: Path, records: list[ShardRecord]) -> None:
+    """Add committed shards to the manifest in one rewrite (under the lock, as :func:`add_shard` does)."""
+    if not records:
+        return
+    with locked(root):
+        manifest = load_manifest(root)
+        listed = {(s.shard_id, s.format) for s in manifest.shards}
+        for record in records:
+            if (record.shard_id, record.format) in listed:
+                raise StoreError(f"shard {record.shard_id} ({record.format}) is already in {root}")
+        manifest.shards.extend(records)
+        save_manifest(root, manifest)
+
+
+def drop_shards(root: Path, shard_ids: set[str]) -> list[ShardRecord]:
+    """Unlist every format of these shards, then delete their files (killed in between, the files are unlisted
+    leftovers the next collect removes); returns the dropped records."""
+    with locked(root):
+        manifest = load_manifest(root)
+        dropped = [s for s in manifest.shards if s.shard_id in shard_ids]
+        manifest.shards = [s for s in manifest.shards if s.shard_id not in shard_ids]
+        save_manifest(root, manifest)
+    for record in dropped:
+        _remove(shard_location(Path(root), record))
+    return dropped
 
 
 def _remove(path: Path) -> None:
@@ -158,6 +215,9 @@ def _pid_alive(pid: int) -> bool:
     except (OSError, IndexError):
         return True
     return state not in ("Z", "X")
+
+
+pid_alive = _pid_alive  # for writers on this host that must stop once the process they write for is gone
 
 
 def untrusted_entries(root: Path) -> list[Path]:

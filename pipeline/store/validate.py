@@ -2,7 +2,9 @@
 
 Every problem becomes one line naming the shard (and file) and what is wrong, so ``navpipe validate`` can list
 them all and exit non-zero. Leftovers of crashed collections (temporary shards, shards renamed but never
-recorded) are warnings, not problems: no reader trusts them, and the next collect removes them.
+recorded) and holes in a seed's indices are warnings, not problems: no reader trusts the former, and the next
+collect removes them and plays the missing indices. A shard that lacks one of the dataset's formats is a problem:
+a reader of that format silently misses its episodes (the next collect replaces it).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from pipeline.envs.imagenav.actions import NUM_ACTIONS
-from pipeline.store.dataset import RolloutDataset
+from pipeline.store.dataset import RolloutDataset, incomplete_shards, seed_holes
 from pipeline.store.episode import Episode
 from pipeline.store.manifest import ShardRecord, StoreError, checksums, shard_location
 from pipeline.store.mcap_writer import SHARD_METADATA
@@ -149,6 +151,43 @@ def _check_duplicates(records: list[ShardRecord], metas: dict[tuple[str, str], l
     return problems
 
 
+def _check_formats(ds: RolloutDataset) -> list[str]:
+    """Shards listed in only some of the dataset's formats (a collect killed between their formats' commits)."""
+    episodes = {r.shard_id: r.episodes for r in ds.manifest.shards}
+    return [
+        f"shard {shard_id} is not stored as {', '.join(missing)} (a collect was killed between its formats' "
+        f"commits): reading {', '.join(missing)} misses its {episodes[shard_id]} episodes; the next collect of "
+        "its seed replaces it"
+        for shard_id, missing in incomplete_shards(ds).items()
+    ]
+
+
+def _runs(indices: list[int]) -> list[tuple[int, int]]:
+    """(first, last) of each run of consecutive values in sorted ``indices``."""
+    runs: list[list[int]] = []
+    for i in indices:
+        if runs and runs[-1][1] + 1 == i:
+            runs[-1][1] = i
+        else:
+            runs.append([i, i])
+    return [(a, b) for a, b in runs]
+
+
+def _hole_warnings(ds: RolloutDataset) -> list[str]:
+    """Seed indices below a seed's highest stored one that no shard holds, as runs ``a..b``."""
+    warnings = []
+    for seed in sorted({r.seed for r in ds.manifest.shards}):
+        holes = seed_holes(ds, seed)
+        if holes:
+            runs = ", ".join(f"{a}..{b}" if b > a else str(a) for a, b in _runs(holes))
+            warnings.append(
+                f"seed {seed} has no episodes for indices {runs} (below its highest stored index): a collection "
+                "stopped early, or one began at a later first_index; the next collect without first_index plays "
+                "them first"
+            )
+    return warnings
+
+
 def _summary(ds: RolloutDataset, metas_by_format: dict[str, list[dict]], chosen: list[ShardRecord]) -> dict:
     chosen_ids = {(s.shard_id, s.format) for s in chosen}
     metas = [m for (sid, fmt), ms in metas_by_format.items() if (sid, fmt) in chosen_ids for m in ms]
@@ -204,6 +243,8 @@ def validate_dataset(root: str | Path) -> ValidationReport:
         if len({(r.episodes, r.frames) for r in records}) > 1:
             report.problems.append(f"shard {shard_id}: its formats disagree on episode/frame counts")
     report.problems += _check_duplicates(ds.manifest.shards, metas)
+    report.problems += _check_formats(ds)
+    report.warnings += _hole_warnings(ds)
     report.warnings += [
         f"{p.relative_to(root)} is left over from an interrupted collection; no reader uses it, "
         "the next collect removes it"
