@@ -144,7 +144,8 @@ def test_sigkill_mid_shard_leaves_a_valid_dataset_and_appends_cleanly(tmp_path):
             assert ep.data["next.done"][-1, 0] and not ep.data["next.done"][:-1].any()
             assert len(ep.data["action"]) == ep.meta["steps"]
 
-    again = navpipe(*collect_args(out, "--no-progress", episodes=2), *slow)
+    # The next collect plays the 2 or 4 seed indices actor 0 left unplayed first, then appends.
+    again = navpipe(*collect_args(out, "--no-progress", episodes=4), *slow)
     assert again.returncode == 0, again.stderr[-3000:]
     assert not list((out / "shards").glob(".tmp.*"))
     report = validate_dataset(out)
@@ -152,6 +153,7 @@ def test_sigkill_mid_shard_leaves_a_valid_dataset_and_appends_cleanly(tmp_path):
     ds.refresh()
     seeds = [ep.meta["seed_index"] for ep in ds.episodes(fields=["action"])]
     assert len(seeds) == len(set(seeds)) == ds.counts()["episodes"]
+    assert sorted(seeds) == list(range(len(seeds)))
     assert json.loads((out / "manifest.json").read_text())["shards"]
 
 

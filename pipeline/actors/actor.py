@@ -13,6 +13,7 @@ import ctypes
 import fcntl
 import os
 import signal
+import socket
 import sys
 import time
 import traceback
@@ -26,7 +27,8 @@ from pipeline.errors import NavpipeError
 from pipeline.policy import Policy
 from pipeline.store.dataset import RolloutDataset
 from pipeline.store.episode import EpisodeRecorder, to_jsonable
-from pipeline.store.shards import PendingShard, ShardInfo
+from pipeline.store.manifest import MANIFEST_NAME
+from pipeline.store.shards import PendingShard, ShardInfo, commit_together, pid_alive
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,10 @@ class ActorTask:
     parent_pid: int = 0  # the collector of a spawned actor (0: played in the collector's own process)
     oracle_mix: float = 0.0  # DAgger: the oracle acts with this probability at each step (MixturePolicy)
     vector_env: str = "native"  # the env's own vector env where it has one, or "sync" (make_vector_env)
+    # A Ray actor's driver (no parent of it): its pid and host. Ray ends an orphaned actor only ~1.5 s after its
+    # driver died, so the actor itself checks, lest it write into a staging folder the next collect clears.
+    driver_pid: int = 0
+    driver_host: str = ""
 
 
 ACTORS_LOCK = "actors.lock"  # every live actor process holds a shared lock on root/ACTORS_LOCK
@@ -58,9 +64,20 @@ class CollectorGone(NavpipeError):
 
 
 def check_parent(task: ActorTask) -> None:
-    """Stop an orphaned actor before its next step or commit (covers non-Linux and the prctl start-up race)."""
+    """Stop an orphaned actor before it starts, and before its next step, shard or commit (covers non-Linux, the
+    prctl start-up race, and Ray actors, whose driver is no parent of theirs)."""
     if task.parent_pid and os.getppid() != task.parent_pid:
         raise CollectorGone(f"actor {task.actor}: its collector (pid {task.parent_pid}) died; stopping")
+    if task.driver_pid and not driver_alive(task):
+        raise CollectorGone(f"actor {task.actor}: its driver (pid {task.driver_pid}) is gone; stopping")
+
+
+def driver_alive(task: ActorTask) -> bool:
+    """On the driver's host, its pid tells; on any other node, its staging manifest, which the driver made and
+    which the driver (giving up an attempt) or the next collect (clearing a dead driver's staging) removes."""
+    if task.driver_host == socket.gethostname() and not pid_alive(task.driver_pid):
+        return False
+    return os.path.isfile(os.path.join(task.root, MANIFEST_NAME))
 
 
 def die_with_parent() -> None:
@@ -134,6 +151,7 @@ class _ShardSet:
 
     def _start(self) -> None:
         t = self.task
+        check_parent(t)
         info = ShardInfo(
             shard_id=f"s{t.seed}-i{t.first_index:06d}-{self.count:03d}",
             env_id=self.ds.manifest.env_id,
@@ -158,10 +176,10 @@ class _ShardSet:
             self.commit()
 
     def commit(self) -> None:
+        """All formats of the shard in one manifest update, so a kill never lists one without the other."""
         if self.open:
             check_parent(self.task)
-        for shard in self.open:
-            shard.commit()
+            commit_together(self.ds.root, self.open)
         self.open = []
 
     def abort(self) -> None:
@@ -240,6 +258,7 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
     ``timings["play_s"]``, if given a dict, gets the seconds from the first reset to the last commit: the
     part the store can slow down (benchmarks compare it with the store on and off).
     """
+    check_parent(task)
     entry = env_entry(task.env)
     ds = RolloutDataset.open(task.root)
     envs = make_vector_env(entry, task.env_config, task.num_envs, task.vector_env)
@@ -302,15 +321,19 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
     return frames
 
 
-def actor_main(task: ActorTask, progress: Any) -> None:
-    """Process entry point: bind to the collector, play, then report ``done`` or the error on the queue."""
+def actor_main(tasks: list[ActorTask], progress: Any) -> None:
+    """Process entry point: bind to the collector, play the tasks in turn (one per contiguous block of seed
+    indices: a collect filling holes gives an actor several), then report ``done`` or the error on the queue."""
+    actor = tasks[0].actor
+    frames = 0
     try:
         die_with_parent()
-        with hold_actor_lock(task.root):
-            check_parent(task)  # the collector may have died before prctl took effect
-            frames = play(task, progress)
+        with hold_actor_lock(tasks[0].root):
+            for task in tasks:
+                check_parent(task)  # the collector may have died before prctl took effect
+                frames += play(task, progress)
     except BaseException as exc:  # reported to the parent, which prints one clear message
         message = str(exc) if isinstance(exc, NavpipeError) else traceback.format_exc()
-        progress.put(("error", task.actor, message))
+        progress.put(("error", actor, message))
         raise SystemExit(1) from None
-    progress.put(("done", task.actor, frames))
+    progress.put(("done", actor, frames))

@@ -3,8 +3,10 @@
 Everything that can be wrong with the input (env, policy, formats, output folder, a dataset of another env or
 config) is checked in the parent before any process starts, so bad input touches nothing: a checkpoint policy
 is loaded and acts once on a probe reset of the env there. The parent holds
-``collect.lock`` for the whole run (one collection per dataset at a time) and, under it, clears what a crashed
-earlier run left (temporary shards), so the new run appends cleanly.
+``collect.lock`` for the whole run (one collection per dataset at a time) and, under it, repairs what a crashed
+earlier run left: it removes temporary and unlisted shards (a dead Ray driver's staging folders among them) and
+replaces a shard that lacks one of the dataset's formats. Without ``first_index`` it then plays the indices of
+its seed that no shard holds (holes a killed collection left) before appending after the highest one.
 
 Actors die with their collector (``PR_SET_PDEATHSIG``, and a parent check before every step and commit), and
 each holds a shared lock on ``actors.lock`` while it plays: a collector refuses to start while an actor of an
@@ -18,7 +20,10 @@ import fcntl
 import multiprocessing as mp
 import os
 import queue
+import socket
+import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,15 +31,21 @@ from typing import Any
 from gymnasium.vector.utils import concatenate, create_empty_array
 from tqdm import tqdm
 
-from pipeline.actors.actor import ACTORS_LOCK, ActorTask, actor_main, play
+from pipeline.actors.actor import ACTORS_LOCK, ActorTask, actor_main, contiguous_runs, play
 from pipeline.actors.envs import VECTOR_ENVS, check_policy_spec, env_entry, make_env, resolve_env_config
 from pipeline.actors.policies import CheckpointPolicy
 from pipeline.config import ConfigError, save_config
 from pipeline.errors import NavpipeError
-from pipeline.store.dataset import RolloutDataset, covered_seed_indices, dataset_root
+from pipeline.store.dataset import (
+    RolloutDataset,
+    covered_seed_indices,
+    dataset_root,
+    incomplete_shards,
+    seed_holes,
+)
 from pipeline.store.manifest import FORMATS, StoreError, config_hash, locked
 from pipeline.store.schema import build_schema
-from pipeline.store.shards import remove_untrusted
+from pipeline.store.shards import drop_shards, remove_untrusted
 
 
 @dataclass
@@ -53,8 +64,9 @@ class CollectConfig:
     out: str = "imagenav"  # dataset folder; a bare name means datasets/<name>
     split: str | None = None  # train | test; None keeps the env config's own
     seed: int = 0
-    # First seed index to play (indices first_index .. first_index + episodes - 1); None continues after the
-    # highest stored one. The trainer's resume sets it to refill exactly the seed block a kill left missing.
+    # First seed index to play (indices first_index .. first_index + episodes - 1); None plays the seed's
+    # indices that no shard holds (holes of a killed collection), then continues after the highest stored one.
+    # The trainer's resume sets it to refill exactly the seed block a kill left missing.
     first_index: int | None = None
     episodes_per_shard: int = 16
     env_config: dict[str, Any] = field(default_factory=dict)  # fields of the env's config dataclass
@@ -154,18 +166,58 @@ def _split_work(total: int, actors: int) -> list[tuple[int, int]]:
     return [w for w in out if w[1] > 0]
 
 
-def _first_index(ds: RolloutDataset, cfg: CollectConfig) -> int:
-    """Where this collection starts; an explicit start must not replay an episode the dataset already holds."""
+def _check_formats(ds: RolloutDataset, cfg: CollectConfig) -> None:
+    """Every shard of a dataset is stored in the dataset's formats: a reader choosing one must see all episodes."""
+    if cfg.formats and ds.manifest.shards and set(cfg.formats) != set(ds.formats):
+        raise StoreError(
+            f"{ds.root} stores its shards as {','.join(ds.formats)}; collect into it with "
+            f"--format {','.join(ds.formats)}, or into another --out"
+        )
+
+
+def _replace_incomplete(ds: RolloutDataset, cfg: CollectConfig) -> None:
+    """Drop the seed's shards that lack one of the dataset's formats (a kill between their formats' commits):
+    their seed indices become holes, which this collect plays again into every format."""
+    if not cfg.formats:
+        return
+    incomplete = incomplete_shards(ds)
+    ids = {r.shard_id for r in ds.manifest.shards if r.shard_id in incomplete and r.seed == cfg.seed}
+    for record in drop_shards(ds.root, ids) if ids else []:
+        print(
+            f"collect: shard {record.shard_id} lacked one of {', '.join(ds.formats)}; it is replaced, and seed "
+            f"indices {record.seed_index_start}..{record.seed_index_end - 1} are played again",
+            file=sys.stderr,
+        )
+    ds.refresh()
+
+
+def _seed_indices(ds: RolloutDataset, cfg: CollectConfig) -> list[int]:
+    """The seed indices this collection plays: an explicit block (refused if the dataset holds any of it), or
+    the seed's holes first and then the indices after its highest stored one."""
     if cfg.first_index is None:
-        return ds.next_seed_index(cfg.seed)
+        holes = seed_holes(ds, cfg.seed)[: cfg.episodes]
+        start = ds.next_seed_index(cfg.seed)
+        return holes + list(range(start, start + cfg.episodes - len(holes)))
     wanted = set(range(cfg.first_index, cfg.first_index + cfg.episodes))
     taken = sorted(wanted & covered_seed_indices(ds, cfg.seed))
     if taken:
         raise StoreError(
             f"{ds.root} already holds seed indices {taken[0]}..{taken[-1]} of seed {cfg.seed}; pick another "
-            "first_index, or leave it unset to continue after the stored ones"
+            "first_index, or leave it unset to fill the missing ones and continue after the stored ones"
         )
-    return cfg.first_index
+    return sorted(wanted)
+
+
+def plan_tasks(
+    cfg: CollectConfig, indices: list[int], make: Callable[[int, int, int], ActorTask]
+) -> list[list[ActorTask]]:
+    """Per actor, its tasks: an equal share of ``indices``, one task (``make(actor, first, count)``) per
+    contiguous run of it, since an actor's shard ids and seeds follow from a block's first index."""
+    plans = []
+    for actor, (offset, count) in enumerate(_split_work(len(indices), cfg.actors)):
+        runs = contiguous_runs(indices[offset : offset + count])
+        plans.append([make(actor, first, n) for first, n in runs])
+    return plans
 
 
 def check_no_live_actors(root: Path) -> None:
@@ -184,12 +236,13 @@ def check_no_live_actors(root: Path) -> None:
         fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
-def _run_actors(tasks: list[ActorTask], total: int, show_progress: bool) -> tuple[int, int, dict[int, str]]:
-    """Start the actor processes (spawn), follow their progress, collect their errors."""
+def _run_actors(plans: list[list[ActorTask]], total: int, show_progress: bool) -> tuple[int, int, dict[int, str]]:
+    """Start one actor process (spawn) per plan, follow their progress, collect their errors."""
     ctx = mp.get_context("spawn")
     progress = ctx.Queue()
     procs = {
-        t.actor: ctx.Process(target=actor_main, args=(t, progress), name=f"navpipe-actor-{t.actor}") for t in tasks
+        ts[0].actor: ctx.Process(target=actor_main, args=(ts, progress), name=f"navpipe-actor-{ts[0].actor}")
+        for ts in plans
     }
     for p in procs.values():
         p.start()
@@ -232,11 +285,13 @@ def _run_actors(tasks: list[ActorTask], total: int, show_progress: bool) -> tupl
 def _run_ray(
     cfg: CollectConfig, ds: RolloutDataset, tasks: list[ActorTask], show_progress: bool
 ) -> tuple[int, int, dict[int, str]]:
-    """The tasks on Ray actors (absolute paths: a Ray worker's working folder is not ours)."""
+    """The tasks on Ray actors (absolute paths: a Ray worker's working folder is not ours); each actor checks
+    this driver is alive before it writes, as Ray ends an orphaned actor only a while after its driver died."""
     from pipeline.actors.ray_actors import ray_cluster, run_ray_actors
 
     policy = str(Path(cfg.policy).resolve()) if cfg.policy not in ("random", "oracle") else cfg.policy
-    tasks = [dataclasses.replace(t, policy=policy, parent_pid=0) for t in tasks]
+    driver = {"parent_pid": 0, "driver_pid": os.getpid(), "driver_host": socket.gethostname()}
+    tasks = [dataclasses.replace(t, policy=policy, **driver) for t in tasks]
     with ray_cluster(cfg.ray, num_cpus=cfg.actors):
         return run_ray_actors(ds, tasks, cfg.episodes, show_progress, cfg.ray_gpus, cfg.ray_replacements)
 
@@ -253,11 +308,14 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
         check_no_live_actors(root)
         remove_untrusted(root)
         ds.refresh()
-        first = _first_index(ds, cfg)
-        save_config(cfg, root / "runs" / f"collect-s{cfg.seed}-i{first:06d}.yaml")
-        tasks = [
-            ActorTask(
-                actor=k,
+        _check_formats(ds, cfg)
+        _replace_incomplete(ds, cfg)
+        indices = _seed_indices(ds, cfg)
+        save_config(cfg, root / "runs" / f"collect-s{cfg.seed}-i{indices[0]:06d}.yaml")
+
+        def make(actor: int, first: int, count: int) -> ActorTask:
+            return ActorTask(
+                actor=actor,
                 env=cfg.env,
                 env_config=env_config,
                 env_config_hash=config_hash(env_config),
@@ -265,7 +323,7 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
                 root=str(root),
                 formats=tuple(cfg.formats),
                 seed=cfg.seed,
-                first_index=first + offset,
+                first_index=first,
                 episodes=count,
                 num_envs=cfg.envs_per_actor,
                 episodes_per_shard=cfg.episodes_per_shard,
@@ -273,21 +331,23 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
                 oracle_mix=cfg.oracle_mix,
                 vector_env=cfg.vector_env,
             )
-            for k, (offset, count) in enumerate(_split_work(cfg.episodes, cfg.actors))
-        ]
+
+        plans = plan_tasks(cfg, indices, make)
+        tasks = [t for ts in plans for t in ts]
         start = time.perf_counter()
         if cfg.in_process:
-            frames = play(tasks[0])  # errors propagate as they are; play() aborts its pending shards first
-            episodes, failures = tasks[0].episodes, {}
+            frames = sum(play(t) for t in tasks)  # errors propagate; play() aborts its pending shards first
+            episodes, failures = len(indices), {}
         elif cfg.ray is not None:
             episodes, frames, failures = _run_ray(cfg, ds, tasks, show_progress)
         else:
-            episodes, frames, failures = _run_actors(tasks, cfg.episodes, show_progress)
+            episodes, frames, failures = _run_actors(plans, cfg.episodes, show_progress)
         seconds = time.perf_counter() - start
     if failures:
         lines = "\n".join(f"  actor {k}: {msg.strip()}" for k, msg in sorted(failures.items()))
         raise NavpipeError(
-            f"{len(failures)} of {len(tasks)} actors failed; shards they committed are kept, the rest was "
-            f"dropped, and running collect again appends cleanly:\n{lines}"
+            f"{len(failures)} of {len(plans)} actors failed; shards they committed are kept, the rest was "
+            f"dropped, and running collect again (without first_index) plays the missing seed indices first, "
+            f"then appends:\n{lines}"
         )
     return CollectResult(root=root, episodes=episodes, frames=frames, seconds=seconds, failures=failures)

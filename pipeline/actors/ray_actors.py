@@ -10,7 +10,11 @@ A killed actor (its process, or its node) is replaced: the driver adopts what th
 its open shard with its staging folder, and starts a new attempt on exactly the block's seed indices that no
 adopted shard holds, so the collection ends with the requested episodes, each once. A block whose actor dies
 ``max_replacements`` times, or whose ``play`` raises (bad input, a broken env: replaying would fail again), is
-reported like a failed local actor: its committed shards are kept, and running collect again appends cleanly.
+reported like a failed local actor: its committed shards are kept, and running collect again plays the seed
+indices it left unplayed before appending.
+
+Ray ends the actors of a dead driver only a while after it died, so each actor checks the driver is alive before
+every step and shard (``check_parent``: the driver's pid on its host, its staging manifest elsewhere) and stops.
 
 Idle actors are kept for the next collection of the same ``ray_cluster`` block (the training loop collects
 every iteration), so imports and the process's caches stay warm, as with ``in_process`` locally; each task

@@ -10,9 +10,12 @@ manifest. Only the driver writes that manifest.
 
 A staging manifest lists a shard only after the shard was finalized, fsynced and renamed (PendingShard.commit),
 so a killed actor's open shard is never adopted: it stays a temporary of the staging folder and goes with it.
+A shard is adopted only once the staging manifest lists it in every format of the task, and all its formats
+enter the dataset's manifest in one update, so a kill of the driver never leaves it listed in one format only.
 After an attempt ends the driver adopts once more and then never again, so a late write of an actor that was
 given up for dead cannot reach the dataset. The folder's name starts with ``.tmp.<driver pid>.``: if the
-driver itself dies, the next collect removes it as a temporary of a dead writer (``remove_untrusted``).
+driver itself dies, the next collect removes it as a temporary of a dead writer (``remove_untrusted``), and the
+actors, which check the driver before every step and shard (``check_parent``), stop instead of recreating it.
 """
 
 from __future__ import annotations
@@ -25,8 +28,8 @@ from pathlib import Path
 
 from pipeline.actors.actor import ActorTask
 from pipeline.store.dataset import RolloutDataset
-from pipeline.store.manifest import SHARDS_DIR, ShardRecord, StoreError, add_shard, fsync_path, load_manifest
-from pipeline.store.shards import TMP_PREFIX
+from pipeline.store.manifest import SHARDS_DIR, ShardRecord, StoreError, fsync_path, load_manifest
+from pipeline.store.shards import TMP_PREFIX, record_shards
 
 
 @dataclass
@@ -74,41 +77,45 @@ def open_staging(ds: RolloutDataset, task: ActorTask, attempt: int) -> Staging:
 
 
 def adopt(staging: Staging) -> int:
-    """Move the shards the staging manifest lists, and that are not yet adopted, into the dataset; returns the
-    number of episodes newly adopted (a shard stored in two formats counts once)."""
+    """Move the shards the staging manifest lists in every format of the task, and that are not yet adopted,
+    into the dataset; returns the number of episodes newly adopted (a shard stored in two formats counts once)."""
     before = staging.episodes
+    by_id: dict[str, list[ShardRecord]] = {}
     for record in load_manifest(staging.folder).shards:
-        key = (record.shard_id, record.format)
-        if key not in staging.adopted:
-            _move_in(staging, record)
-            staging.adopted.add(key)
-            if record.shard_id not in staging.shard_ids:
-                staging.shard_ids.add(record.shard_id)
-                staging.episodes += record.episodes
-                staging.frames += record.frames
-            if record.seed_index_start >= 0:
-                staging.covered.update(range(record.seed_index_start, record.seed_index_end))
+        by_id.setdefault(record.shard_id, []).append(record)
+    for shard_id, records in sorted(by_id.items()):
+        if shard_id in staging.shard_ids or {r.format for r in records} != set(staging.task.formats):
+            continue
+        _move_in(staging, records)
+        staging.adopted.update((r.shard_id, r.format) for r in records)
+        staging.shard_ids.add(shard_id)
+        staging.episodes += records[0].episodes
+        staging.frames += records[0].frames
+        if records[0].seed_index_start >= 0:
+            staging.covered.update(range(records[0].seed_index_start, records[0].seed_index_end))
     return staging.episodes - before
 
 
-def _move_in(staging: Staging, record: ShardRecord) -> None:
-    """Rename one staged shard to the same relative path in the dataset, then record it there.
+def _move_in(staging: Staging, records: list[ShardRecord]) -> None:
+    """Rename one staged shard's formats to the same relative paths in the dataset, then record them there in
+    one manifest update.
 
-    Killed between the two steps, the driver leaves an unlisted shard, which no reader trusts and the next
-    collect removes, exactly as a local actor killed between its rename and its manifest update would.
+    Killed in between, the driver leaves unlisted shards, which no reader trusts and the next collect removes,
+    exactly as a local actor killed between its renames and its manifest update would.
     """
-    source, target = staging.folder / record.path, staging.root / record.path
-    if target.exists():
-        raise StoreError(f"{target} already exists; two collections used the same seed range of {staging.root}")
-    try:
-        os.rename(source, target)
-    except FileNotFoundError:
-        raise StoreError(
-            f"staged shard {source} is listed in its staging manifest but missing; is {staging.root} on storage "
-            "that every node sees at the same path?"
-        ) from None
-    fsync_path(target.parent)
-    add_shard(staging.root, record)
+    for record in records:
+        source, target = staging.folder / record.path, staging.root / record.path
+        if target.exists():
+            raise StoreError(f"{target} already exists; two collections used the same seed range of {staging.root}")
+        try:
+            os.rename(source, target)
+        except FileNotFoundError:
+            raise StoreError(
+                f"staged shard {source} is listed in its staging manifest but missing; is {staging.root} on "
+                "storage that every node sees at the same path?"
+            ) from None
+    fsync_path(staging.root / SHARDS_DIR)
+    record_shards(staging.root, records)
 
 
 def discard(staging: Staging) -> None:
