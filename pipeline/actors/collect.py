@@ -43,7 +43,7 @@ from pipeline.store.dataset import (
     incomplete_shards,
     seed_holes,
 )
-from pipeline.store.manifest import FORMATS, StoreError, config_hash, locked
+from pipeline.store.manifest import FORMATS, ShardRecord, StoreError, config_hash, locked
 from pipeline.store.schema import build_schema
 from pipeline.store.shards import drop_shards, remove_untrusted
 
@@ -175,13 +175,24 @@ def _check_formats(ds: RolloutDataset, cfg: CollectConfig) -> None:
         )
 
 
+def _overlaps(record: ShardRecord, start: int, stop: int) -> bool:
+    return record.seed_index_start < stop and start < record.seed_index_end
+
+
 def _replace_incomplete(ds: RolloutDataset, cfg: CollectConfig) -> None:
     """Drop the seed's shards that lack one of the dataset's formats (a kill between their formats' commits):
-    their seed indices become holes, which this collect plays again into every format."""
+    their seed indices become holes, which this collect plays again into every format. With ``first_index``
+    only those within its block: the others' indices would not be played again."""
     if not cfg.formats:
         return
     incomplete = incomplete_shards(ds)
-    ids = {r.shard_id for r in ds.manifest.shards if r.shard_id in incomplete and r.seed == cfg.seed}
+    ids = {
+        r.shard_id
+        for r in ds.manifest.shards
+        if r.shard_id in incomplete
+        and r.seed == cfg.seed
+        and (cfg.first_index is None or _overlaps(r, cfg.first_index, cfg.first_index + cfg.episodes))
+    }
     for record in drop_shards(ds.root, ids) if ids else []:
         print(
             f"collect: shard {record.shard_id} lacked one of {', '.join(ds.formats)}; it is replaced, and seed "
