@@ -40,7 +40,9 @@ from pipeline.envs.imagenav.env import ROOM_TYPES, ImageNavConfig, Scene, load_a
 from pipeline.errors import NavpipeError
 from pipeline.store import Episode, Feature, RolloutDataset, Schema, ShardInfo, StoreError
 
-PROBE_ENV_ID = "navpipe/ImageNavProbe-v0"  # what the manifest names as the source of the frames
+# What the manifest names as the source of the frames: v1 renders ImageNav-v1's 90-degree view 0. A set of another
+# version (v0: the 45-degree camera of ImageNav-v0) is refused on load, never mixed up with this one.
+PROBE_ENV_ID = "navpipe/ImageNavProbe-v1"
 PROBE_FORMAT = "navpipe-probe-v1"
 PROBE_META = "probe.json"
 SPLITS = ("train", "val")
@@ -60,7 +62,7 @@ class ProbeDataConfig:
     # compat hash and probe.json of a default set are the same bytes as before (as ImageNavConfig.LATER_FIELDS).
     LATER_FIELDS: ClassVar[dict[str, Any]] = {"renderer": "gl"}
 
-    name: str = "imagenav-probe"  # folder under ``root``; a path with a slash is used as is
+    name: str = "imagenav-probe-v1"  # folder under ``root``; a path with a slash is used as is
     root: str = "datasets"
     seed: int = 0
     resolution: int = 64  # ImageNav's CPU resolution (paper: 128)
@@ -394,6 +396,11 @@ def load_probe_dataset(root: str | Path) -> ProbeDataset:
     root = Path(root)
     meta = read_probe_meta(root)
     ds = RolloutDataset.open(root)
+    if ds.manifest.env_id != PROBE_ENV_ID:
+        raise StoreError(
+            f"{root} holds {ds.manifest.env_id} views, not {PROBE_ENV_ID}'s (rendered by another camera); delete it "
+            "to rebuild, or pass --data NEW_NAME"
+        )
     splits = {}
     for split in SPLITS:
         episodes = list(ds.episodes(split=split))

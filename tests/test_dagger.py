@@ -172,8 +172,9 @@ def test_frame_level_bc_with_aux_and_pairs_lowers_both_losses(oracle_episodes):
     rng = np.random.default_rng(0)
     pairs = panorama_pairs(oracle_episodes, 6, IMAGENAV_VIEWS, rng)
     first = learner.imitation_step(oracle_episodes, pairs, 1.0, 1.0)
-    for _ in range(25):
-        last = learner.imitation_step(oracle_episodes, pairs, 1.0, 1.0)
+    steps = [learner.imitation_step(oracle_episodes, pairs, 1.0, 1.0) for _ in range(40)]
+    # The pair loss oscillates at this learning rate before it falls: compare the last 5 steps' mean.
+    last = {k: float(np.mean([m[k] for m in steps[-5:]])) for k in ("bc/nll", "bc/pair_aux")}
     assert last["bc/nll"] < first["bc/nll"] - 0.3 and last["bc/pair_aux"] < first["bc/pair_aux"], (first, last)
     with pytest.raises(ConfigError, match="aux_head"):
         plain = load_config(TrainConfig, overrides=["model.hidden_size=32"])

@@ -326,3 +326,16 @@ def test_results_json_is_strict_and_file_names_are_safe():
     json.loads(json.dumps(to_jsonable(record, nonfinite_as_none=True), allow_nan=False))
     assert slug("randomly initialised") == "randomly_initialised"
     assert slug("../a b//c.") == "a_b_c" and slug("..", "row") == "row" and slug("ep-0.5") == "ep-0.5"
+
+
+def test_a_probe_set_rendered_by_another_camera_version_is_refused(tmp_path, monkeypatch):
+    """A set built from ImageNav-v0's 45-degree camera must not be probed as if it were v1's 90-degree view."""
+    import probes.dataset as probe_data
+
+    cfg = ProbeDataConfig(name=str(tmp_path / "old"), train_images=16, val_images=8, num_train_scenes=2,
+                          num_test_scenes=1)  # fmt: skip
+    monkeypatch.setattr(probe_data, "PROBE_ENV_ID", "navpipe/ImageNavProbe-v0")
+    build_probe_dataset(cfg, progress=False)
+    monkeypatch.undo()
+    with pytest.raises(NavpipeError, match="ImageNavProbe-v0 views, not navpipe/ImageNavProbe-v1"):
+        probe_data.load_probe_dataset(cfg.path())

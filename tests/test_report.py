@@ -220,3 +220,23 @@ def test_results_table_columns_follow_the_env():
     icemaze = table1_markdown({"b": {"sr/icy_left": 0.1, "spl/icy_left": 0.0, "sr/overall": 0.05, "spl/overall": 0}})
     assert icemaze.splitlines()[0] == "| run | ICY_LEFT SR | ICY_LEFT SPL | OVERALL SR | OVERALL SPL |"
     assert icemaze.splitlines()[2] == "| b | 0.10 | 0.00 | 0.05 | 0.00 |"
+
+
+def test_a_relpose_run_gets_its_own_table_and_curve(tmp_path):
+    from pipeline.report import write_report
+
+    run = tmp_path / "relpose_corr"
+    run.mkdir()
+    (run / "config.yaml").write_text("env: imagenav\nfusion: correlation\n")
+    figures = {
+        "relpose/bearing_median_deg": 30.0, "relpose/shuffled_bearing_median_deg": 60.0,
+        "relpose/constant_bearing_median_deg": 88.0, "relpose/bearing_within20": 0.4, "relpose/bearing_within45": 0.7,
+        "relpose/distance_median_m": 0.3, "relpose/constant_distance_median_m": 0.4,
+        "relpose/near_distance_median_m": 0.2, "relpose/yaw_median_deg": 20.0,
+    }  # fmt: skip
+    lines = [{"step": s, "pairs_seen": 1000 * s, "wall_s": 60.0 * s, "pairs_per_s": 16.7, **figures} for s in (0, 5)]
+    (run / "logs.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+    report = write_report([run], tmp_path / "out").read_text()
+    assert "## Relative pose from two panoramas" in report and "## Learning curves" not in report
+    assert "| relpose_corr | correlation | 5,000 | 17 | 5 | 30.0 | 60.0 | 88.0 |" in report
+    assert (tmp_path / "out" / "relpose_curves.png").stat().st_size > 1000

@@ -2,7 +2,7 @@
 # scenes, 1000 validation views from the 14 held-out test scenes, 64 px; 60 epochs of Adam 1e-3 with cosine
 # annealing, RandomResizedCrop + horizontal flip, early stopping on validation top-1.
 data:
-  name: imagenav-probe
+  name: imagenav-probe-v1
   seed: 0
   resolution: 64
   train_images: 4000

@@ -6,12 +6,12 @@ datasets: [datasets/imagenav_oracle_v2]
 eval_dataset: datasets/imagenav_oracle_test
 fusion: correlation
 frame_stride: 2
-scenes_per_batch: 12
-frames_per_scene: 16
+scenes_per_batch: 8
+frames_per_scene: 24
 band: [0.0, 4.0]
 eval_band: [1.0, 3.5]
 eval_pairs: 3000
-minutes: 30
+minutes: 40
 eval_every: 100
 learning_rate: 1.0e-3
 threads: 2

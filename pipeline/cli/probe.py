@@ -5,7 +5,7 @@ Examples:
   navpipe probe --checkpoint runs/dense --checkpoint sparse+ssl=runs/sparse-ssl --random-init --supervised
   navpipe probe --config configs/probe/smoke.yaml --random-init --epochs 5 data.train_images=400
 
-Builds the probe set first if ``--data`` (default datasets/imagenav-probe) does not exist. Each row freezes an
+Builds the probe set first if ``--data`` (default datasets/imagenav-probe-v1) does not exist. Each row freezes an
 encoder (a checkpoint's, or a randomly initialised one) and trains a linear layer on its average-pooled
 features; ``--supervised`` trains the same architecture end to end as the upper reference. Writes
 ``results.json``, ``table.md`` and ``confusion_<row>.png`` to ``--out`` and prints the table. Trailing

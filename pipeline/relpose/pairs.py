@@ -129,13 +129,17 @@ def pair_targets(poses_a: np.ndarray, poses_b: np.ndarray, columns: int) -> Pair
     )
 
 
-def goal_pairs(bank: FrameBank, count: int, band: tuple[float, float], seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` (frame, its episode's goal) pairs in ``band``, drawn once from ``seed``: the task's own pairs,
-    the held-out evaluation set."""
+def goal_pairs(
+    bank: FrameBank, count: int, band: tuple[float, float], seed: int, at_most: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` (frame, its episode's goal) pairs in ``band`` (``at_most``: or all there are), drawn once from
+    ``seed``: the task's own pairs, the held-out evaluation set."""
     frames = np.flatnonzero(bank.goal_of >= 0)
     goals = bank.goal_of[frames]
     distance = np.linalg.norm(bank.poses[frames, :2] - bank.poses[goals, :2], axis=-1)
     ok = np.flatnonzero((distance >= band[0]) & (distance <= band[1]))
+    if at_most:
+        count = min(count, len(ok))
     if len(ok) < count:
         raise NavpipeError(
             f"only {len(ok)} held-out frames lie {band} m from their goal; widen the band or collect more"

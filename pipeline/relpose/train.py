@@ -70,6 +70,7 @@ class RelPoseConfig:
     frame_stride: int = 2  # keep every k-th stored frame of each episode
     max_episodes: int = 0  # per training dataset; 0: all
     eval_max_episodes: int = 0
+    eval_frame_stride: int = 1  # held-out frames: all of them (the held-out set is small)
     scenes_per_batch: int = 12
     frames_per_scene: int = 16  # encoded frames per scene; every in-band pair among them is scored
     band: tuple[float, float] = (0.0, 4.0)  # training pairs' distance band, metres
@@ -158,15 +159,17 @@ class HeldOut:
     constant_distance: float
 
 
-def held_out(cfg: RelPoseConfig, train: FrameBank) -> HeldOut:
+def held_out(cfg: RelPoseConfig, evaluation: FrameBank, train: FrameBank) -> HeldOut:
     """Held-out pairs: frames of the evaluation episodes and their goals, each frame turned by random quarters
     (so the bearings cover the circle as an agent's do), and the constant guesses from training pairs."""
-    bank = turned_bank(load_frames([cfg.eval_dataset], cfg.frame_stride, cfg.eval_max_episodes), cfg.seed + 1)
-    a, b = goal_pairs(bank, cfg.eval_pairs, cfg.eval_band, cfg.seed + 1)
+    bank = turned_bank(evaluation, cfg.seed + 1)
+    a, b = goal_pairs(bank, cfg.eval_pairs, cfg.eval_band, cfg.seed + 1)  # fails early if too few
     near_a, near_b = goal_pairs(bank, cfg.eval_pairs // 3, (0.0, 1.5), cfg.seed + 2)
-    turned = turned_bank(train, cfg.seed + 3)
-    ta, tb = goal_pairs(turned, cfg.eval_pairs, cfg.eval_band, cfg.seed + 3)  # constants from training pairs
-    bearing, distance, _ = relative_pose(turned.poses[ta], turned.poses[tb])
+    ta, tb = goal_pairs(
+        train, cfg.eval_pairs, cfg.eval_band, cfg.seed + 3, at_most=True
+    )  # constants from training pairs
+    bearing, distance, _ = relative_pose(train.poses[ta], train.poses[tb])
+    bearing = wrap(bearing - np.random.default_rng(cfg.seed + 3).integers(4, size=len(ta)) * math.pi / 2)  # turned A
     grid = np.linspace(-math.pi, math.pi, 360, endpoint=False)
     constant = grid[np.argmin([np.median(degrees(bearing - g)) for g in grid])]
     return HeldOut(bank, a, b, shuffled_partners(bank, a, b, cfg.seed + 4), near_a, near_b, float(constant),
@@ -217,8 +220,10 @@ def train_relpose(cfg: RelPoseConfig, run: Path, show_progress: bool = True) -> 
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
+    # Every input is read and checked before anything is written; the small held-out set first.
+    evaluation = load_frames([cfg.eval_dataset], cfg.eval_frame_stride, cfg.eval_max_episodes)
     train = load_frames(cfg.datasets, cfg.frame_stride, cfg.max_episodes)
-    h = held_out(cfg, train)  # every input is read and checked before anything is written
+    h = held_out(cfg, evaluation, train)
     run.mkdir(parents=True, exist_ok=True)
     save_config(cfg, run / "config.yaml")
     net = cfg.network()

@@ -14,6 +14,7 @@ from pipeline.report.curves import curve_source, plot_learning_curves
 from pipeline.report.episodes import load_episodes, pick_sample_episodes, plot_episode_figure6
 from pipeline.report.icemaze_paths import IceMazePath, plot_icemaze_paths, scripted_icemaze_paths, stored_icemaze_paths
 from pipeline.report.probe_results import ProbeResults, find_probe_results
+from pipeline.report.relpose import is_relpose_run, plot_relpose_curves, relpose_markdown
 from pipeline.report.runs import ICEMAZE_GROUPS, RunData, load_runs, sample_episode_source
 from pipeline.report.tables import icemaze_markdown, runs_markdown, table1_rows, table2_markdown
 from pipeline.store import RolloutDataset
@@ -99,6 +100,21 @@ def _figure6_section(runs: list[RunData], out: Path, per_run: int) -> list[str]:
     return lines
 
 
+def _relpose_section(runs: list[RunData], out: Path) -> list[str]:
+    figure = plot_relpose_curves(runs, out / "relpose_curves.png")
+    pyplot().close(figure)
+    return [
+        "## Relative pose from two panoramas",
+        "",
+        "Held-out pairs (a test-scene frame and its episode's goal, EASY range), each run's last evaluation. A "
+        "model that does not beat its goal-shuffled control has learned only where open floor lies.",
+        "",
+        relpose_markdown(runs),
+        "![relative pose curves](relpose_curves.png)",
+        "",
+    ]
+
+
 def _icemaze_section(runs: list[RunData], out: Path) -> list[str]:
     """IceMaze runs' curves and table, and the paths on both layouts: the runs' stored episodes (the latest
     evaluation's, else the newest training ones), or the scripted policies' when no IceMaze run is given."""
@@ -155,14 +171,17 @@ def write_report(
         "Runs: " + ", ".join(f"`{r.name}` ({r.root})" for r in runs) + ".",
         "",
     ]
-    imagenav = [r for r in runs if r.env != "icemaze"]
-    icemaze_runs = [r for r in runs if r.env == "icemaze"]
+    relpose = [r for r in runs if is_relpose_run(r)]
+    imagenav = [r for r in runs if r.env != "icemaze" and r not in relpose]
+    icemaze_runs = [r for r in runs if r.env == "icemaze" and r not in relpose]
     if imagenav:
         lines += _curves_section(imagenav, out)
         lines += _table1_section(imagenav)
     if imagenav or probe_sets:
         lines += _table2_section(probe_sets, imagenav, out)
     lines += _figure6_section(imagenav, out, episodes_per_run)
+    if relpose:
+        lines += _relpose_section(relpose, out)
     if icemaze or icemaze_runs:
         lines += _icemaze_section(icemaze_runs, out)
     report = out / "report.md"
