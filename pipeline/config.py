@@ -7,8 +7,13 @@ at construction with a message naming the field), and writes the resolved result
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import inspect
+import io
 import json
+import textwrap
+import tokenize
 import types
 import typing
 from pathlib import Path
@@ -156,19 +161,23 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 
 def load_config(cls: type[T], path: str | Path | None = None, overrides: list[str] | None = None) -> T:
-    """Defaults of ``cls``, updated by a YAML file, then by dotted overrides; validated on construction."""
-    data: dict[str, Any] = to_dict(cls())
+    """Defaults of ``cls``, updated by a YAML file, then by dotted overrides; validated on construction.
+
+    Only the keys given reach ``cls``: a default that depends on other fields (a run's reward on its env) is
+    settled by ``cls`` itself, not fixed beforehand by a default instance."""
+    data: dict[str, Any] = {}
     if path is not None:
-        data = _merge(data, read_yaml_mapping(path))
+        data = merge(data, read_yaml_mapping(path))
     data = apply_overrides(data, overrides or [])
     return from_dict(cls, data)
 
 
-def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+def merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    """``update`` over ``base``, mapping by mapping: a nested key given leaves its siblings as they were."""
     out = dict(base)
     for key, value in update.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
+            out[key] = merge(out[key], value)
         else:
             out[key] = value
     return out
@@ -180,3 +189,110 @@ def save_config(cfg: Any, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     return path
+
+
+# ---------------------------------------------------------------------------------------- overrides and --help
+def route_overrides(items: list[str], cls: type, env_cls: type | None) -> list[str]:
+    """Trailing ``key=value`` items as dotted overrides of ``cls``, the one rule every command follows.
+
+    A key names a field of ``cls`` first (``ppo.learning_rate=3e-4``). Where ``cls`` embeds an env config
+    (an ``env_config`` field), a key that is instead a field of ``env_cls`` is that env field (``resolution=32``
+    is ``env_config.resolution=32``, which works as well); where ``cls`` is the env config itself, the
+    ``env_config.`` prefix is dropped. Any other key is a ConfigError naming both classes.
+    """
+    own = {f.name for f in dataclasses.fields(cls)}
+    env = {f.name for f in dataclasses.fields(env_cls)} if env_cls is not None else set()
+    embeds = "env_config" in own
+    out = []
+    for item in items:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like key=value (e.g. seed=1 or ppo.learning_rate=3e-4)")
+        key = item.split("=", 1)[0].strip()
+        if not embeds and key.startswith("env_config."):
+            item, key = item[len("env_config.") :], key[len("env_config.") :]
+        head = key.split(".")[0]
+        if head in own:
+            out.append(item)
+        elif embeds and head in env:
+            out.append(f"env_config.{item}")
+        else:
+            where = cls.__name__ + (f" nor of {env_cls.__name__}" if embeds and env_cls is not None else "")
+            raise ConfigError(f"override {item!r}: {head} is not a field of {where}; --help lists the fields")
+    return out
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Each field's comment in its dataclass's source (the comment lines just above it and the one trailing it),
+    inherited fields included, so ``--help`` says what the code's own comments say instead of a second copy."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if dataclasses.is_dataclass(klass):
+            docs.update(_class_field_docs(klass))
+    return docs
+
+
+def _class_field_docs(klass: type) -> dict[str, str]:
+    """The field comments of one class body (an empty dict when its source cannot be read)."""
+    try:
+        source = textwrap.dedent(inspect.getsource(klass))
+    except (OSError, TypeError):
+        return {}
+    lines = source.splitlines()
+    comments = {
+        tok.start[0]: tok.string.lstrip("#").strip()
+        for tok in tokenize.generate_tokens(io.StringIO(source).readline)
+        if tok.type == tokenize.COMMENT
+    }
+    body = ast.parse(source).body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node in body:
+        if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+            continue
+        above, n = [], node.lineno - 1
+        while n >= 1 and n in comments and lines[n - 1].lstrip().startswith("#"):
+            above.insert(0, comments[n])
+            n -= 1
+        trailing = [comments[i] for i in range(node.lineno, node.end_lineno + 1) if i in comments]
+        docs[node.target.id] = " ".join(above + trailing)
+    return docs
+
+
+def _type_name(tp: Any) -> str:
+    """A field's type as a reader writes it: ``int``, ``str | None``, ``dense | sparse``."""
+    origin = typing.get_origin(tp)
+    if origin is typing.Literal:
+        return " | ".join(str(c) for c in typing.get_args(tp))
+    if origin in (typing.Union, types.UnionType):
+        return " | ".join(_type_name(a) for a in typing.get_args(tp))
+    if tp is type(None):
+        return "None"
+    if origin is not None:
+        args = ", ".join("..." if a is Ellipsis else _type_name(a) for a in typing.get_args(tp))
+        return f"{getattr(origin, '__name__', str(origin))}[{args}]"
+    return getattr(tp, "__name__", str(tp).replace("typing.", ""))
+
+
+def _default_text(f: dataclasses.Field) -> str:
+    """A field's default as an override or a YAML file writes it."""
+    if f.default is not dataclasses.MISSING:
+        value = f.default
+    elif f.default_factory is not dataclasses.MISSING:
+        value = f.default_factory()
+    else:
+        return "(required)"
+    return json.dumps(value, default=str)  # JSON is YAML: a config file or an override takes it as written
+
+
+def config_help(cls: type, prefix: str = "", width: int = 120) -> list[str]:
+    """One entry per field of ``cls`` (nested config dataclasses by their dotted names): name, type, default,
+    and the comment that explains it in the source."""
+    hints, docs, out = typing.get_type_hints(cls), field_docs(cls), []
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            out += config_help(tp, f"{prefix}{f.name}.", width)
+            continue
+        out.append(f"  {prefix}{f.name}: {_type_name(tp)} = {_default_text(f)}")
+        if docs.get(f.name):
+            out += textwrap.wrap(docs[f.name], width, initial_indent=" " * 6, subsequent_indent=" " * 6)
+    return out

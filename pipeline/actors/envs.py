@@ -8,6 +8,7 @@ costs nothing until someone collects from it, and then fails with a message that
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,8 @@ OracleFactory = Callable[[gymnasium.Env], Any]
 
 @dataclass(frozen=True)
 class EnvEntry:
+    """What the pipeline needs to know of one env; code that differs per env asks its entry, not its name."""
+
     name: str
     gym_id: str
     config_class: Callable[[], type]  # imports and returns the env's config dataclass
@@ -42,6 +45,32 @@ class EnvEntry:
     native_vector: bool = False
     # The info key where the env reports its oracle's action at every step (None: the oracle is run per sub-env).
     oracle_info: str | None = None
+    # Train and test scenes (ImageNav): training actors play "train", evaluation plays the held-out "test".
+    has_split: bool = False
+    reward_names: Callable[[], tuple[str, ...]] = tuple  # imports and returns the rewards the learner recomputes
+    agent: str | None = None  # the pipeline.models class a run on this env trains (None: not trainable)
+    registers: str = "pipeline"  # the module whose import registers gym_id with Gymnasium
+
+    @property
+    def train_split(self) -> str | None:
+        return "train" if self.has_split else None
+
+    @property
+    def eval_split(self) -> str | None:
+        return "test" if self.has_split else None
+
+    def rewards(self) -> tuple[str, ...]:
+        """The reward names a run on this env may learn from (its env module's own list)."""
+        return tuple(_load(self.reward_names, f"the rewards of env {self.name}"))
+
+    def load_config_class(self) -> type:
+        """The env's config dataclass, imported now."""
+        return _load(self.config_class, f"the config of env {self.name}")
+
+    def default_reward(self) -> str | None:
+        """The reward the env itself plays when its config names none (its config class's default)."""
+        cls = self.load_config_class()
+        return next((f.default for f in dataclasses.fields(cls) if f.name == "reward"), None)
 
 
 VECTOR_ENVS = ("native", "sync")  # the env's own vector env where it has one, or a SyncVectorEnv of single envs
@@ -92,6 +121,18 @@ def _icemaze_oracle() -> OracleFactory:
     return IceMazeOracle  # its module import happens when it is built
 
 
+def _imagenav_rewards() -> tuple[str, ...]:
+    from pipeline.envs.imagenav.rules import REWARDS
+
+    return tuple(REWARDS)
+
+
+def _icemaze_rewards() -> tuple[str, ...]:
+    from pipeline.envs.icemaze.rewards import REWARDS
+
+    return tuple(sorted(REWARDS))
+
+
 def _synthetic_config() -> type:
     from pipeline.actors.synthetic import SyntheticConfig
 
@@ -106,14 +147,27 @@ def _synthetic_oracle() -> OracleFactory:
 
 ENVS = {
     "imagenav": EnvEntry(
-        "imagenav", IMAGENAV_ID, _imagenav_config, _imagenav_oracle, native_vector=True, oracle_info="oracle_action"
+        "imagenav",
+        IMAGENAV_ID,
+        _imagenav_config,
+        _imagenav_oracle,
+        native_vector=True,
+        oracle_info="oracle_action",
+        has_split=True,
+        reward_names=_imagenav_rewards,
+        agent="ImageNavAgent",
     ),
-    "icemaze": EnvEntry("icemaze", ICEMAZE_ID, _icemaze_config, _icemaze_oracle),
-    "synthetic": EnvEntry("synthetic", SYNTHETIC_ID, _synthetic_config, _synthetic_oracle),
+    "icemaze": EnvEntry(
+        "icemaze", ICEMAZE_ID, _icemaze_config, _icemaze_oracle, reward_names=_icemaze_rewards, agent="IceMazeAgent"
+    ),
+    "synthetic": EnvEntry(
+        "synthetic", SYNTHETIC_ID, _synthetic_config, _synthetic_oracle, registers="pipeline.actors.synthetic"
+    ),
 }
 
 
 def env_entry(name: str) -> EnvEntry:
+    """The registry's entry for ``name``, or one message listing the envs there are."""
     if name not in ENVS:
         raise NavpipeError(f"unknown env {name!r}; pick one of {', '.join(ENVS)}")
     return ENVS[name]
@@ -144,10 +198,7 @@ def resolve_env_config(entry: EnvEntry, values: dict[str, Any], split: str | Non
 
 
 def make_env(entry: EnvEntry, env_config: dict[str, Any]) -> gymnasium.Env:
-    import pipeline  # noqa: F401
-
-    if entry.name == "synthetic":
-        import pipeline.actors.synthetic  # noqa: F401
+    importlib.import_module(entry.registers)  # registers the env with Gymnasium (in a spawned actor too)
     return gymnasium.make(entry.gym_id, config=dict(env_config))
 
 

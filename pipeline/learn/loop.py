@@ -59,7 +59,7 @@ from pipeline.learn.imitation import (
     validation_episodes,
 )
 from pipeline.learn.tasks import IMAGENAV_VIEWS
-from pipeline.learn.trainer import Learner, LearnerConfig
+from pipeline.learn.trainer import Learner, LearnerConfig, ModelConfig
 from pipeline.metrics import episode_summary
 from pipeline.store import RolloutDataset, covered_seed_indices
 from pipeline.store.manifest import is_dataset
@@ -101,8 +101,11 @@ class DaggerConfig:
 class TrainConfig(LearnerConfig):
     """A training run. Defaults are a small CPU-scale ImageNav run; configs/train/ holds the paper's rows."""
 
+    # The reward the learner recomputes from stored info: one of the env's (ImageNav dense | sparse, IceMaze
+    # sparse | progress | min_distance). None: the one the env plays, env_config.reward or its config's default.
+    reward: str | None = None
     env: Literal["imagenav", "icemaze"] = "imagenav"
-    env_config: dict[str, Any] = field(default_factory=dict)  # fields of ImageNavConfig (split is set per use)
+    env_config: dict[str, Any] = field(default_factory=dict)  # fields of the env's config (split is set per use)
     # Env fields only the training actors use, over env_config: e.g. {start_distance: [1.0, 3.0]} trains on a
     # wider band of goal distances while evaluation keeps env_config's (the held-out task stays the same).
     train_env_overrides: dict[str, Any] = field(default_factory=dict)
@@ -139,6 +142,7 @@ class TrainConfig(LearnerConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        self._check_reward()
         for name in ("iterations", "episodes_per_iteration", "actors", "envs_per_actor", "threads"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be >= 1")
@@ -173,6 +177,16 @@ class TrainConfig(LearnerConfig):
                 f"curriculum starts {starts} must begin at 0 and increase: each phase names its first iteration"
             )
 
+    def _check_reward(self) -> None:
+        """Settle ``reward`` on one of the env's now, so a wrong name fails before anything is collected."""
+        entry = env_entry(self.env)
+        reward = self.reward or self.env_config.get("reward") or entry.default_reward()
+        if reward not in entry.rewards():
+            raise ConfigError(
+                f"reward={reward!r} is not a reward of env {self.env}; pick one of {list(entry.rewards())}"
+            )
+        object.__setattr__(self, "reward", reward)  # frozen: the resolved name is what config.yaml records
+
 
 class BackgroundCollection:
     """One collection running in a thread while the learner updates (``overlap``). Its actors are spawned
@@ -196,22 +210,24 @@ class BackgroundCollection:
             raise self.error
 
 
-def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
-    from pipeline.models import IceMazeAgent, ImageNavAgent
+def _icemaze_agent(m: ModelConfig, image_size: int) -> torch.nn.Module:
+    from pipeline.models import IceMazeAgent
 
-    torch.manual_seed(cfg.seed)  # initial weights are part of "same seed, same run"
-    m = cfg.model
-    if cfg.env == "icemaze":
-        return IceMazeAgent(
-            hidden_size=m.hidden_size,
-            critic=m.critic,
-            value_head=m.value_head,
-            init_log_std=m.init_log_std,
-            memory=m.memory or "lstm",
-            action_head=m.action_head,
-            obs_norm=m.obs_norm,
-            use_images=m.use_images,
-        )
+    return IceMazeAgent(
+        hidden_size=m.hidden_size,
+        critic=m.critic,
+        value_head=m.value_head,
+        init_log_std=m.init_log_std,
+        memory=m.memory or "lstm",
+        action_head=m.action_head,
+        obs_norm=m.obs_norm,
+        use_images=m.use_images,
+    )
+
+
+def _imagenav_agent(m: ModelConfig, image_size: int) -> torch.nn.Module:
+    from pipeline.models import ImageNavAgent
+
     return ImageNavAgent(
         encoder=m.encoder,
         image_size=image_size,
@@ -226,13 +242,23 @@ def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
     )
 
 
-AGENT_OF_ENV = {"imagenav": "ImageNavAgent", "icemaze": "IceMazeAgent"}
+# How to build each agent class an env entry names (EnvEntry.agent).
+AGENT_BUILDERS: dict[str, Callable[[ModelConfig, int], torch.nn.Module]] = {
+    "IceMazeAgent": _icemaze_agent,
+    "ImageNavAgent": _imagenav_agent,
+}
+
+
+def build_agent(cfg: TrainConfig, image_size: int) -> torch.nn.Module:
+    """A new agent of the class the run's env trains."""
+    torch.manual_seed(cfg.seed)  # initial weights are part of "same seed, same run"
+    return AGENT_BUILDERS[env_entry(cfg.env).agent](cfg.model, image_size)
 
 
 def check_init_agent(agent: torch.nn.Module, source: str, env: str, image_size: int) -> None:
     """Refuse an ``init_from`` agent that cannot play this run's env: another env's agent, another image size,
     or weights that are not finite (they would train to NaN from the first update)."""
-    name, want = type(agent).__name__, AGENT_OF_ENV.get(env)
+    name, want = type(agent).__name__, env_entry(env).agent
     if want is not None and name != want:
         raise NavpipeError(
             f"init_from {source} is a {name}, but env={env} trains a {want}: init from a checkpoint of an {env} run"
@@ -252,15 +278,28 @@ def check_init_agent(agent: torch.nn.Module, source: str, env: str, image_size: 
 
 @contextlib.contextmanager
 def run_lock(root: Path) -> Iterator[None]:
-    """Hold ``root/train.lock``: one trainer per run folder (the kernel releases it if the trainer is killed)."""
+    """Hold ``root/train.lock``: one trainer per run folder (the kernel releases it if the trainer is killed).
+
+    The holder writes its pid into the file, so a refused start can name the process to wait for or stop.
+    """
     with open(root / "train.lock", "a") as f:
         try:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise NavpipeError(
-                f"another navpipe train is running on {root}; wait for it to finish (one trainer per run folder)"
+                f"another navpipe train ({_lock_holder(root / 'train.lock')}) is running on {root}; wait for it "
+                "to finish or stop it (one trainer per run folder)"
             ) from None
+        f.truncate(0)
+        f.write(f"{os.getpid()}\n")
+        f.flush()
         yield
+
+
+def _lock_holder(lock: Path) -> str:
+    """``pid N`` as the holder of ``lock`` wrote it, for the refusal message (an older holder wrote nothing)."""
+    pid = lock.read_text().strip()
+    return f"pid {pid}" if pid.isdigit() else "pid unknown"
 
 
 class Run:
@@ -270,9 +309,8 @@ class Run:
         self.root = root
         self.cfg = cfg
         entry = env_entry(cfg.env)
-        # ImageNav trains on training scenes and evaluates on held-out ones; IceMaze has one maze, no split.
-        self.train_split = "train" if cfg.env == "imagenav" else None
-        self.eval_split = "test" if cfg.env == "imagenav" else None
+        # An env with a split trains on training scenes and evaluates on held-out ones.
+        self.train_split, self.eval_split = entry.train_split, entry.eval_split
         self.entry = entry
         # What the training actors are given in the first phase (collect resolves it again); evaluation gets
         # env_config alone.

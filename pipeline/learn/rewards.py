@@ -8,6 +8,7 @@ IceMaze's seed functions, from ``pipeline.envs.icemaze.rewards``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -42,9 +43,15 @@ def icemaze_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) -
     return seed_rewards(reward, distances, moved, goal_radius).astype(np.float32)
 
 
+# Each trainable env's recomputation, by its registry name (pipeline/actors/envs.py).
+RECOMPUTE: dict[str, Callable[[Episode, str, dict[str, Any]], np.ndarray]] = {
+    "imagenav": imagenav_rewards,
+    "icemaze": icemaze_rewards,
+}
+
+
 def episode_rewards(env: str, episode: Episode, reward: str, env_config: dict[str, Any]) -> np.ndarray:
-    if env == "imagenav":
-        return imagenav_rewards(episode, reward, env_config)
-    if env == "icemaze":
-        return icemaze_rewards(episode, reward, env_config)
-    raise NavpipeError(f"no reward functions for env {env!r}")
+    """(T,) rewards of a stored episode of ``env`` under ``reward``."""
+    if env not in RECOMPUTE:
+        raise NavpipeError(f"no reward functions for env {env!r}")
+    return RECOMPUTE[env](episode, reward, env_config)
