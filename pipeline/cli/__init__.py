@@ -1,10 +1,11 @@
 """The one entry point, ``navpipe``: each subcommand lives in its own module of this package.
 
 A command module exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``: it parses
-arguments and calls one stage. Stages are wired in two places: here, where each subcommand runs one stage on what
-another stored (``collect`` -> ``train``/``eval`` -> ``probe`` -> ``report``), and in the training loop
-(``pipeline/learn/loop.py``), which runs a collection of actors per iteration and then the learner on its shards
-(docs/ARCHITECTURE.md, section 2).
+arguments and calls one stage. A command with a config also exposes ``config_sections()``, the config dataclasses
+its ``--help`` lists field by field (:data:`OVERRIDE_RULE` says how trailing ``key=value`` arguments reach them).
+Stages are wired in two places: here, where each subcommand runs one stage on what another stored (``collect`` ->
+``train``/``eval`` -> ``probe`` -> ``report``), and in the training loop (``pipeline/learn/loop.py``), which runs
+a collection of actors per iteration and then the learner on its shards (docs/ARCHITECTURE.md, section 2).
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ import errno
 import importlib
 import os
 import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 # One line per subcommand, in the order `navpipe --help` lists them.
 COMMANDS = (
@@ -31,15 +35,109 @@ COMMANDS = (
 )
 
 
+OVERRIDE_RULE = """\
+Overrides: trailing key=value arguments set fields of this command's config, dotted for nested ones
+(iterations=20 ppo.learning_rate=3e-4); values are YAML (formats=[mcap] layout={max_rooms: 5}). Where the config
+holds an env config, its fields are env_config.<field> (env_config.resolution=32), and a key that is not a field
+of the command's config but of the env's may drop the prefix (resolution=32). Overrides apply over the --config
+file and the command's flags. A command without a config (validate, export, report, demo) refuses them."""
+
+NO_OVERRIDES = "Overrides: none. This command has no config, so it refuses trailing key=value arguments."
+
+# (title, dotted prefix, config dataclass) for each block of fields a command's --help lists.
+Sections = list[tuple[str, str, type]]
+
+
+class ConfigHelp(argparse.Action):
+    """``-h/--help`` that ends with the override rule and every config field. The fields are listed only when
+    help is asked for: listing them imports the config classes (and the env modules behind them)."""
+
+    def __init__(self, option_strings: list[str], dest: str, sections: Callable[[], Sections] | None = None):
+        super().__init__(option_strings, argparse.SUPPRESS, nargs=0, default=argparse.SUPPRESS, help="show this help")
+        self.sections = sections
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: Any, values: Any, option: Any = None) -> None:
+        parser.epilog = config_epilog(self.sections)
+        parser.print_help()
+        parser.exit()
+
+
+def config_epilog(sections: Callable[[], Sections] | None) -> str:
+    """The override rule, then each section's fields with type, default and meaning."""
+    from pipeline.config import config_help
+
+    if sections is None:
+        return NO_OVERRIDES
+    blocks = [OVERRIDE_RULE]
+    for title, prefix, cls in sections():
+        blocks.append("\n".join([f"{title}:", *config_help(cls, prefix)]))
+    return "\n\n".join(blocks)
+
+
+def env_sections(names: tuple[str, ...]) -> Sections:
+    """One help section of env_config.<field>s per env (the env config the command embeds)."""
+    from pipeline.actors.envs import env_entry
+
+    out = []
+    for name in names:
+        cls = env_entry(name).load_config_class()
+        out.append((f"env_config fields with env={name} ({cls.__name__})", "env_config.", cls))
+    return out
+
+
+def chosen_env(cls: type, path: str | None, items: list[str]) -> str:
+    """The env a config will name: its last env= override, else its --config file's, else the default."""
+    from pipeline.config import read_yaml_mapping
+
+    for item in reversed(items):
+        key, _, value = item.partition("=")
+        if key.strip() == "env":
+            return value.strip()
+    if path is not None and "env" in (loaded := read_yaml_mapping(path)):
+        return str(loaded["env"])
+    return cls().env
+
+
+def env_config_class(env: str) -> type | None:
+    """The config dataclass of the registry's env ``env`` (None for a name it does not know: the config's own
+    validation says so, with the choices)."""
+    from pipeline.actors.envs import ENVS
+
+    return ENVS[env].load_config_class() if env in ENVS else None
+
+
+def refuse_overrides(command: str, items: list[str]) -> None:
+    """A command with no config stops on trailing key=value arguments instead of ignoring them."""
+    from pipeline.errors import NavpipeError
+
+    if items:
+        raise NavpipeError(f"{command} has no config and takes no key=value overrides; drop {items[0]!r}")
+
+
+def looks_like_override(arg: str) -> bool:
+    """``key=value`` with a dotted key, and no such path: what a user means as an override."""
+    key = arg.split("=", 1)[0]
+    return "=" in arg and key.replace(".", "").replace("_", "").isalnum() and not Path(arg).exists()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="navpipe",
         description="Data-centric pipeline for visual navigation: collect -> train -> probe -> report.",
+        epilog=OVERRIDE_RULE + " `navpipe COMMAND --help` lists a command's config fields.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         module = importlib.import_module(f"pipeline.cli.{name}")
-        p = sub.add_parser(module.NAME, help=module.HELP, description=module.__doc__)
+        p = sub.add_parser(
+            module.NAME,
+            help=module.HELP,
+            description=module.__doc__,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+            add_help=False,
+        )
+        p.add_argument("-h", "--help", action=ConfigHelp, sections=getattr(module, "config_sections", None))
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser

@@ -5,15 +5,14 @@ Examples:
   navpipe collect --config configs/collect/smoke.yaml resolution=32 episodes_per_shard=4
   navpipe collect --env imagenav --policy oracle --episodes 64 --actors 16 --ray auto --out /shared/datasets/oracle
 
-Trailing key=value overrides set fields of the collect config (see configs/collect/*.yaml) when the first key
-is one of them, and fields of the env's config otherwise (``resolution=32`` is ``env_config.resolution=32``).
+Trailing key=value overrides follow the one rule below: fields of the collect config (configs/collect/*.yaml),
+and of the env's config as env_config.<field> or bare (``resolution=32`` is ``env_config.resolution=32``).
 Collecting into an existing dataset appends shards if the env config matches, and refuses otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 NAME = "collect"
 HELP = "play an env with actor processes and store the episodes (LeRobot v3 / MCAP shards)"
@@ -66,22 +65,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--config", help="YAML file with collect settings, e.g. configs/collect/imagenav.yaml")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("overrides", nargs="*", help="key=value settings, e.g. resolution=32 max_steps=100")
+    parser.add_argument(
+        "overrides", nargs="*", help="key=value config fields, e.g. episodes_per_shard=4 resolution=32 (see below)"
+    )
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
-    """Flags given on the command line, then the trailing key=value pairs (env ones under env_config.)."""
+    """Flags given on the command line, then the trailing key=value pairs, as overrides of CollectConfig."""
     from pipeline.actors import CollectConfig
-    from pipeline.config import ConfigError
+    from pipeline.cli import chosen_env, env_config_class
+    from pipeline.config import route_overrides
 
-    fields = {f.name for f in dataclasses.fields(CollectConfig)}
-    out = [f"{field}={getattr(args, flag)}" for flag, field in FLAGS.items() if getattr(args, flag) is not None]
-    for item in args.overrides:
-        if "=" not in item:
-            raise ConfigError(f"override {item!r} must look like key=value (e.g. resolution=32)")
-        key = item.split("=", 1)[0].split(".")[0]
-        out.append(item if key in fields else f"env_config.{item}")
-    return out
+    flags = [f"{field}={getattr(args, flag)}" for flag, field in FLAGS.items() if getattr(args, flag) is not None]
+    env_cls = env_config_class(chosen_env(CollectConfig, args.config, flags + args.overrides))
+    return flags + route_overrides(args.overrides, CollectConfig, env_cls)
+
+
+def config_sections() -> list[tuple[str, str, type]]:
+    """The collect config, then each env's config (env_config.*), for --help."""
+    from pipeline.actors import CollectConfig
+    from pipeline.actors.envs import ENVS
+    from pipeline.cli import env_sections
+
+    return [("Collect config fields (CollectConfig)", "", CollectConfig), *env_sections(tuple(ENVS))]
 
 
 def run(args: argparse.Namespace) -> int:

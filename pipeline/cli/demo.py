@@ -23,6 +23,7 @@ HELP = "run the whole pipeline on small defaults: collect -> train -> eval -> pr
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="outputs/demo", help="output folder (default outputs/demo)")
     parser.add_argument("--fresh", action="store_true", help="delete an earlier demo's outputs and datasets first")
+    parser.add_argument("overrides", nargs="*", help=argparse.SUPPRESS)  # refused in run: no config
 
 
 def _stage(title: str) -> float:
@@ -32,8 +33,10 @@ def _stage(title: str) -> float:
 
 def run(args: argparse.Namespace) -> int:
     from pipeline.cli import main as navpipe
+    from pipeline.cli import refuse_overrides
     from pipeline.errors import NavpipeError
 
+    refuse_overrides(NAME, args.overrides)
     out = Path(args.out)
     datasets = {"oracle": Path("datasets/demo-oracle"), "random": Path("datasets/demo-random")}
     run_dir = out / "run"

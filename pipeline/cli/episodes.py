@@ -20,15 +20,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("overrides", nargs="*", help="ImageNav config overrides, e.g. layout.max_rooms=5")
 
 
+def config_sections() -> list[tuple[str, str, type]]:
+    """ImageNav's config, this command's config, for --help."""
+    from pipeline.envs.imagenav.env import ImageNavConfig
+
+    return [("ImageNav config fields (ImageNavConfig)", "", ImageNavConfig)]
+
+
 def run(args: argparse.Namespace) -> int:
-    from pipeline.config import load_config
+    from pipeline.config import load_config, route_overrides
     from pipeline.envs.imagenav.env import ImageNavConfig
     from pipeline.envs.imagenav.episode_sets import write_default_set
     from pipeline.errors import NavpipeError
 
     if args.per_difficulty < 1:
         raise NavpipeError(f"--per-difficulty={args.per_difficulty} must be at least 1")
-    config = load_config(ImageNavConfig, overrides=args.overrides)
+    config = load_config(ImageNavConfig, overrides=route_overrides(args.overrides, ImageNavConfig, None))
     path = write_default_set(args.out, config, args.split, args.per_difficulty, args.seed)
     print(f"wrote {path}")
     return 0

@@ -17,12 +17,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--to", required=True, choices=["lerobot"], help="target format")
     parser.add_argument("out", help="new folder to write the exported dataset to")
     parser.add_argument("--repo-id", help="Hugging Face repo id recorded in the card (default navpipe/<name>)")
+    parser.add_argument("overrides", nargs="*", help=argparse.SUPPRESS)  # refused in run: no config
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.cli import refuse_overrides
     from pipeline.store import dataset_root, export_lerobot
     from pipeline.store.export import exported_counts
 
+    refuse_overrides(NAME, args.overrides)
     root = dataset_root(args.dataset)
     out = export_lerobot(root, args.out, repo_id=args.repo_id)
     counts = exported_counts(out)

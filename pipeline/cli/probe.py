@@ -41,14 +41,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("overrides", nargs="*", help="key=value settings, e.g. probe.patience=5 data.val_images=500")
 
 
+def config_sections() -> list[tuple[str, str, type]]:
+    """The probe job config (data.*, probe.*), for --help."""
+    from probes import ProbeJobConfig
+
+    return [("Probe job config fields (ProbeJobConfig)", "", ProbeJobConfig)]
+
+
 def _overrides(args: argparse.Namespace) -> list[str]:
+    """The flags given, then the trailing key=value pairs, as overrides of ProbeJobConfig."""
+    from pipeline.config import route_overrides
+    from probes import ProbeJobConfig
+
     out = []
     if args.data is not None:
         out.append(f"data.name={args.data}")
     for flag, key in (("out", "out"), ("epochs", "probe.epochs"), ("encoder", "encoder"), ("baseline", "baseline")):
         if getattr(args, flag) is not None:
             out.append(f"{key}={getattr(args, flag)}")
-    return out + list(args.overrides)
+    return out + route_overrides(args.overrides, ProbeJobConfig, None)
 
 
 def _asks_for_data_settings(args: argparse.Namespace) -> bool:

@@ -21,13 +21,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. fusion=late minutes=10")
 
 
+def config_sections() -> list[tuple[str, str, type]]:
+    """The relative-pose run config, for --help."""
+    from pipeline.relpose.train import RelPoseConfig
+
+    return [("Relative-pose config fields (RelPoseConfig)", "", RelPoseConfig)]
+
+
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pipeline.config import load_config
+    from pipeline.config import load_config, route_overrides
     from pipeline.relpose.train import RelPoseConfig, train_relpose
 
-    cfg = load_config(RelPoseConfig, args.config, args.overrides)
+    cfg = load_config(RelPoseConfig, args.config, route_overrides(args.overrides, RelPoseConfig, None))
     root = Path(args.run or f"runs/relpose_{Path(args.config).stem if args.config else 'default'}")
     last = train_relpose(cfg, root, show_progress=not args.quiet)
     print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")

@@ -24,6 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("overrides", nargs="*", help="ImageNav config overrides, e.g. layout.max_rooms=5")
 
 
+def config_sections() -> list[tuple[str, str, type]]:
+    """ImageNav's config, this command's config, for --help."""
+    from pipeline.envs.imagenav.env import ImageNavConfig
+
+    return [("ImageNav config fields (ImageNavConfig)", "", ImageNavConfig)]
+
+
 def run(args: argparse.Namespace) -> int:
     import gymnasium as gym
     import matplotlib
@@ -33,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from pipeline.config import ConfigError, load_config, save_config
+    from pipeline.config import ConfigError, load_config, route_overrides, save_config
     from pipeline.envs import IMAGENAV_ID
     from pipeline.envs.imagenav.env import ImageNavConfig
     from pipeline.envs.imagenav.scripted import GeodesicFollower, RandomWalker
@@ -42,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ConfigError(f"--episodes={args.episodes} must be at least 1")
     overrides = [f"split={args.split}", f"difficulty={args.difficulty}", f"resolution={args.resolution}"]
-    config = load_config(ImageNavConfig, overrides=overrides + list(args.overrides))
+    config = load_config(ImageNavConfig, overrides=overrides + route_overrides(args.overrides, ImageNavConfig, None))
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)

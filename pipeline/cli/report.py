@@ -25,9 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pipeline.cli import looks_like_override, refuse_overrides
     from pipeline.errors import NavpipeError
     from pipeline.report import write_report
 
+    refuse_overrides(NAME, [run for run in args.runs if looks_like_override(run)])
     if args.episodes < 0:
         raise NavpipeError(f"--episodes={args.episodes} must be 0 or more")
     report = write_report(args.runs, args.out, probes=args.probes, icemaze=args.icemaze, episodes_per_run=args.episodes)

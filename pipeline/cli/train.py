@@ -8,6 +8,9 @@ Examples (configs/train/ holds the runs of Table 1, the CPU-scale ones prefixed 
   navpipe train --config configs/train/cpu_row4_baseline.yaml --run /shared/runs/dense --ray auto
   torchrun --nproc-per-node 2 -m pipeline.cli train --config configs/train/cpu_row4_baseline.yaml --run-dir runs/ddp
 
+Trailing key=value overrides set fields of the train config (below), env fields as env_config.<field> or bare
+(``resolution=32``), the same rule as every command's.
+
 Under torchrun every rank learns from its own part of each iteration's episodes and gradients are summed over
 ranks (DDP); rank 0 collects, evaluates and writes checkpoints and logs.
 """
@@ -38,6 +41,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. iterations=20 ppo.learning_rate=3e-4")
 
 
+def config_sections() -> list[tuple[str, str, type]]:
+    """The train config (its nested ppo.*, ssl.*, ... by dotted name), then each trainable env's config."""
+    from typing import get_args, get_type_hints
+
+    from pipeline.cli import env_sections
+    from pipeline.learn.loop import TrainConfig
+
+    envs = get_args(get_type_hints(TrainConfig)["env"])
+    return [("Train config fields (TrainConfig)", "", TrainConfig), *env_sections(envs)]
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    """--ray, then the trailing key=value pairs, as overrides of TrainConfig."""
+    from pipeline.cli import chosen_env, env_config_class
+    from pipeline.config import route_overrides
+    from pipeline.learn.loop import TrainConfig
+
+    env_cls = env_config_class(chosen_env(TrainConfig, args.config, args.overrides))
+    return [*([f"ray={args.ray}"] if args.ray else []), *route_overrides(args.overrides, TrainConfig, env_cls)]
+
+
 def run(args: argparse.Namespace) -> int:
     import contextlib
     import dataclasses
@@ -54,8 +78,7 @@ def run(args: argparse.Namespace) -> int:
             raise NavpipeError("--resume continues a run with its saved config; drop --config and overrides")
         root, cfg = Path(args.resume), None
     else:
-        overrides = [*args.overrides, *([f"ray={args.ray}"] if args.ray else [])]
-        cfg = load_config(TrainConfig, args.config, overrides)
+        cfg = load_config(TrainConfig, args.config, _overrides(args))
         root = Path(args.run or f"runs/{Path(args.config).stem if args.config else 'train'}")
     if torchrun_world_size() > 1:
         from pipeline.learn.distributed_run import train_on_ranks

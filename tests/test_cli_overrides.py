@@ -1,0 +1,181 @@
+"""One override rule for every command, the reward checked when a train config loads, env differences asked of
+the env registry, and ``--help`` listing every config field.
+
+Nothing here plays an episode: the stage each command would call is replaced by one that records its input.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import typing
+from pathlib import Path
+
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import ConfigError, load_config
+from pipeline.learn.loop import TrainConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+ICEMAZE_MODEL = ROOT / "models" / "icemaze"
+
+
+class Stop(Exception):
+    """Raised by a stand-in stage with what the command handed it."""
+
+
+def _record(*args, **kwargs):
+    raise Stop(args, kwargs)
+
+
+def _handed(argv: list[str]) -> tuple[tuple, dict]:
+    with pytest.raises(Stop) as stop:
+        main(argv)
+    return stop.value.args
+
+
+def _one_error(capsys, argv: list[str]) -> str:
+    assert main(argv) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"navpipe {argv[0]}: error: "), lines
+    return lines[0]
+
+
+# ------------------------------------------------------------------------------------------- one override rule
+def test_train_takes_env_fields_bare_or_under_env_config(monkeypatch, tmp_path):
+    from pipeline.learn.loop import Run
+
+    monkeypatch.setattr(Run, "create", _record)
+    for item in ("resolution=32", "env_config.resolution=32"):
+        (_, cfg), _ = _handed(["train", "--run", str(tmp_path / "r"), item, "iterations=3"])
+        assert cfg.env_config == {"resolution": 32} and cfg.iterations == 3
+
+
+def test_collect_takes_env_fields_bare_or_under_env_config(monkeypatch):
+    import pipeline.actors as actors
+
+    monkeypatch.setattr(actors, "collect", _record)
+    got = [
+        _handed(["collect", "--env", "synthetic", item, "seed=4"])[0][0]
+        for item in ("resolution=8", "env_config.resolution=8")
+    ]
+    assert got[0] == got[1] and got[0].env_config == {"resolution": 8} and got[0].seed == 4
+
+
+def test_eval_takes_its_own_fields_and_env_fields_either_way(monkeypatch, tmp_path):
+    import pipeline.learn.evaluate as evaluate
+
+    monkeypatch.setattr(evaluate, "evaluate_checkpoint", _record)
+    base = ["eval", "--checkpoint", str(ICEMAZE_MODEL), "--out", str(tmp_path / "e")]
+    for item in ("max_steps=5", "env_config.max_steps=5"):
+        _, kwargs = _handed([*base, item, "episodes=3"])
+        assert kwargs["env_config"]["max_steps"] == 5 and kwargs["episodes"] == 3
+        assert "episodes" not in kwargs["env_config"] and "env_config" not in kwargs["env_config"]
+
+
+def test_an_unknown_key_names_the_command_and_the_env_config(capsys, tmp_path):
+    err = _one_error(capsys, ["collect", "--env", "synthetic", "--out", str(tmp_path / "d"), "bogus=1"])
+    assert "bogus" in err and "CollectConfig" in err and "SyntheticConfig" in err
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["validate", "somewhere"], ["export", "somewhere", "--to", "lerobot", "out"], ["report", "runs/x"], ["demo"]],
+)
+def test_commands_without_a_config_refuse_overrides_in_one_line(capsys, argv):
+    err = _one_error(capsys, [*argv, "seed=1"])
+    assert "takes no key=value overrides" in err and "seed=1" in err
+
+
+# ----------------------------------------------------------------------------------- reward checked at load
+@pytest.mark.parametrize("env,reward", [("imagenav", "progress"), ("icemaze", "dense"), ("imagenav", "bogus")])
+def test_an_unknown_reward_for_the_env_fails_when_the_config_loads(env, reward):
+    with pytest.raises(ConfigError, match=f"reward='{reward}' is not a reward of env {env}"):
+        load_config(TrainConfig, overrides=[f"env={env}", f"reward={reward}"])
+
+
+def test_a_bad_reward_writes_no_run(capsys, tmp_path):
+    err = _one_error(capsys, ["train", "--run", str(tmp_path / "r"), "env=icemaze", "reward=dense"])
+    assert "reward" in err and "progress" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_default_reward_is_the_one_the_env_plays():
+    assert load_config(TrainConfig).reward == "dense"
+    assert load_config(TrainConfig, overrides=["env=icemaze", "env_config.reward=progress"]).reward == "progress"
+    assert load_config(TrainConfig, overrides=["env=icemaze"]).reward == "min_distance"  # IceMazeConfig's default
+
+
+# ------------------------------------------------------------------------------------------ the env registry
+def test_env_differences_are_fields_of_the_registry_entry():
+    from pipeline.actors.envs import env_entry
+
+    imagenav, icemaze = env_entry("imagenav"), env_entry("icemaze")
+    assert (imagenav.train_split, imagenav.eval_split) == ("train", "test")
+    assert (icemaze.train_split, icemaze.eval_split) == (None, None)
+    assert imagenav.rewards() == ("dense", "sparse")
+    assert icemaze.rewards() == ("min_distance", "progress", "sparse")
+    assert (imagenav.agent, icemaze.agent) == ("ImageNavAgent", "IceMazeAgent")
+
+
+def test_no_module_of_ours_picks_an_env_by_comparing_its_name():
+    files = [
+        *sorted((ROOT / "pipeline" / "cli").glob("*.py")),
+        ROOT / "pipeline" / "actors" / "envs.py",
+        *(ROOT / "pipeline" / "learn" / name for name in ("loop.py", "trainer.py", "evaluate.py", "rewards.py")),
+    ]
+    pattern = re.compile(r"""[!=]=\s*["'](imagenav|icemaze|synthetic)["']""")
+    found = [f"{p.relative_to(ROOT)}: {m.group(0)}" for p in files for m in pattern.finditer(p.read_text())]
+    assert not found, found
+
+
+# ------------------------------------------------------------------------------------------------------ --help
+def _dotted_fields(cls: type, prefix: str = "") -> list[str]:
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            out += _dotted_fields(hints[f.name], f"{prefix}{f.name}.")
+        else:
+            out.append(prefix + f.name)
+    return out
+
+
+def _help(capsys, command: str) -> str:
+    with pytest.raises(SystemExit) as done:
+        main([command, "--help"])
+    assert done.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_train_help_lists_every_field_with_default_and_meaning(capsys):
+    from pipeline.envs.icemaze.env import IceMazeConfig
+    from pipeline.envs.imagenav.env import ImageNavConfig
+
+    text = _help(capsys, "train")
+    for name in _dotted_fields(TrainConfig):
+        assert re.search(rf"^  {re.escape(name)}: ", text, re.M), name
+    for name in _dotted_fields(ImageNavConfig) + _dotted_fields(IceMazeConfig):
+        assert re.search(rf"^  env_config\.{re.escape(name)}: ", text, re.M), name
+    assert re.search(r"^  ppo\.gae_lambda: float = 0\.95\n +Table 3's tau", text, re.M)
+    assert re.search(r"^  iterations: int = 10$", text, re.M)
+    assert re.search(r"^  actors: int = 2\n +actor processes", text, re.M)
+    assert "Overrides: trailing key=value arguments" in text
+
+
+def test_collect_and_relpose_help_list_their_fields(capsys):
+    from pipeline.actors import CollectConfig
+    from pipeline.relpose.train import RelPoseConfig
+
+    for command, cls in (("collect", CollectConfig), ("relpose", RelPoseConfig)):
+        text = _help(capsys, command)
+        for name in _dotted_fields(cls):
+            assert re.search(rf"^  {re.escape(name)}: ", text, re.M), (command, name)
+    assert "env_config.resolution: int = 64" in _help(capsys, "collect")
+
+
+def test_commands_without_a_config_say_so_in_their_help(capsys):
+    for command in ("validate", "export", "report", "demo"):
+        assert "Overrides: none" in _help(capsys, command)
