@@ -27,10 +27,11 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "envs": (("pipeline.envs",), ("leaves",)),
     "store": (("pipeline.store",), ("leaves", "envs")),
     "models": (("pipeline.models",), ("leaves", "envs")),
-    "actors": (("pipeline.actors",), ("leaves", "policy", "envs", "store", "models")),
+    "actors": (("pipeline.actors",), ("leaves", "policy", "envs", "store", "models", "relpose")),
     "metrics": (("pipeline.metrics",), ("leaves", "envs", "store")),
-    # Relative pose: pair labels, batches, the loss and the controller policy sit below the learner (whose
-    # checkpoint loader plays a relpose checkpoint); its training stage sits above (it writes checkpoints).
+    # Relative pose: pair labels, batches, the loss and the controller policy sit below the actors (which play
+    # the controller on the true pose) and the learner (whose checkpoint loader plays a relpose checkpoint); its
+    # training stage sits above the learner (it writes checkpoints).
     "relpose": (("pipeline.relpose",), ("leaves", "policy", "envs", "store", "models")),
     "learn": (("pipeline.learn",), ("leaves", "policy", "envs", "store", "models", "actors", "metrics", "relpose")),
     "relpose.train": (("pipeline.relpose.train",), ("leaves", "envs", "store", "models", "learn", "relpose")),
@@ -88,8 +89,18 @@ def imported_from(node: ast.ImportFrom, name: str, is_package: bool) -> str:
 
 def imports(name: str, path: Path, known: dict[str, Path]) -> Iterator[tuple[str, int, list[str]]]:
     """(module imported, line, names taken from it) for every import in the file, lazy ones included. A name
-    that is itself a module (``from pipeline.store import manifest``) counts as an import of that module."""
-    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+    that is itself a module (``from pipeline.store import manifest``) counts as an import of that module.
+    Imports under ``if TYPE_CHECKING:`` run only in a type checker, never, so they are not imports here."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    type_only = {
+        id(inner)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and ast.unparse(node.test).endswith("TYPE_CHECKING")
+        for inner in ast.walk(node)
+    }
+    for node in ast.walk(tree):
+        if id(node) in type_only:
+            continue
         if isinstance(node, ast.Import):
             targets = [(alias.name, []) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):

@@ -38,3 +38,16 @@ def test_the_rules_turn_toward_walk_stop_and_escape():
     assert [c.act(math.radians(5), 2.0, i == 0) for i in range(3)] == [TURN_LEFT, TURN_LEFT, MOVE_FORWARD]
     assert c.act(math.radians(-40), 2.0, False) == TURN_RIGHT
     assert c.act(0.0, 0.5, False) == STOP
+
+
+def test_the_true_pose_controller_is_a_policy_collect_stores(tmp_path):
+    from pipeline.actors.collect import CollectConfig, collect
+    from pipeline.store import RolloutDataset
+
+    out = tmp_path / "pose"
+    cfg = CollectConfig(env="imagenav", policy="pose-controller", episodes=2, actors=1, in_process=True,
+                        out=str(out), formats=("mcap",), env_config=TINY)  # fmt: skip
+    collect(cfg, show_progress=False)
+    ds = RolloutDataset.open(out)
+    assert [r.policy for r in ds.shards()] == ["pose-controller"]
+    assert sum(1 for _ in ds.episodes()) == 2

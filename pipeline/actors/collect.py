@@ -32,7 +32,14 @@ from gymnasium.vector.utils import concatenate, create_empty_array
 from tqdm import tqdm
 
 from pipeline.actors.actor import ACTORS_LOCK, ActorTask, actor_main, contiguous_runs, play
-from pipeline.actors.envs import VECTOR_ENVS, check_policy_spec, env_entry, make_env, resolve_env_config
+from pipeline.actors.envs import (
+    VECTOR_ENVS,
+    check_policy_spec,
+    env_entry,
+    is_named_policy,
+    make_env,
+    resolve_env_config,
+)
 from pipeline.actors.policies import CheckpointPolicy
 from pipeline.config import ConfigError, save_config
 from pipeline.errors import NavpipeError
@@ -132,7 +139,7 @@ def _probe_schema(entry, env_config: dict[str, Any], policy: str | None = None):
     env = make_env(entry, env_config)
     try:
         obs, info = env.reset(seed=0)
-        if policy is not None and policy not in ("random", "oracle"):
+        if policy is not None and not is_named_policy(policy):
             _try_checkpoint_policy(policy, entry, env, obs, info)
         return build_schema(entry.gym_id, env.observation_space, env.action_space, info)
     finally:
@@ -300,7 +307,7 @@ def _run_ray(
     this driver is alive before it writes, as Ray ends an orphaned actor only a while after its driver died."""
     from pipeline.actors.ray_actors import ray_cluster, run_ray_actors
 
-    policy = str(Path(cfg.policy).resolve()) if cfg.policy not in ("random", "oracle") else cfg.policy
+    policy = cfg.policy if is_named_policy(cfg.policy) else str(Path(cfg.policy).resolve())
     driver = {"parent_pid": 0, "driver_pid": os.getpid(), "driver_host": socket.gethostname()}
     tasks = [dataclasses.replace(t, policy=policy, **driver) for t in tasks]
     with ray_cluster(cfg.ray, num_cpus=cfg.actors):

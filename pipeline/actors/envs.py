@@ -50,6 +50,9 @@ class EnvEntry:
     reward_names: Callable[[], tuple[str, ...]] = tuple  # imports and returns the rewards the learner recomputes
     agent: str | None = None  # the pipeline.models class a run on this env trains (None: not trainable)
     registers: str = "pipeline"  # the module whose import registers gym_id with Gymnasium
+    # Named policies of this env beyond random and oracle: name -> a function that imports and returns a factory
+    # ``(num_envs) -> Policy`` (ImageNav's pose-controller: the relative-pose controller on the true goal pose).
+    named_policies: tuple[tuple[str, Callable[[], Callable[[int], Policy]]], ...] = ()
 
     @property
     def train_split(self) -> str | None:
@@ -105,6 +108,12 @@ def _imagenav_config() -> type:
     return ImageNavConfig
 
 
+def _imagenav_pose_controller() -> Callable[[int], Policy]:
+    from pipeline.relpose.controller import TruePosePolicy
+
+    return TruePosePolicy
+
+
 def _imagenav_oracle() -> OracleFactory:
     from pipeline.envs.imagenav.scripted import GeodesicFollower
 
@@ -156,6 +165,7 @@ ENVS = {
         has_split=True,
         reward_names=_imagenav_rewards,
         agent="ImageNavAgent",
+        named_policies=(("pose-controller", _imagenav_pose_controller),),
     ),
     "icemaze": EnvEntry(
         "icemaze", ICEMAZE_ID, _icemaze_config, _icemaze_oracle, reward_names=_icemaze_rewards, agent="IceMazeAgent"
@@ -225,10 +235,19 @@ def make_vector_env(
     return SyncVectorEnv(fns, autoreset_mode=AutoresetMode.DISABLED)
 
 
+BUILTIN_POLICIES = ("random", "oracle")
+
+
+def is_named_policy(spec: str) -> bool:
+    """Whether ``spec`` names a policy (random, oracle or an env's named one) rather than a checkpoint path."""
+    return spec in BUILTIN_POLICIES or any(spec == name for e in ENVS.values() for name, _ in e.named_policies)
+
+
 def check_policy_spec(spec: str) -> None:
     """Fail before any process starts if --policy is neither a known policy nor an existing path."""
-    if spec not in ("random", "oracle") and not Path(spec).exists():
-        raise NavpipeError(f"--policy {spec!r} is neither random, oracle nor an existing checkpoint path")
+    if not is_named_policy(spec) and not Path(spec).exists():
+        names = [*BUILTIN_POLICIES, *(name for e in ENVS.values() for name, _ in e.named_policies)]
+        raise NavpipeError(f"--policy {spec!r} is neither one of {names} nor an existing checkpoint path")
 
 
 def make_oracle(entry: EnvEntry, envs: gymnasium.vector.VectorEnv) -> Policy:
@@ -242,10 +261,15 @@ def make_oracle(entry: EnvEntry, envs: gymnasium.vector.VectorEnv) -> Policy:
 def make_policy(spec: str, entry: EnvEntry, envs: gymnasium.vector.VectorEnv, oracle_mix: float = 0.0) -> Policy:
     """The policy ``spec`` names (random, oracle or a checkpoint path); with ``oracle_mix`` > 0, DAgger's
     mixture of it and the env's oracle (:class:`MixturePolicy`)."""
+    named = dict(entry.named_policies)
     if spec == "random":
         policy = RandomPolicy(envs.single_action_space, envs.num_envs)
     elif spec == "oracle":
         return make_oracle(entry, envs)
+    elif spec in named:
+        policy = _load(named[spec], f"the {spec} policy of env {entry.name}")(envs.num_envs)
+    elif is_named_policy(spec):
+        raise NavpipeError(f"--policy {spec} is not a policy of env {entry.name}")
     else:
         policy = CheckpointPolicy(Path(spec), envs.single_observation_space, envs.single_action_space, envs.num_envs)
     if not oracle_mix:

@@ -36,7 +36,11 @@ FLAGS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", help="imagenav | icemaze | synthetic (render-free stand-in; default imagenav)")
-    parser.add_argument("--policy", help="random | oracle | path to a checkpoint (default random)")
+    parser.add_argument(
+        "--policy",
+        help="random | oracle | pose-controller (ImageNav: the relative-pose controller on the true goal pose) | "
+        "path to a checkpoint (default random)",
+    )
     parser.add_argument("--episodes", type=int, help="episodes to collect in total (default 8)")
     parser.add_argument("--actors", type=int, help="actor processes, each with its own shards (default 2)")
     parser.add_argument("--envs-per-actor", dest="envs_per_actor", type=int, help="vector env size (default 1)")

@@ -93,6 +93,13 @@ def _view_vectors(f: torch.Tensor) -> torch.Tensor:
     return torch.cat([views.mean(-1), views.amax(-1)], dim=1).flatten(1)
 
 
+def _unit_columns(f: torch.Tensor) -> torch.Tensor:
+    """Each column's deviation from its strip's mean column, scaled to unit length: what the columns of one strip
+    share (the light, the room's colour) says nothing about which column matches which, and without the
+    centring every column's feature collapses onto that shared direction (cosines of 0.99 everywhere)."""
+    return F.normalize(f - f.mean(-1, keepdim=True), dim=1)
+
+
 def circular_xcorr(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``out[..., s] = sum_c sum_n a[..., c, n] * b[..., c, (n + s) % N]``, by FFT: (..., C, N) x2 -> (..., N)."""
     n = a.shape[-1]
@@ -144,6 +151,10 @@ class RelPoseNet(nn.Module):
             self.project = nn.Conv1d(dim, 8, 1)  # A's and aligned B's own appearance, 8 channels each
             self.yaw_scale = nn.Parameter(torch.tensor(10.0))
             self.yaw_refine = CircularConv1d(1, 1, 5)
+            with torch.no_grad():  # start as the identity: the yaw is the correlation's peak until it learns more
+                self.yaw_refine.weight.zero_()
+                self.yaw_refine.weight[0, 0, 2] = 1.0
+                self.yaw_refine.bias.zero_()
         self.trunk = nn.Sequential(
             CircularConv1d(trunk_in, hidden, 5),
             nn.ReLU(),
@@ -172,8 +183,8 @@ class RelPoseNet(nn.Module):
             h = self.trunk(torch.cat([fa, fb], dim=1))
             pooled = torch.cat([h.mean(-1), h.amax(-1)], dim=1)
             return RelPoseLogits(self.bearing_out(h).squeeze(1), self.yaw_out(pooled), self.distance_out(pooled))
-        ua, ub = F.normalize(fa, dim=1), F.normalize(fb, dim=1)
-        scores = circular_xcorr(ua, ub) / ua.shape[-1]  # (P, N): mean cosine similarity at each shift
+        ua, ub = _unit_columns(fa), _unit_columns(fb)
+        scores = circular_xcorr(ua, ub) / ua.shape[-1]  # (P, N): mean normalised correlation at each shift
         yaw = self.yaw_refine((scores * self.yaw_scale).unsqueeze(1)).squeeze(1)
         aligned = circular_align(ub, torch.softmax(yaw, dim=-1))
         local = [
