@@ -12,8 +12,9 @@ updates of each, alternating, after a warm-up update, medians and the range prin
     done; done
 
 The dataset is made on first use (``bench_learner``'s: 8 synthetic ImageNav episodes of the oracle policy, 289
-frames) and reused, so both trees update on the same episodes. The lines say which tree, precision and OpenMP
-wait policy (read when torch loads: set it in the environment, as above) each process ran with.
+frames) and reused, so both trees update on the same episodes. The lines say which tree, precision, OpenMP
+wait policy (read when torch loads: set it in the environment, as above) and augmentation threads (the learner's
+``augment_threads``, which ``bench_learner.make_learner`` picks to suit that wait policy) each process ran with.
 """
 
 from __future__ import annotations
@@ -63,7 +64,13 @@ def main() -> None:
         for loss, t in times.items()
     )
     policy = os.environ.get("OMP_WAIT_POLICY", "unset")
-    print(f"{tree} {args.precision} {args.threads} threads OMP_WAIT_POLICY={policy}: frames/s {rates}", flush=True)
+    # A tree older than the learner's augment_threads setting chose from the wait policy itself.
+    augment = getattr(learners["PPO"].cfg, "augment_threads", "by wait policy")
+    print(
+        f"{tree} {args.precision} {args.threads} threads OMP_WAIT_POLICY={policy} augment_threads={augment}: "
+        f"frames/s {rates}",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

@@ -121,6 +121,12 @@ class Unaugmented(StrongAugment):
         return to_float_image(images)
 
 
+def threads_for_wait_policy() -> str:
+    """The learner's ``augment_threads`` that suits the OpenMP wait policy this process started with: one
+    thread where idle threads sleep (PASSIVE), all where they spin (pipeline/threads.py)."""
+    return "one" if os.environ.get("OMP_WAIT_POLICY", "").strip().upper() == "PASSIVE" else "all"
+
+
 def make_learner(
     encoder: str,
     ssl: bool,
@@ -130,9 +136,11 @@ def make_learner(
     device: str,
     precision: str = "fp32",
     augmented: bool = True,
+    augment_threads: str | None = None,
 ) -> Learner:
     """A learner for one case; ``augmented=False`` (table 5's, with weak ``mode`` "none") makes its SSL
-    augmentation :class:`Unaugmented` as well."""
+    augmentation :class:`Unaugmented` as well. ``augment_threads`` None: the one that suits this process's
+    OpenMP wait policy (:func:`threads_for_wait_policy`), so each row of the thread table runs its best."""
     cfg = TrainConfig(
         model=ModelConfig(encoder=encoder),
         augment=AugmentConfig(mode=mode),
@@ -140,6 +148,7 @@ def make_learner(
         seed=0,
         device=device,
         precision=precision,
+        augment_threads=augment_threads or threads_for_wait_policy(),
     )
     learner = Learner(build_agent(cfg, image_size), cfg, env_config)
     if ssl and not augmented:

@@ -21,7 +21,8 @@ The synchronous loop (collect, then learn) cannot reach it: its own
 bound is ``1 / (1 / collect + 1 / learn)``, which it meets by construction.
 
 Every variant runs with ``OMP_WAIT_POLICY=PASSIVE`` (navpipe's default) but the ``-2active`` ones, whose
-learner takes both cores' threads with ``ACTIVE`` beside the spawned actor; their bound is the same one.
+learner takes both cores' threads with ``ACTIVE`` beside the spawned actor, its augmentation on both
+(``augment_threads=all``); their bound is the same one.
 """
 
 from __future__ import annotations
@@ -39,6 +40,15 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[1]
 
+# The -2active variants' learner: 2 spinning threads, its augmentation on both (pipeline/threads.py).
+OVERLAP_LOW_2ACTIVE = [
+    "actors=1",
+    "envs_per_actor=8",
+    "env_config.geom_detail=low",
+    "overlap=true",
+    "threads=2",
+    "augment_threads=all",
+]
 # name -> (overrides of the config, what bench_warp's env case measures for the bound: renderer, worlds)
 VARIANTS: dict[str, tuple[list[str], tuple[str, int]]] = {
     # the config as it is: 2 spawned actors of 2 worlds each (what issue 14 measured at 40-51 frames/s)
@@ -66,16 +76,11 @@ VARIANTS: dict[str, tuple[list[str], tuple[str, int]]] = {
         ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "threads=1", "precision=bf16"],
         ("gl-low", 8),
     ),
-    # overlap with the learner on 2 threads that spin (OMP_WAIT_POLICY=ACTIVE) beside the actor: the learner
-    # alone updates fastest that way, at the price of a core its idle thread keeps busy
-    "overlap-low-2active": (
-        ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "overlap=true", "threads=2"],
-        ("gl-low", 8),
-    ),
-    "overlap-low-2active-bf16": (
-        ["actors=1", "envs_per_actor=8", "env_config.geom_detail=low", "overlap=true", "threads=2", "precision=bf16"],
-        ("gl-low", 8),
-    ),
+    # overlap with the learner on 2 threads that spin (OMP_WAIT_POLICY=ACTIVE) beside the actor, its augmentation
+    # on both (augment_threads=all): the learner alone updates fastest that way, at the price of a core its idle
+    # thread keeps busy
+    "overlap-low-2active": (OVERLAP_LOW_2ACTIVE, ("gl-low", 8)),
+    "overlap-low-2active-bf16": ([*OVERLAP_LOW_2ACTIVE, "precision=bf16"], ("gl-low", 8)),
 }
 BF16 = "-bf16"  # variants whose learner runs precision=bf16: their bound takes the bf16 1-thread learner
 ACTIVE = "-2active"  # variants whose processes run with OMP_WAIT_POLICY=ACTIVE (every other one: PASSIVE)

@@ -1,13 +1,15 @@
 """The batched strong augmentation: one crop-resize call for a batch of per-image boxes, and a jitter that never
 touches the caller's images. tests/test_augment.py holds it to the per-image reference."""
 
+from contextlib import nullcontext
+
 import pytest
 import torch
 from torch.nn import functional as F
 
 from pipeline.learn.augment import StrongAugment, WeakAugment, _chunks, resized_crops
 from pipeline.learn.tasks import episode_frames
-from pipeline.threads import fine_grained_ops, one_thread, threads_wait_passively
+from pipeline.threads import augment_threads, fine_grained_ops, one_thread
 
 SIZE = 64
 
@@ -59,29 +61,37 @@ def test_packed_frames_augment_as_the_padded_batch_does():
     assert episode_frames(packed, mask, torch.arange(3)) is packed
 
 
-@pytest.mark.parametrize("policy", ["PASSIVE", "passive", "ACTIVE", None])
-def test_fine_grained_ops_on_one_thread_only_where_idle_threads_sleep(monkeypatch, policy):
+@pytest.mark.parametrize("policy", ["PASSIVE", "ACTIVE", None])
+@pytest.mark.parametrize("setting", [None, "one", "all"])
+def test_fine_grained_ops_follow_the_setting_not_the_wait_policy(monkeypatch, policy, setting):
+    """One intra-op thread by default and under augment_threads("one"), all of them under "all", whatever
+    OMP_WAIT_POLICY says."""
     if policy is None:
         monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
     else:
         monkeypatch.setenv("OMP_WAIT_POLICY", policy)
-    passive = policy is not None and policy.upper() == "PASSIVE"
-    assert threads_wait_passively() == passive
+    expected = 2 if setting == "all" else 1
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
         with one_thread():
             assert torch.get_num_threads() == 1
         assert torch.get_num_threads() == 2
-        with fine_grained_ops():
-            assert torch.get_num_threads() == (1 if passive else 2)
-        assert torch.get_num_threads() == 2
-        seen = []
-        aug = WeakAugment()
-        inner = aug._apply
-        monkeypatch.setattr(aug, "_apply", lambda *a: seen.append(torch.get_num_threads()) or inner(*a))
-        aug.apply(torch.zeros(2, 3, SIZE, SIZE, dtype=torch.uint8), aug.sample((2,), torch.Generator()))
-        assert seen == [1 if passive else 2]  # the augmentation ran inside fine_grained_ops
+        with nullcontext() if setting is None else augment_threads(setting):
+            with fine_grained_ops():
+                assert torch.get_num_threads() == expected
+            assert torch.get_num_threads() == 2
+            seen = []
+            aug = WeakAugment()
+            inner = aug._apply
+            monkeypatch.setattr(aug, "_apply", lambda *a: seen.append(torch.get_num_threads()) or inner(*a))
+            aug.apply(torch.zeros(2, 3, SIZE, SIZE, dtype=torch.uint8), aug.sample((2,), torch.Generator()))
+            assert seen == [expected]  # the augmentation ran inside fine_grained_ops
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def test_an_unknown_augment_threads_setting_is_refused():
+    with pytest.raises(ValueError, match="augment_threads"), augment_threads("many"):
+        pass

@@ -35,6 +35,7 @@ from pipeline.learn.tasks import ImageNavTask, episode_frames, make_task
 from pipeline.models.encoders import Encoder, to_float_image
 from pipeline.store import Episode
 from pipeline.store.batches import collate
+from pipeline.threads import AUGMENT_THREADS, AugmentThreads, augment_threads
 
 
 @dataclass(frozen=True)
@@ -122,11 +123,17 @@ class LearnerConfig:
     # updates on a CPU with AMX, see docs/BENCHMARKS.md). Actors act in float32, so the learner's log-probs then
     # differ from the stored ones by bf16 rounding (docs/ARCHITECTURE.md section 5); fp32 reproduces them.
     precision: Literal["fp32", "bf16"] = "fp32"
+    # Intra-op threads of the augmentation's chains of small ops (pipeline/threads.py): "one", what navpipe's
+    # OMP_WAIT_POLICY=PASSIVE wants (each op would pay a thread wake-up); "all" pays off where idle threads spin
+    # (OMP_WAIT_POLICY=ACTIVE). This setting, not the environment, decides, in a notebook as under navpipe.
+    augment_threads: AugmentThreads = "one"
 
     def __post_init__(self) -> None:
         check_device(self.device)
         if self.precision not in PRECISIONS:
             raise ConfigError(f"precision={self.precision!r} is not one of {list(PRECISIONS)}; fp32 is the default")
+        if self.augment_threads not in AUGMENT_THREADS:
+            raise ConfigError(f"augment_threads={self.augment_threads!r} is not one of {list(AUGMENT_THREADS)}")
 
 
 @dataclass
@@ -241,7 +248,8 @@ class Learner:
 
     # ------------------------------------------------------------------------------------------ forward
     def _prepare(self, r: Rollouts) -> dict[str, torch.Tensor]:
-        return self.task.prepare(r.inputs, r.mask, r.aug_seeds)
+        with augment_threads(self.cfg.augment_threads):
+            return self.task.prepare(r.inputs, r.mask, r.aug_seeds)
 
     def _forward(self, prepared: dict[str, torch.Tensor], r: Rollouts, idx: torch.Tensor):
         """Log-probs, entropy and values of episodes ``idx`` under the current weights."""
@@ -420,14 +428,11 @@ class Learner:
         if count < 2:  # no negatives in a minibatch of a single 1-step episode: skip SSL there
             return None
         pick = torch.randperm(count, generator=self.generator)[: self.cfg.ssl.batch_size]
-        return ssl_loss(
-            self._ssl_panoramas(frames, mask, idx, pick),
-            self.agent.encoder,
-            self.ssl,
-            self.ssl_augment,
-            self.generator,
-            self.cfg.ssl.temperature,
-        )
+        panoramas = self._ssl_panoramas(frames, mask, idx, pick)
+        with augment_threads(self.cfg.augment_threads):
+            return ssl_loss(
+                panoramas, self.agent.encoder, self.ssl, self.ssl_augment, self.generator, self.cfg.ssl.temperature
+            )
 
     def _ssl_frame_count(self, mask: torch.Tensor, idx: torch.Tensor) -> int:
         """How many real frames minibatch ``idx`` holds (under DDP: on all ranks)."""
