@@ -136,6 +136,15 @@ def test_resume_under_torchrun_goes_on_like_an_unkilled_run(one_rank, tmp_path):
     assert [json.loads(line)["version"] for line in (root / "logs.jsonl").read_text().splitlines()] == [1, 2]
 
 
+def test_a_refused_trainer_names_the_pid_that_holds_the_run(tmp_path):
+    from pipeline.errors import NavpipeError
+    from pipeline.learn.loop import run_lock
+
+    refused = pytest.raises(NavpipeError, match=rf"another navpipe train \(pid {os.getpid()}\) is running")
+    with run_lock(tmp_path), refused, run_lock(tmp_path):  # the second start, in this same process
+        pass
+
+
 def test_a_torchrun_restart_goes_on_with_the_run_it_created(tmp_path, monkeypatch):
     """torchrun --max-restarts reruns the same `--config ... --run-dir RUN`: on a restart, the run folder holding
     this very config is taken up again; a first start, or another config, is not."""
