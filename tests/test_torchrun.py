@@ -6,6 +6,7 @@ must share are exercised; and a tiny ImageNav run with panoramas, SSL and bf16 e
 and the SSL batch drawn across ranks are too (in fp32 and bf16). Each rank uses one thread.
 """
 
+import contextlib
 import json
 import os
 import re
@@ -58,8 +59,8 @@ ENV = {**os.environ, "GLOO_SOCKET_IFNAME": "lo", "OMP_NUM_THREADS": "1"}
 TORCHRUN = [str(Path(sys.executable).with_name("torchrun")), "--standalone", "--nproc-per-node", "2"]
 
 
-def _train(*args: str, ranks: int, **popen) -> subprocess.Popen:
-    launcher = [*TORCHRUN, "-m"] if ranks > 1 else [sys.executable, "-m"]
+def _train(*args: str, ranks: int, restarts: int = 0, **popen) -> subprocess.Popen:
+    launcher = [*TORCHRUN, "--max-restarts", str(restarts), "-m"] if ranks > 1 else [sys.executable, "-m"]
     cmd = [*launcher, "pipeline.cli", "train", "--quiet", *args]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ENV, **popen)
 
@@ -136,6 +137,33 @@ def test_resume_under_torchrun_goes_on_like_an_unkilled_run(one_rank, tmp_path):
     assert [json.loads(line)["version"] for line in (root / "logs.jsonl").read_text().splitlines()] == [1, 2]
 
 
+def _children(pid: int) -> dict[int, dict[str, str]]:
+    """The live child processes of ``pid``, each with its environment (Linux /proc)."""
+    found = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()  # after "pid (comm)": state, ppid, ...
+            if int(fields[1]) == pid:
+                environ = (stat.parent / "environ").read_bytes().split(b"\0")
+                found[int(stat.parent.name)] = dict(e.decode().split("=", 1) for e in environ if b"=" in e)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` still runs (a zombie waiting for a reaper does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+        time.sleep(0.05)
+
+
 def test_a_refused_trainer_names_the_pid_that_holds_the_run(tmp_path):
     from pipeline.errors import NavpipeError
     from pipeline.learn.loop import run_lock
@@ -143,6 +171,40 @@ def test_a_refused_trainer_names_the_pid_that_holds_the_run(tmp_path):
     refused = pytest.raises(NavpipeError, match=rf"another navpipe train \(pid {os.getpid()}\) is running")
     with run_lock(tmp_path), refused, run_lock(tmp_path):  # the second start, in this same process
         pass
+
+
+def test_the_ranks_die_with_a_killed_launcher_and_the_run_resumes(tmp_path):
+    """torchrun starts each rank in a session of its own, so SIGKILL reaches the launcher alone: its ranks must
+    stop within seconds (an orphaned rank 0 would hold the run lock to the end), and `--resume` then finishes."""
+    root = tmp_path / "run"
+    proc = _train("--run-dir", str(root), *TINY, "iterations=6", ranks=2)
+    _wait_for(root / "train.lock", proc)  # rank 0 holds the run, so both ranks have joined
+    ranks = _children(proc.pid)
+    assert sorted(env["RANK"] for env in ranks.values()) == ["0", "1"]
+    proc.kill()
+    proc.wait()  # not communicate(): the ranks hold its output pipe open for as long as they live
+    deadline = time.monotonic() + 3  # the run's 6 iterations take longer than that
+    while any(_alive(pid) for pid in ranks) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in ranks), "the ranks outlived their launcher"
+    proc.stdout.close()
+
+    _finish(_train("--resume", str(root), ranks=2))
+    assert (root / "checkpoints" / "ckpt_000006").exists()
+
+
+def test_max_restarts_after_a_killed_rank_writes_the_checkpoints_of_one_process(one_rank, tmp_path):
+    """torchrun --max-restarts 1 and rank 1 SIGKILLed after checkpoint 1: the restarted ranks join again (under
+    keys of their own attempt in torchrun's store) and go on with the run, to one process's checkpoints."""
+    root = tmp_path / "run"
+    proc = _train("--run-dir", str(root), *TINY, ranks=2, restarts=1)
+    _wait_for(root / "checkpoints" / "ckpt_000001", proc)
+    rank_1 = next(pid for pid, env in _children(proc.pid).items() if env.get("RANK") == "1")
+    os.kill(rank_1, signal.SIGKILL)
+    _finish(proc, timeout=180)
+    for version in (1, 2):
+        _assert_same_checkpoint(one_rank, root, version)
+    assert [json.loads(line)["version"] for line in (root / "logs.jsonl").read_text().splitlines()] == [1, 2]
 
 
 def test_a_torchrun_restart_goes_on_with_the_run_it_created(tmp_path, monkeypatch):

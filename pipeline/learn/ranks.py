@@ -6,12 +6,19 @@ tensors and, where CUDA exists, nccl for CUDA ones (PyTorch's ``"cpu:gloo,cuda:n
 collects, evaluates and writes checkpoints and logs while the others wait, and objects such as episode stubs)
 goes over a second gloo group. Both have a long timeout: a collection can outlast a collective's default 30
 minutes, and if a rank dies torchrun itself ends the others.
+
+Each rank dies with its launcher, torchrun's agent (its parent), since torchrun starts every rank in a session
+of its own and a SIGKILLed agent cannot stop them; and each attempt of a torchrun restart joins under keys of
+its own in the agent's store, which outlives the attempts (:func:`_join`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import timedelta
@@ -20,10 +27,12 @@ from typing import Any, TypeVar
 import torch
 import torch.distributed as dist
 
+from pipeline.actors.actor import die_with_parent
 from pipeline.errors import NavpipeError
 
 T = TypeVar("T")
 WAIT = timedelta(hours=24)  # the longest one rank waits for another (a collection or an evaluation on rank 0)
+LAUNCHER_CHECK_S = 1.0  # how often a rank checks that its launcher still lives
 
 
 def torchrun_world_size() -> int:
@@ -101,9 +110,48 @@ def torchrun_ranks() -> Iterator[Ranks]:
         backend = "cpu:gloo,cuda:nccl"
     else:
         backend = "gloo"
-    dist.init_process_group(backend=backend, timeout=WAIT)
+    die_with_launcher()
+    _join(backend)
     try:
         control = dist.new_group(backend="gloo", timeout=WAIT)
         yield Ranks(rank=dist.get_rank(), world=dist.get_world_size(), control=control)
     finally:
         dist.destroy_process_group()
+
+
+def die_with_launcher() -> None:
+    """End this rank when torchrun's agent, its parent, dies: torchrun starts each rank in a session of its own,
+    so a SIGKILLed launcher cannot stop its ranks, and an orphaned rank 0 would hold the run lock to the end.
+
+    ``PR_SET_PDEATHSIG`` kills the rank at once on Linux; a thread checks the parent as well, which covers the
+    moment before prctl took effect and systems without it. Outside torchrun (no ``TORCHELASTIC_RUN_ID``) the
+    parent is whatever started the rank, which may well exit first, so nothing is done.
+    """
+    if "TORCHELASTIC_RUN_ID" not in os.environ:
+        return
+    launcher = os.getppid()
+    die_with_parent()
+    threading.Thread(target=_watch_launcher, args=(launcher,), name="navpipe-launcher-check", daemon=True).start()
+
+
+def _watch_launcher(launcher: int) -> None:
+    """Exit the whole process once ``launcher`` is no longer its parent (the rank was orphaned)."""
+    while os.getppid() == launcher:
+        time.sleep(LAUNCHER_CHECK_S)
+    rank = os.environ.get("RANK", "?")
+    print(f"navpipe train rank {rank}: its torchrun launcher (pid {launcher}) died; stopping", file=sys.stderr)
+    sys.stderr.flush()
+    os._exit(1)
+
+
+def _join(backend: str) -> None:
+    """Join the default group through a store prefix of this torchrun attempt (``TORCHELASTIC_RESTART_COUNT``).
+
+    torchrun's agent keeps one store for all its restarts (PyTorch 2.11), and the process groups of a restart
+    would otherwise read the dead attempt's gloo addresses from it (``Gloo connectFullMesh failed ... Connection
+    refused``). Every group made later (the control group too) takes its keys under this prefix.
+    """
+    store, rank, world = next(dist.rendezvous("env://", timeout=WAIT))
+    attempt = os.environ.get("TORCHELASTIC_RESTART_COUNT", "0")
+    store = dist.PrefixStore(f"navpipe/attempt_{attempt}", store)
+    dist.init_process_group(backend=backend, store=store, rank=rank, world_size=world, timeout=WAIT)
