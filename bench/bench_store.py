@@ -58,9 +58,9 @@ def timed_play(root: Path, env: str, env_config: dict, formats: tuple[str, ...],
         num_envs=1,
         episodes_per_shard=args.episodes,
     )
-    timings: dict[str, float] = {}
-    frames = play(task, timings=timings)
-    return frames, timings["play_s"]
+    seconds: list[float] = []
+    frames = play(task, on_played=seconds.append)
+    return frames, seconds[0]
 
 
 def bench_collect(work: Path, env: str, env_config: dict, args) -> dict[str, list[float]]:

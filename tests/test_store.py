@@ -7,6 +7,7 @@ runs without paying for process start-up or rendering.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -385,12 +386,33 @@ def test_datasets_folder_is_not_a_package():
 
 
 def test_store_off_plays_the_same_episodes_without_writing(tmp_path):
-    """The benchmark baseline: formats=() plays every assigned episode and writes no shard."""
+    """An actor task with no formats plays every assigned episode and writes no shard; ``on_played`` gets the
+    seconds from the first reset to the last commit (what a store-off measurement compares)."""
     entry = env_entry("synthetic")
     env_config = resolve_env_config(entry, ENV_CONFIG, None)
     ds = RolloutDataset.open_for_append(tmp_path / "off", entry.gym_id, env_config, _probe_schema(entry, env_config))
     task = ActorTask(0, "synthetic", env_config, config_hash(env_config), "random", str(ds.root), (), 0, 0, 4, 2, 2)
-    timings: dict[str, float] = {}
-    frames = play(task, timings=timings)
+    seconds: list[float] = []
+    frames = play(task, on_played=seconds.append)
     assert frames == make_dataset(tmp_path / "on", episodes=4, formats=("mcap",)).counts()["frames"]
-    assert timings["play_s"] > 0 and not ds.refresh().shards(format="mcap")
+    assert len(seconds) == 1 and seconds[0] > 0 and not ds.refresh().shards(format="mcap")
+
+
+def test_a_collect_stores_its_episodes_in_some_format():
+    with pytest.raises(ConfigError, match="formats"):
+        CollectConfig(formats=())
+
+
+def test_an_env_registers_its_own_store_layout():
+    """The store names no env of the actors' (the synthetic stand-in registers its layout itself); a layout
+    registered again unchanged is a no-op, a different one under a taken id is refused."""
+    from pipeline.actors import synthetic
+    from pipeline.store import schema
+
+    assert not hasattr(schema, "SYNTHETIC_ID")
+    assert schema.layout_for(synthetic.SYNTHETIC_ID) is synthetic.LAYOUT
+    schema.register_layout(synthetic.LAYOUT)
+    with pytest.raises(NavpipeError, match="already"):
+        schema.register_layout(dataclasses.replace(schema.IMAGENAV_LAYOUT, fps=1))
+    with pytest.raises(NavpipeError, match="no layout for env 'navpipe/Unregistered-v0'"):
+        schema.layout_for("navpipe/Unregistered-v0")

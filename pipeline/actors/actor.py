@@ -17,6 +17,7 @@ import socket
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import IO, Any
 
@@ -41,6 +42,8 @@ class ActorTask:
     env_config_hash: str
     policy: str
     root: str
+    # The formats each shard is stored in; empty plays the same episodes and stores nothing (no recorder, no
+    # shard), which is what the store's cost is measured against.
     formats: tuple[str, ...]
     seed: int
     first_index: int  # this actor plays seed indices [first_index, first_index + episodes)
@@ -225,7 +228,7 @@ class _EpisodeDealer:
         sub.index = index
         policy.reset(i, policy_seed, aug_seed)
         sub.recorder = None
-        if task.formats:  # empty when the store is off (the benchmark baseline): play only
+        if task.formats:  # no formats: play only (ActorTask.formats)
             meta = {
                 "seed": task.seed,
                 "seed_index": index,
@@ -246,7 +249,7 @@ class _EpisodeDealer:
             sub.recorder.meta.update(info)
 
 
-def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None = None) -> int:
+def play(task: ActorTask, progress: Any = None, on_played: Callable[[float], None] | None = None) -> int:
     """Play and store the actor's episodes; returns the number of frames played (= stored, with formats).
 
     The alignment rule (docs/ARCHITECTURE.md section 4): the observation a step stores is the one the policy
@@ -255,8 +258,10 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
     step info goes into the episode's outcome and the info of its reset takes its place beside the reset
     observation.
 
-    ``timings["play_s"]``, if given a dict, gets the seconds from the first reset to the last commit: the
-    part the store can slow down (benchmarks compare it with the store on and off).
+    ``progress``, a queue, gets ``("episode", actor, steps)`` for every finished episode. ``on_played``, if
+    given, is called once with the seconds from the first reset to the last commit: the part the store can slow
+    down, without the env's construction and closing (bench/bench_store.py compares it with and without
+    ``task.formats``).
     """
     check_parent(task)
     entry = env_entry(task.env)
@@ -311,8 +316,8 @@ def play(task: ActorTask, progress: Any = None, timings: dict[str, float] | None
                     dealer.began(subs[i], reset_infos[i])
             obs, infos = next_obs, next_infos
         shards.commit()
-        if timings is not None:
-            timings["play_s"] = time.perf_counter() - started
+        if on_played is not None:
+            on_played(time.perf_counter() - started)
     except BaseException:
         shards.abort()
         raise

@@ -67,7 +67,7 @@ class CollectConfig:
     # "native": the env's own vector env where it registers one (ImageNav's: arrays over worlds, one render call
     # per scene, the same episodes); "sync": a Gymnasium SyncVectorEnv of single envs.
     vector_env: str = "native"
-    formats: tuple[str, ...] = ("lerobot", "mcap")  # empty: store off (benchmark baseline)
+    formats: tuple[str, ...] = ("lerobot", "mcap")  # one or both; every shard is stored in each
     out: str = "imagenav"  # dataset folder; a bare name means datasets/<name>
     split: str | None = None  # train | test; None keeps the env config's own
     seed: int = 0
@@ -94,8 +94,9 @@ class CollectConfig:
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.formats if f not in FORMATS]
-        if unknown:
-            raise ConfigError(f"formats={list(self.formats)}: unknown {unknown}; pick from {list(FORMATS)}")
+        if unknown or not self.formats:
+            what = f"unknown {unknown}" if unknown else "a collect stores its episodes in at least one"
+            raise ConfigError(f"formats={list(self.formats)}: {what}; pick from {list(FORMATS)}")
         for name in ("episodes", "actors", "envs_per_actor", "episodes_per_shard"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)} must be >= 1")
@@ -175,7 +176,7 @@ def _split_work(total: int, actors: int) -> list[tuple[int, int]]:
 
 def _check_formats(ds: RolloutDataset, cfg: CollectConfig) -> None:
     """Every shard of a dataset is stored in the dataset's formats: a reader choosing one must see all episodes."""
-    if cfg.formats and ds.manifest.shards and set(cfg.formats) != set(ds.formats):
+    if ds.manifest.shards and set(cfg.formats) != set(ds.formats):
         raise StoreError(
             f"{ds.root} stores its shards as {','.join(ds.formats)}; collect into it with "
             f"--format {','.join(ds.formats)}, or into another --out"
@@ -190,8 +191,6 @@ def _replace_incomplete(ds: RolloutDataset, cfg: CollectConfig) -> None:
     """Drop the seed's shards that lack one of the dataset's formats (a kill between their formats' commits):
     their seed indices become holes, which this collect plays again into every format. With ``first_index``
     only those within its block: the others' indices would not be played again."""
-    if not cfg.formats:
-        return
     incomplete = incomplete_shards(ds)
     ids = {
         r.shard_id

@@ -24,10 +24,11 @@ from pipeline.actors.policies import (
     OraclePolicy,
     RandomPolicy,
 )
+from pipeline.actors.synthetic import SYNTHETIC_ID
 from pipeline.config import from_dict, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.policy import Policy
-from pipeline.store.schema import ICEMAZE_ID, IMAGENAV_ID, SYNTHETIC_ID
+from pipeline.store.schema import ICEMAZE_ID, IMAGENAV_ID
 
 # An oracle is built as Oracle(env.unwrapped) and answers act(obs, info) -> action (OraclePolicy batches them).
 OracleFactory = Callable[[gymnasium.Env], Any]

@@ -8,6 +8,7 @@ so round-trip tests compare real content. Everything is a function of the reset 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -19,9 +20,10 @@ import numpy as np
 from pipeline.config import ConfigError
 from pipeline.envs.angles import wrap_angle
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
-from pipeline.envs.imagenav.oracle import goal_in_agent_frame
-from pipeline.store.schema import SYNTHETIC_ID
+from pipeline.store.schema import IMAGENAV_LAYOUT, register_layout
 
+SYNTHETIC_ID = "navpipe/SyntheticImageNav-v0"
+LAYOUT = dataclasses.replace(IMAGENAV_LAYOUT, env_id=SYNTHETIC_ID)  # stored as ImageNav is: same spaces and info
 STEP_M, TURN_RAD, SUCCESS_M = 0.25, math.radians(10), 1.0
 
 
@@ -73,6 +75,10 @@ class SyntheticImageNavEnv(gymnasium.Env):
         spl = 0.0
         if self._success:
             spl = self._start_d / max(self._path, self._start_d)
+        # Imported here: the oracle module loads ImageNav's geodesic grids (~1 s), and pipeline.actors.envs, which
+        # takes this env's id from this module, stays cheap to import.
+        from pipeline.envs.imagenav.oracle import goal_in_agent_frame
+
         goal_distance, goal_bearing = goal_in_agent_frame(self._pose, self._goal)
         return {
             "geodesic_distance": d,
@@ -160,8 +166,10 @@ def oracle_action(pose, goal) -> int:
 
 
 def register() -> None:
+    """Register the env with Gymnasium and its layout with the store (both once)."""
     if SYNTHETIC_ID not in gymnasium.envs.registry:
         gymnasium.register(SYNTHETIC_ID, entry_point="pipeline.actors.synthetic:SyntheticImageNavEnv")
+    register_layout(LAYOUT)
 
 
 register()

@@ -18,9 +18,6 @@ import numpy as np
 from pipeline.envs import ICEMAZE_ID, IMAGENAV_ID, IMAGENAV_V0_ID
 from pipeline.errors import NavpipeError
 
-# A render-free stand-in with ImageNav's spaces and info (pipeline.actors.synthetic), for store tests and benches.
-SYNTHETIC_ID = "navpipe/SyntheticImageNav-v0"
-
 
 @dataclass(frozen=True)
 class EnvLayout:
@@ -75,18 +72,31 @@ ICEMAZE_LAYOUT = EnvLayout(
     outcome_info=("distance_to_goal", "fell", "termination"),
 )
 
+# The package's envs; an env defined elsewhere adds its own with register_layout.
 LAYOUTS = {
     IMAGENAV_ID: IMAGENAV_LAYOUT,
     IMAGENAV_V0_ID: dataclasses.replace(IMAGENAV_LAYOUT, env_id=IMAGENAV_V0_ID),  # read-only: v0 datasets
     ICEMAZE_ID: ICEMAZE_LAYOUT,
-    SYNTHETIC_ID: dataclasses.replace(IMAGENAV_LAYOUT, env_id=SYNTHETIC_ID),
 }
+
+
+def register_layout(layout: EnvLayout) -> None:
+    """Make ``layout`` the store's layout of ``layout.env_id``, so the store can hold an env it does not know
+    (call it where the env registers itself with Gymnasium). Registering the same layout again does nothing; a
+    different one under a taken id is refused, since datasets already written would no longer match it."""
+    known = LAYOUTS.get(layout.env_id)
+    if known is not None and known != layout:
+        raise NavpipeError(f"env {layout.env_id!r} already has another store layout; register under a new env id")
+    LAYOUTS[layout.env_id] = layout
 
 
 def layout_for(env_id: str) -> EnvLayout:
     """The layout of a known env id, or a clear error naming the known ones."""
     if env_id not in LAYOUTS:
-        raise NavpipeError(f"the store has no layout for env {env_id!r}; known envs: {sorted(LAYOUTS)}")
+        raise NavpipeError(
+            f"the store has no layout for env {env_id!r}; known envs: {sorted(LAYOUTS)} (an env registers "
+            "its own with pipeline.store.schema.register_layout)"
+        )
     return LAYOUTS[env_id]
 
 
