@@ -30,7 +30,7 @@ START_YAW_JITTER = 0.25  # rad; the start heading varies this much around "facin
 OCCUPIED, UNKNOWN, FREE = 255, 128, 0  # occupancy cell values: 255 * probability of being occupied
 OBSTACLE_Z = (0.10, 2.0)  # LiDAR returns between these heights (m) are obstacles; a 2.6 cm ramp is not
 # IMU saturation like a typical MEMS IMU (+-16 g, +-2000 deg/s); heading in [-pi, pi].
-# Command filter defaults (issue 12), chosen with bench/icemaze_command_noise.py: see docs/BENCHMARKS.md.
+# Command filter defaults (issue 12), chosen with experiments/icemaze_command_noise.py: see docs/BENCHMARKS.md.
 COMMAND_TIME_CONSTANT = 0.2
 COMMAND_RATE_LIMIT = (1.0, 1.0, 2.0)
 # The gait's drift correction compares command and odometry over this many control steps: 2 x 0.75 s = 5 trot

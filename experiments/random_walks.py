@@ -7,7 +7,7 @@ within the 1 m success radius at all, its episode length, and its mean return un
 reward. An untrained agent is such a walker (p = 0.25, or lower with ``model.stop_logit_bias``), so the returns
 say which way PPO's first updates push STOP.
 
-Run: MUJOCO_GL=egl .venv/bin/python bench/random_walks.py [--episodes 200]
+Run: MUJOCO_GL=egl .venv/bin/python experiments/random_walks.py [--episodes 200]
 (The walkers are blind, so the panoramas are replaced by blank images: only the dynamics and the geodesic
 distances are computed, about 10x faster than rendering.)
 """

@@ -1,6 +1,6 @@
 """SR and SPL of the reference policies on the shipped ImageNav test episode set, by difficulty.
 
-Run: MUJOCO_GL=egl .venv/bin/python bench/eval_oracle.py [--policy oracle|random] [--resolution 16]
+Run: MUJOCO_GL=egl .venv/bin/python experiments/eval_oracle.py [--policy oracle|random] [--resolution 16]
 (The policies do not look at the images, so a small resolution gives the same numbers faster.)
 """
 

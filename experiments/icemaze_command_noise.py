@@ -11,8 +11,8 @@ Tracking: steady forward commands on the flat bottom hall; the speed walked alon
 The env's command filter and the gait's trunk-level feedback are on by default; ``--filter off`` and
 ``--level off`` are the ablations (the gait gets the raw command; the open-loop trot).
 
-    MUJOCO_GL=egl .venv/bin/python bench/icemaze_command_noise.py [--episodes 8] [--steps 40] [--filter off]
-    MUJOCO_GL=egl .venv/bin/python bench/icemaze_command_noise.py --base 0.3,0,0 0,0,0.5 0,0.15,0 --std 0.5
+    MUJOCO_GL=egl .venv/bin/python experiments/icemaze_command_noise.py [--episodes 8] [--steps 40] [--filter off]
+    MUJOCO_GL=egl .venv/bin/python experiments/icemaze_command_noise.py --base 0.3,0,0 0,0,0.5 0,0.15,0 --std 0.5
 """
 
 from __future__ import annotations

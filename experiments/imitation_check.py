@@ -8,7 +8,7 @@ augmentation replayed from the stored seeds, Adam), then plays ``--eval-episodes
 sampled actions, as ``navpipe eval`` does. If the cloned agent navigates, the CNN + GRU can see and use what
 the task needs at 64 px, and what the PPO runs lack is the exploration that would find those actions.
 
-    MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE .venv/bin/python bench/imitation_check.py [--episodes 400 --epochs 6]
+    MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE .venv/bin/python experiments/imitation_check.py [--episodes 400 --epochs 6]
 """
 
 from __future__ import annotations
