@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Issue 13, end to end: ImageNav imitation from stored oracle labels on the CPU-scale task (2-3 rooms, EASY,
-# 100-step episodes, 64 px). What docs/RESULTS.md ("ImageNav from stored oracle labels") reports, step by step.
-# Each step is resumable; the run folders are git-ignored. Roughly 2 hours on 2 cores, collection included.
+# ImageNav imitation from stored oracle labels on the CPU-scale task (2-3 rooms, EASY, 100-step episodes, 64 px):
+# oracle datasets, behaviour cloning and its ablations, DAgger, PPO fine-tuning of the DAgger policy, the random
+# baseline, and the levers measured apart (scene count, labelled-set size, geometry pretraining, MEDIUM). What
+# docs/RESULTS.md ("ImageNav from stored oracle labels") reports, step by step. Each step is resumable; the run
+# folders are git-ignored. Roughly 2 hours on 2 cores, collection included.
 #
-#   bash experiments/imagenav_issue13.sh            # all steps
-#   STEP=dagger bash experiments/imagenav_issue13.sh
+#   bash experiments/imagenav_imitation.sh            # all steps
+#   STEP=dagger bash experiments/imagenav_imitation.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -21,7 +23,7 @@ if step collect; then
   "${NAVPIPE[@]}" collect --env imagenav --policy oracle --episodes 200 --actors 2 --format mcap \
     --out datasets/imagenav_oracle_test --split test --seed 2 --episodes-per-shard 100 "${TASK[@]}"
 fi
-if step bc; then  # behaviour cloning: the issue-13 recipe, and the ablations beside it
+if step bc; then  # BC (mid-level goal fusion); ablations: late fusion, the GRU, blind (then its test eval)
   "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc.yaml --run runs/imagenav_bc_mid iterations=20
   "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc_late.yaml --run runs/imagenav_bc_late iterations=12
   "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc_gru.yaml --run runs/imagenav_bc_gru iterations=5
@@ -29,11 +31,11 @@ if step bc; then  # behaviour cloning: the issue-13 recipe, and the ablations be
   "${NAVPIPE[@]}" eval --checkpoint runs/imagenav_bc_blind --split test --episodes 100 --seed 0 \
     --out runs/imagenav_bc_blind/eval-test-v4
 fi
-if step dagger; then
+if step dagger; then  # DAgger from the mid-fusion BC policy: the mixture plays, the oracle labels every step
   "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_dagger.yaml --run runs/imagenav_dagger \
     init_from=runs/imagenav_bc_mid/checkpoints/ckpt_000020
 fi
-if step ppo; then
+if step ppo; then  # PPO fine-tuning of the DAgger policy
   "${NAVPIPE[@]}" train --config configs/train/imagenav_cpu_bc_ppo.yaml --run runs/imagenav_dagger_ppo \
     init_from=runs/imagenav_dagger
 fi
@@ -43,9 +45,8 @@ if step baselines; then  # the random policy on the evaluation's 100 episodes (c
   "${NAVPIPE[@]}" validate runs/imagenav_random_test
 fi
 
-# The levers measured apart (second session). BC runs of configs/train/imagenav_cpu_bc.yaml, 10 iterations each.
-# Two chains ran side by side, one learner thread each: STEP=scenes then STEP=subsets, and STEP=pairs then
-# STEP=medium.
+# The levers measured apart: BC runs of configs/train/imagenav_cpu_bc.yaml, 10 iterations each. They fit two
+# chains side by side, one learner thread each: STEP=scenes then STEP=subsets, and STEP=pairs then STEP=medium.
 BC10=(iterations=10 threads=1)
 if step scenes; then  # 1000 labelled episodes from v1's 72 training apartments against 1000 from v2's 2000
   "${NAVPIPE[@]}" collect --env imagenav --policy oracle --episodes 1000 --actors 2 --format mcap \
