@@ -1,4 +1,4 @@
-"""Behaviour-cloning benchmark: labelled frames/s from the shards against the same from memory (issue 13).
+"""Behaviour-cloning benchmark: labelled frames/s from the shards against the same from memory.
 
 One stored dataset of ImageNav oracle episodes (``--dataset``, or a fresh one of ``--episodes`` CPU-scale EASY
 episodes collected into a temporary folder) feeds every case. A case is ``--steps`` gradient steps of
@@ -11,8 +11,9 @@ episodes collected into a temporary folder) feeds every case. A case is ``--step
 
 For each, the table gives the seconds per step spent producing the batch (reading, decoding, frame draws,
 pairs) and learning on it, and labelled frames/s over both. Frames count the labelled frames the action loss
-sees (pair frames are extra work, not counted). Two recipes: the issue-13 one (``frames``: 8 random frames of
-each of 32 episodes, mid-level fusion, distance/bearing head on frames and 4 pairs per episode) and the
+sees (pair frames are extra work, not counted). Two recipes: ``configs/train/imagenav_cpu_bc.yaml``'s
+(``frames``: 8 random frames of each of 32 episodes, mid-level fusion, distance/bearing head on frames and 4
+pairs per episode) and the
 paper-shaped one (``episodes``: 8 whole episodes, late fusion, GRU). Cases alternate over ``--rounds`` rounds;
 figures are medians.
 

@@ -21,8 +21,9 @@ minibatches, SSL when on. Frames/s counts frames of stored experience per update
    images only turned to floats; the draws still made), i.e. what the update would reach if augmenting were
    free. The difference to table 1's rows is what the augmentations cost.
 
-Why passive by default: on a shared 2-core machine, OpenMP threads that spin at barriers while the other core
-runs someone else's job made an update 6-13x slower than one thread in our measurements (table 4 shows it).
+Why passive by default: on a 2-core machine shared with other jobs, 2 threads whose OpenMP default waiting
+spins at barriers while the other core runs someone else's job made a small update 17x slower than passive
+waiting and 21x slower than one thread (table 4; docs/BENCHMARKS.md, "Learner").
 The main tables therefore run with ``OMP_WAIT_POLICY=passive`` (the script re-executes itself with it set;
 ``--omp-wait-policy inherit`` keeps the environment as it is).
 

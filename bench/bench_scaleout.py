@@ -1,4 +1,4 @@
-"""Scale-out benchmark (issue 15): K Ray actors against K local actor processes, and the learner on 1 and 2 ranks.
+"""Scale-out benchmark: K Ray actors against K local actor processes, and the learner on 1 and 2 ranks.
 
 1. Collection frames/s: one collection (IceMaze without images by default, the adaptive oracle, K actors, MCAP
    shards) run three ways: K local actor processes (``collect``'s default); K Ray actors on a local Ray cluster

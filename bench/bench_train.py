@@ -51,7 +51,8 @@ OVERLAP_LOW_2ACTIVE = [
 ]
 # name -> (overrides of the config, what bench_warp's env case measures for the bound: renderer, worlds)
 VARIANTS: dict[str, tuple[list[str], tuple[str, int]]] = {
-    # the config as it is: 2 spawned actors of 2 worlds each (what issue 14 measured at 40-51 frames/s)
+    # the config as it is: 2 spawned actors of 2 worlds each (40-51 frames/s end to end without the native env
+    # and low detail)
     "today": ([], ("gl", 2)),
     # one actor in the learner's process, 8 worlds of the native vector env, one batched policy forward
     "native": (["actors=1", "envs_per_actor=8"], ("gl", 8)),

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The issue-12 ablations of configs/train/icemaze_cpu_learns.yaml, one after another, each for ITERATIONS
+# The ablations of configs/train/icemaze_cpu_learns.yaml, one after another, each for ITERATIONS
 # iterations (default 60): no curriculum, a feed-forward policy instead of the LSTM, the old gait (no command
 # filter, no trunk-level feedback), and the seed's two other rewards. Runs go to runs/icemaze_<name>/.
 # Usage: bash experiments/icemaze_ablations.sh [ITERATIONS] [NAME ...]   (RUNS=folder, PY=python override)

@@ -6,7 +6,7 @@ with a constant ``log_std`` does); commands are clipped to the env's box as usua
 episodes in which the robot fell within ``--steps`` steps and the median step of the fall.
 
 Tracking: steady forward commands on the flat bottom hall; the speed walked along the heading after the first
-``TRACK_SKIP`` steps (spin-up and filter lag), against the command (issue 12: within 5% for 0.2-0.6 m/s).
+``TRACK_SKIP`` steps (spin-up and filter lag), against the command (the gait's goal: within 5% for 0.2-0.6 m/s).
 
 The env's command filter and the gait's trunk-level feedback are on by default; ``--filter off`` and
 ``--level off`` are the ablations (the gait gets the raw command; the open-loop trot).
@@ -30,7 +30,7 @@ TRACK_SKIP = 4  # steps (3 s) left out of the tracking measurement: spin-up, fil
 TRACK_STEPS = 10  # steps walked in all; 0.6 m/s for 7.5 s stays inside the hall
 # Measured over 6 steps = 4.5 s = 15 trot periods: whole strides, so the within-stride sway does not bias it.
 TRACK_SPEEDS = (0.2, 0.3, 0.4, 0.5, 0.6)
-TRACK_TOLERANCE = 0.05  # issue 12: steady forward commands tracked within 5%
+TRACK_TOLERANCE = 0.05  # the gait's goal: steady forward commands tracked within 5%
 
 
 def falls(env: gym.Env, base: np.ndarray, std: float, episodes: int, steps: int, seed: int) -> list[int | None]:

@@ -1,4 +1,4 @@
-"""Issue-13 curves: held-out label accuracy and held-out SR of ImageNav imitation runs against frames.
+"""ImageNav imitation curves: held-out label accuracy and held-out SR of ImageNav imitation runs against frames.
 
 Reads each run's ``logs.jsonl`` (and, for SR points evaluated outside the run, ``--point LABEL=FRAMES:SR``) and
 draws two panels against the labelled frames the learner has seen (gradient-step samples): ``bc/val_accuracy``
@@ -6,7 +6,7 @@ and ``eval/sr/overall``. The table behind the figure, which it prints, also give
 (the dataset a BC run reads; the oracle dataset plus DAgger's own episodes for DAgger).
 
     .venv/bin/python experiments/imagenav_curves.py runs/imagenav_bc_mid runs/imagenav_bc_late \\
-        runs/imagenav_bc_gru runs/imagenav_dagger --out docs/img/imagenav_issue13_curves.png
+        runs/imagenav_bc_gru runs/imagenav_dagger --out docs/img/imagenav_imitation_curves.png
 """
 
 from __future__ import annotations

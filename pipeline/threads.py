@@ -5,7 +5,8 @@ of a few images, chains of small ops. With OpenMP's passive waiting (what ``navp
 threads starve the other processes on a shared machine) each op pays a thread wake-up, and an update on 2
 threads ran slower than on 1 (docs/BENCHMARKS.md, "Learner"), so there the augmentation runs on one thread.
 Threads that spin (``OMP_WAIT_POLICY=ACTIVE``) or spin a while first (OpenMP's default) wake at once, and there
-splitting the same ops over 2 threads made an SSL update 1.1-1.6x faster (docs/BENCHMARKS.md, "Fourth session").
+splitting the same ops over 2 threads made an SSL update 1.1-1.6x faster (docs/BENCHMARKS.md, "Learner: threads
+and OpenMP's wait policy").
 
 Which of the two a learner does is its config's ``augment_threads``, never the environment: a learner built in
 a notebook runs the same code as one under ``navpipe train``.

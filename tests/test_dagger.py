@@ -1,4 +1,4 @@
-"""DAgger (the mixture policy, the beta schedule, the aggregate loop) and the issue-13 levers for learning more per
+"""DAgger (the mixture policy, the beta schedule, the aggregate loop) and the levers for learning more per
 stored frame: frame-level batches, panorama pairs with relative-pose labels, mid-level goal fusion."""
 
 from __future__ import annotations

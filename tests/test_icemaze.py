@@ -1,4 +1,4 @@
-"""IceMaze env (issues 3 and 12): gait tracking, the icy ramp, invisibility, layout swaps, termination, rewards,
+"""IceMaze env: gait tracking, the icy ramp, invisibility, layout swaps, termination, rewards,
 config; the command filter, trunk-level feedback, the vectorised gait and images off."""
 
 from __future__ import annotations
@@ -380,7 +380,7 @@ def test_filtered_episode_is_deterministic_after_any_history():
 
 
 def test_noisy_commands_do_not_tip_the_robot():
-    """Issue 12: i.i.d. command noise of std 0.5 on all three components, as an exploring policy sends."""
+    """I.i.d. command noise of std 0.5 on all three components, as an exploring policy sends."""
     env = IceMazeEnv(**CHEAP, render_images=False)
     rng = np.random.default_rng(0)
     for episode in range(3):

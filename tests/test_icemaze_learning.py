@@ -1,4 +1,4 @@
-"""The IceMaze learning options of issue 12: bounded actions, feed-forward memory, observation normalisation,
+"""The IceMaze learning options: bounded actions, feed-forward memory, observation normalisation,
 a curriculum schedule, and the log-prob replay with all of them on."""
 
 from __future__ import annotations

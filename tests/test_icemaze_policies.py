@@ -1,4 +1,4 @@
-"""The scripted reference policies (issue 3): adapting reaches the goal >= 90% over both layouts, a fixed hallway
+"""The scripted reference policies: adapting reaches the goal >= 90% over both layouts, a fixed hallway
 about half the time over random layouts. Slow: each episode is 30-80 steps of real physics."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The learner's ``device`` (issue 14): cpu and auto on a CPU machine update exactly as before, cuda without CUDA
+"""The learner's ``device``: cpu and auto on a CPU machine update exactly as before, cuda without CUDA
 and bogus names are refused, checkpoints load on the CPU, and (on a CUDA machine) cuda matches the CPU."""
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ def ppo_and_bc(learner_: Learner, episodes: list[Episode]) -> tuple[dict, dict]:
 
 @pytest.mark.parametrize("device", ["cpu", "auto"])
 def test_cpu_and_auto_update_bit_for_bit_as_the_default(episodes, device, monkeypatch):
-    """The default learner is today's code path; cpu, and auto on a machine without CUDA, step exactly as it."""
+    """The default learner is the CPU code path; cpu, and auto on a machine without CUDA, step exactly as it."""
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     for extra in (SMALL, [*SMALL, "ssl.enabled=true", "ssl.batch_size=4"], BC):
         reference = learner(*extra)

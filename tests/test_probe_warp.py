@@ -1,4 +1,4 @@
-"""Probe sets rendered with MuJoCo Warp (issue 14): the renderer field, stored configs and hashes of sets built
+"""Probe sets rendered with MuJoCo Warp: the renderer field, stored configs and hashes of sets built
 before it, the CLI override, and a tiny Warp set against the GL one of the same seed (same poses and labels,
 images within the GL/Warp agreement limits, the same bytes twice). Two 32 px sets of 24 + 8 views; ~10 s."""
 

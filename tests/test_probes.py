@@ -1,4 +1,4 @@
-"""Probes (issue 6): labels, split hygiene, determinism, the frozen encoder, the Table 2 rows, errors.
+"""Probes: labels, split hygiene, determinism, the frozen encoder, the Table 2 rows, errors.
 
 One small probe set (600 + 200 views at 64 px from 12 training and 4 test scenes) is built once per module and
 shared; the whole file runs in about a minute and a half on 2 busy cores.

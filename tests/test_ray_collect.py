@@ -1,4 +1,4 @@
-"""Ray actors writing one store (issue 15): exact counts, valid datasets, a killed actor replaced.
+"""Ray actors writing one store: exact counts, valid datasets, a killed actor replaced.
 
 Every Ray process these tests start listens on 127.0.0.1 only (Ray's single-node switch) and is ended by the
 test that started it: ``--ray local`` clusters by the collect that started them, the head node by its fixture.

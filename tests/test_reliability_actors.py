@@ -1,8 +1,8 @@
 """Actors die with their collector, and a new collection waits until a dead collector's actors are gone.
 
-Issue 11, finding 1: SIGKILL of the ``navpipe collect`` parent alone used to leave its actors running; they
-committed their shards after the parent was gone and a collection started at once stored the same seed
-indices twice. These run the real CLI on the render-free synthetic env.
+SIGKILL of the ``navpipe collect`` parent alone must stop its actors: otherwise they would commit their shards
+after the parent was gone, and a collection started at once would store the same seed indices twice. These run
+the real CLI on the render-free synthetic env.
 """
 
 from __future__ import annotations

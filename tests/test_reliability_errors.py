@@ -1,6 +1,6 @@
 """Broken configs, checkpoints and trainer states give one clear message naming the file, not a traceback.
 
-Issue 11, finding 7. Each case must raise the project's NavpipeError (ConfigError for configs), which the CLI
+Each case must raise the project's NavpipeError (ConfigError for configs), which the CLI
 prints as one line.
 """
 

@@ -1,6 +1,6 @@
 """``navpipe train --resume`` is exact: it refills the missing seed block and redoes a lost evaluation.
 
-Issue 11, findings 2, 3 and 9. Kills are simulated at the exact point that matters (a dataset holding one
+Kills are simulated at the exact point that matters (a dataset holding one
 actor's part of an iteration; an exception inside the final evaluation), so the tests are deterministic.
 """
 

@@ -1,4 +1,4 @@
-"""``navpipe report`` (issue 7): the report of a real tiny training run, its tables against the run's own files,
+"""``navpipe report``: the report of a real tiny training run, its tables against the run's own files,
 its figures, the fallbacks (no evaluations, no probes) and clean errors for folders that are not runs.
 
 One tiny ImageNav run (one iteration of four 12-step episodes, stored as LeRobot and MCAP, two evaluation

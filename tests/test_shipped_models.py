@@ -51,7 +51,7 @@ def test_imagenav_model_is_small_pickle_free_and_carded():
     files = {p.name for p in IMAGENAV.iterdir()}
     assert {"meta.json", "model.safetensors", "README.md", "results.json"} <= files
     assert not [f for f in files if f.endswith((".pt", ".pth", ".pkl", ".bin"))], files
-    assert sum(p.stat().st_size for p in IMAGENAV.iterdir()) <= 10 * 2**20  # issue 13's limit
+    assert sum(p.stat().st_size for p in IMAGENAV.iterdir()) <= 10 * 2**20  # a shipped model stays under 10 MiB
     card = (IMAGENAV / "README.md").read_text()
     assert "navpipe train" in card and "navpipe eval --checkpoint models/imagenav" in card
     summary = json.loads((IMAGENAV / "results.json").read_text())["summary"]

@@ -1,5 +1,5 @@
-# IceMaze behaviour cloning (issue 12's optional imitation row, never the PPO result): the issue-12 agent
-# (configs/train/icemaze_cpu_learns.yaml) cloned from stored episodes of the adaptive scripted policy, the env's
+# IceMaze behaviour cloning (an imitation row of its own, never the PPO result): the agent of
+# configs/train/icemaze_cpu_learns.yaml cloned from stored episodes of the adaptive scripted policy, the env's
 # oracle. Make the labelled dataset first (the seed's task, 160 episodes, seeds 1000+ so none is an eval seed):
 #   navpipe collect --env icemaze --policy oracle --episodes 160 --actors 1 --seed 1000 \
 #     --out runs/icemaze_oracle_160 --format mcap max_steps=120 render_images=false

@@ -1,4 +1,4 @@
-# IceMaze at CPU scale with the issue-12 recipe: the seed's progress reward (+1 closer, -2 otherwise), an LSTM
+# IceMaze at CPU scale, the recipe that learns: the seed's progress reward (+1 closer, -2 otherwise), an LSTM
 # policy on the occupancy grid, goal delta and IMU (no camera: render_images false), a bounded command head with
 # a small state-independent starting noise (std 0.3; the filtered gait takes 0.5), running observation
 # normalisation, and a reverse curriculum of start positions (near the goal first, the seed's start last).

@@ -1,4 +1,4 @@
-# Issue 13: the blind agent (no vision input) under the recipe of configs/train/imagenav_cpu_bc.yaml.
+# ImageNav imitation at CPU scale: the blind agent (no vision input) under the recipe of configs/train/imagenav_cpu_bc.yaml.
 # Data: `navpipe collect --env imagenav --policy oracle --episodes 8000 --actors 2 --format mcap
 #   --out datasets/imagenav_oracle_v2 --seed 1 --episodes-per-shard 100 resolution=64 difficulty=easy max_steps=100
 #   layout.min_rooms=2 layout.max_rooms=3 scene_split=v2`  (2000 training apartments; the test scenes are v1's)

@@ -1,4 +1,4 @@
-# Issue 13 ablation of configs/train/imagenav_cpu_bc.yaml: whole episodes through the paper's GRU instead of
+# Ablation of configs/train/imagenav_cpu_bc.yaml: whole episodes through the paper's GRU instead of
 # frame-level batches for a feed-forward core; same data, fusion, heads and optimiser.
 # Data: `navpipe collect --env imagenav --policy oracle --episodes 8000 --actors 2 --format mcap
 #   --out datasets/imagenav_oracle_v2 --seed 1 --episodes-per-shard 100 resolution=64 difficulty=easy max_steps=100

@@ -1,4 +1,4 @@
-# Issue 13 ablation of configs/train/imagenav_cpu_bc.yaml: the paper's late goal fusion (goal views averaged),
+# Ablation of configs/train/imagenav_cpu_bc.yaml: the paper's late goal fusion (goal views averaged),
 # no distance/bearing head, no pairs; same data, frames, optimiser and schedule. Streams the shards (in_memory
 # off) so that both runs fit in this machine's RAM side by side; the comparison is per gradient step.
 algo: bc

@@ -1,4 +1,4 @@
-# Issue 13 on MEDIUM (3-5 m geodesic): configs/train/imagenav_cpu_bc.yaml's recipe, unchanged, on MEDIUM oracle
+# ImageNav imitation on MEDIUM (3-5 m geodesic): configs/train/imagenav_cpu_bc.yaml's recipe, unchanged, on MEDIUM oracle
 # episodes from the 2000 v2 training apartments, evaluated on 100 MEDIUM test episodes.
 # Data: navpipe collect --env imagenav --policy oracle --episodes 3000 --actors 2 --format mcap
 #   --out datasets/imagenav_oracle_medium_v2 --seed 3 --episodes-per-shard 100 resolution=64 difficulty=medium

@@ -1,4 +1,4 @@
-# Issue 13, step 3: PPO fine-tuning of the imitation agent (PIRLNav's recipe): the critic warms up alone for 3
+# ImageNav imitation at CPU scale, step 3: PPO fine-tuning of the imitation agent (PIRLNav's recipe): the critic warms up alone for 3
 # iterations (the cloned policy unchanged), then PPO with a 10x smaller policy learning rate, dense reward
 # (paper eq. 2). init_from names the BC or DAgger checkpoint, e.g.
 #   navpipe train --config configs/train/imagenav_cpu_bc_ppo.yaml --run runs/imagenav_bc_ppo \

@@ -1,4 +1,4 @@
-# Issue 13: ImageNav that learns on this CPU, step 1 (behaviour cloning from stored oracle labels), with the
+# ImageNav imitation at CPU scale, step 1 (behaviour cloning from stored oracle labels), with the
 # previous action as an input (habitat's prev_action embedding): imagenav_cpu_bc.yaml's policy dithers, reversing
 # 45% of its turns (the oracle: never), and a feed-forward core cannot remember which way it was turning.
 # Data: `navpipe collect --env imagenav --policy oracle --episodes 8000 --actors 2 --format mcap

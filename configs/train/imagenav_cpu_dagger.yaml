@@ -1,4 +1,4 @@
-# Issue 13, step 2: DAgger from the behaviour-cloned agent (init_from: its checkpoint, given on the command line).
+# ImageNav imitation at CPU scale, step 2: DAgger from the behaviour-cloned agent (init_from: its checkpoint, given on the command line).
 # Iteration k: the actors play the mixture (oracle with probability beta_k = 0.5 * 0.5^k, else policy k) into the
 # run's dataset, with the oracle's action stored at every step; the learner then clones the oracle labels of
 # every stored episode so far: the oracle dataset plus the run's own (the aggregate is the store).

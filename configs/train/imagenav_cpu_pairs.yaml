@@ -1,4 +1,4 @@
-# Issue 13 lever: pretrain the encoder on geometry alone, then clone. No action loss (action_weight 0): the
+# Imitation from stored oracle labels, a lever: pretrain the encoder on geometry alone, then clone. No action loss (action_weight 0): the
 # distance/bearing head regresses the stored goal's distance and bearing on 8 frames of each episode and the
 # relative distance and bearing of 8 panorama pairs of one episode (labels from the stored poses). The agent is
 # configs/train/imagenav_cpu_bc.yaml's; a BC run then starts from it (init_from). No SR evaluation: this agent's

@@ -165,8 +165,9 @@ def os_error_line(exc: OSError) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     # MUJOCO_GL is set by pipeline/__init__.py, which ran before this module. Idle OpenMP threads must sleep,
-    # not spin: on 2 shared cores spinning made a learner update 17x slower (docs/BENCHMARKS.md, Learner). Read
-    # once when torch loads, so it is set before any stage imports torch.
+    # not spin: on 2 cores shared with other jobs, 2 threads under OpenMP's default (spinning) wait made a small
+    # learner update 17x slower than passive waiting (docs/BENCHMARKS.md, "Learner"). Read once when torch
+    # loads, so it is set before any stage imports torch.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from pipeline.errors import NavpipeError
 

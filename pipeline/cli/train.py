@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ray",
         metavar="local|auto|HOST:PORT",
-        help="the training actors as Ray actors, as for collect (the config's ray=; with --resume, for this session)",
+        help="the training actors as Ray actors, as for collect (the config's ray=; with --resume, for this run)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. iterations=20 ppo.learning_rate=3e-4")

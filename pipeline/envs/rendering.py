@@ -18,8 +18,8 @@ import numpy as np
 
 # How finely MuJoCo's GL renderer tessellates geoms: a cylinder is numslices x numstacks quads, each box face
 # numquads x numquads (MuJoCo's defaults: 28, 16, 4). At 64 px on llvmpipe these triangles, not the pixels, set
-# a panorama's cost (docs/BENCHMARKS.md, issue 14); "low" draws far fewer for nearly the same image. Warp's ray
-# caster intersects the exact shapes and ignores this.
+# a panorama's cost (docs/BENCHMARKS.md, "ImageNav: renderers"); "low" draws far fewer for nearly the same
+# image. Warp's ray caster intersects the exact shapes and ignores this.
 GEOM_DETAIL = {"full": "", "low": ' numslices="8" numstacks="4" numquads="1"'}
 
 

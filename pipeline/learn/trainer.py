@@ -119,9 +119,10 @@ class LearnerConfig:
     seed: int = 0
     # Where the learner's agent and tensors live; actors always act on the CPU. "auto": CUDA when present.
     device: str = "cpu"
-    # The dtype of the learner's encoder convolutions: "bf16" runs them under autocast (about 1.3x faster
-    # updates on a CPU with AMX, see docs/BENCHMARKS.md). Actors act in float32, so the learner's log-probs then
-    # differ from the stored ones by bf16 rounding (docs/ARCHITECTURE.md section 5); fp32 reproduces them.
+    # The dtype of the learner's encoder convolutions: "bf16" runs them under autocast (1.10-1.27x the update's
+    # frames/s on a 2-core AMX CPU with one thread or 2 actively waiting ones, nothing with 2 passive ones; see
+    # docs/BENCHMARKS.md). Actors act in float32, so the learner's log-probs then differ from the stored ones by
+    # bf16 rounding (docs/ARCHITECTURE.md section 5); fp32 reproduces them.
     precision: Literal["fp32", "bf16"] = "fp32"
     # Intra-op threads of the augmentation's chains of small ops (pipeline/threads.py): "one", what navpipe's
     # OMP_WAIT_POLICY=PASSIVE wants (each op would pay a thread wake-up); "all" pays off where idle threads spin

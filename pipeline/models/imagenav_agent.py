@@ -5,7 +5,7 @@
     h_t  = GRU([V_t, G], h_{t-1})               a single-layer GRU (equation 1)
     pi   = softmax(W h_t),  V = value_head(h_t)
 
-Options beyond the paper (issue 13, learning from stored oracle labels with little data):
+Options beyond the paper, for learning from stored oracle labels with little data:
 
 - ``goal_fusion="mid"`` adds a mid-level fusion of goal and observation feature maps to the late fusion above:
   every cell of each view's last feature map is compared with each goal view's pooled descriptor (cosine

@@ -1,4 +1,4 @@
-"""The velocity-command filter between the policy and the trot gait (issue 12).
+"""The velocity-command filter between the policy and the trot gait.
 
 A quadruped controller does not hand a new velocity command straight to its gait: a step from walking forward
 to walking backwards, or from turning left to turning right, tips the trunk over. Real controllers low-pass and

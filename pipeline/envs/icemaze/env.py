@@ -30,7 +30,7 @@ START_YAW_JITTER = 0.25  # rad; the start heading varies this much around "facin
 OCCUPIED, UNKNOWN, FREE = 255, 128, 0  # occupancy cell values: 255 * probability of being occupied
 OBSTACLE_Z = (0.10, 2.0)  # LiDAR returns between these heights (m) are obstacles; a 2.6 cm ramp is not
 # IMU saturation like a typical MEMS IMU (+-16 g, +-2000 deg/s); heading in [-pi, pi].
-# Command filter defaults (issue 12), chosen with experiments/icemaze_command_noise.py: see docs/BENCHMARKS.md.
+# Command filter defaults, chosen with experiments/icemaze_command_noise.py: see docs/BENCHMARKS.md.
 COMMAND_TIME_CONSTANT = 0.2
 COMMAND_RATE_LIMIT = (1.0, 1.0, 2.0)
 # The gait's drift correction compares command and odometry over this many control steps: 2 x 0.75 s = 5 trot
@@ -64,7 +64,7 @@ class IceMazeConfig:
     ground_friction: float = 1.0  # floor and dry ramp
     swap_probability: float = 0.5  # seed: "ramp positions randomly swap with 50% probability" each episode
     start_jitter: float = 0.2  # m; the start position varies uniformly this much in x and y
-    # None: the seed's start (top middle). (a, b): a reverse curriculum (issue 12): start on a random hallway's
+    # None: the seed's start (top middle). (a, b): a reverse curriculum: start on a random hallway's
     # route to the goal, where the route length still ahead is a uniform fraction in [a, b] of the whole route
     # ((0, 0.3): near the goal; (0, 1): anywhere along the way, above an icy ramp too), facing along the route.
     start_from_goal: tuple[float, float] | None = None
@@ -75,11 +75,11 @@ class IceMazeConfig:
     render_width: int = 240
     # False: ``rgb`` and ``depth`` are all zeros and never rendered, for policies that do not look (same spaces).
     render_images: bool = True
-    # The gait's command filter (issue 12): "off" hands the policy's command straight to the gait (ablation).
+    # The gait's command filter: "off" hands the policy's command straight to the gait (ablation).
     command_filter: CommandFilterName = "on"
     command_time_constant: float = COMMAND_TIME_CONSTANT  # s, first-order low-pass; 0 for a pure rate limit
     command_rate_limit: tuple[float, float, float] = COMMAND_RATE_LIMIT  # per second: m/s^2, m/s^2, rad/s^2
-    level_feedback: bool = True  # trunk-level feedback in the gait (issue 12); False for the open-loop trot
+    level_feedback: bool = True  # trunk-level feedback in the gait; False for the open-loop trot
 
     def __post_init__(self) -> None:
         for name in (

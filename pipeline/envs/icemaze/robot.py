@@ -6,7 +6,8 @@ alternate, stance feet sweep backwards at the commanded body velocity (plus a me
 small, bounded integral correction from odometry), swing feet land half a stride ahead, and analytic inverse
 kinematics turns foot positions into joint targets for position servos. The gait's clock does not depend on the
 robot's state, so a whole control step of targets is planned in numpy at once; the only per-tick feedback is
-:func:`level_feedback`, which lengthens the legs on the side the trunk tilts towards (issue 12).
+:func:`level_feedback`, which lengthens the legs on the side the trunk tilts towards, so the trot survives an
+exploring policy's noisy commands.
 
 Dimensions and masses follow the Unitree Go1 (trunk 0.376 x 0.094 m, thigh and calf 0.213 m, ~12.7 kg). Only the
 trunk box and the four foot spheres collide, and only with the world, which keeps physics cheap
@@ -36,7 +37,7 @@ HIP_TORQUE, KNEE_TORQUE = 23.7, 35.55
 KP = 150.0  # position-servo stiffness (N m / rad); damping comes from the joints
 
 # Command limits of the action space: vx, vy in m/s, yaw_rate in rad/s. Forward speed is the one the gait has
-# to track within 20% for 0.2-0.6 m/s (issue 3); sideways and turning are slower on a trot of this size.
+# to track within 20% for 0.2-0.6 m/s (tests/test_icemaze.py); sideways and turning are slower on a trot of this size.
 COMMAND_LOW = np.array([-0.6, -0.3, -1.0])
 COMMAND_HIGH = np.array([0.6, 0.3, 1.0])
 
@@ -263,7 +264,7 @@ class TrotGait:
         self.swing_start[legs] = swing_start
 
 
-# Trunk-level feedback (issue 12): lengthen the legs on the side the trunk tilts towards, in proportion to the
+# Trunk-level feedback: lengthen the legs on the side the trunk tilts towards, in proportion to the
 # tilt (dimensionless gain on each foot's height error) and its rate (s), up to LEVEL_MAX_DZ per foot.
 LEVEL_GAIN, LEVEL_DAMPING, LEVEL_MAX_DZ = 0.5, 0.03, 0.05
 # Per joint (LEGS order, 3 joints each), its foot's (x, y) lever arm in the trunk frame; with the gains folded in,

@@ -49,7 +49,7 @@ ROOM_TYPES = rooms.ROOM_TYPES
 BUILTIN_EPISODE_SETS = {"test-v1": "imagenav_test_v1.json.gz"}
 # Versioned scene splits: how many training scenes each adds after the test block. The test scenes are the same
 # ids in every version, so test-v1 and every evaluation stay comparable; v1 is the paper's 72 + 14, v2 draws
-# training episodes from 2000 procedural apartments (issue 13: scene variety, not steps, limited imitation).
+# training episodes from 2000 procedural apartments (for imitation from stored oracle labels: docs/RESULTS.md).
 SCENE_SPLITS: dict[str, int] = {"v1": 0, "v2": 2000 - 72}
 
 
