@@ -32,19 +32,28 @@ def play(policy, episodes: int, split: str, seed: int, num_envs: int = 8) -> dic
     for i in range(num_envs):
         policy.reset(i, seed + i)
     infos = [{k: v[i] for k, v in info.items() if not k.startswith("_")} for i in range(num_envs)]
-    results, started = [], num_envs
+    results, started, restarting = [], num_envs, np.zeros(num_envs, bool)
     while len(results) < episodes:
         actions = policy.act(obs, infos).actions
         obs, _, term, trunc, info = envs.step(actions)
         infos = [{k: v[i] for k, v in info.items() if not k.startswith("_")} for i in range(num_envs)]
-        for i in np.flatnonzero(term | trunc):
-            final = {k: v[i] for k, v in info.items() if not k.startswith("_")}
-            results.append((bool(final["success"]), float(final["spl"]), int(final["steps"])))
+        for i in np.flatnonzero(restarting):  # this step was the autoreset: obs is the new episode's first
             policy.reset(int(i), seed + started)
             started += 1
+        restarting = term | trunc
+        for i in np.flatnonzero(restarting):
+            info_i = infos[i]
+            results.append((bool(info_i["success"]), float(info_i["spl"]), int(info_i["steps"]),
+                            bool(term[i]) and not info_i["success"], float(info_i["geodesic_distance"])))  # fmt: skip
     envs.close()
     r = np.array(results[:episodes], dtype=float)
-    return {"sr": r[:, 0].mean(), "spl": r[:, 1].mean(), "steps": r[:, 2].mean()}
+    wrong = r[:, 3] > 0  # stopped outside the success radius
+    return {
+        "sr": r[:, 0].mean(), "spl": r[:, 1].mean(), "steps": r[:, 2].mean(), "wrong_stop": wrong.mean(),
+        "wrong_stop_distance": float(np.median(r[wrong, 4])) if wrong.any() else 0.0,
+        "timeout": 1 - r[:, 0].mean() - wrong.mean(),
+        "timeout_within_1m": float(np.mean((r[:, 0] == 0) & ~wrong & (r[:, 4] <= 1.0))),
+    }  # fmt: skip
 
 
 def main() -> None:
@@ -67,7 +76,10 @@ def main() -> None:
     t0 = time.monotonic()
     result = play(policy, args.episodes, args.split, args.seed)
     print(f"{args.policy} {' '.join(args.overrides)}: SR {result['sr']:.2f} SPL {result['spl']:.2f} "
-          f"steps {result['steps']:.1f} ({time.monotonic() - t0:.0f} s)")  # fmt: skip
+          f"steps {result['steps']:.1f}; stopped short {result['wrong_stop']:.2f} (median "
+          f"{result['wrong_stop_distance']:.2f} m away), timed out {result['timeout']:.2f} "
+          f"({result['timeout_within_1m']:.2f} within 1 m) "
+          f"({time.monotonic() - t0:.0f} s)")  # fmt: skip
 
 
 if __name__ == "__main__":

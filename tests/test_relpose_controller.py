@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.envs.imagenav.env import ImageNavEnv
@@ -30,7 +31,9 @@ def test_the_controller_given_the_true_pose_reaches_the_goal_in_a_one_room_scene
 
 
 def test_the_rules_turn_toward_walk_stop_and_escape():
-    c = PoseController(ControllerConfig(turn_threshold_deg=15, stop_distance=0.8, escape_turns=2, escape_steps=1))
+    c = PoseController(
+        ControllerConfig(turn_threshold_deg=15, stop_distance=0.8, escape_turns=2, escape_steps=1, memory=0.0)
+    )
     assert c.act(math.radians(40), 2.0, False) == TURN_LEFT
     assert c.act(math.radians(-40), 2.0, False) == TURN_RIGHT
     assert c.act(math.radians(5), 2.0, False) == MOVE_FORWARD
@@ -51,3 +54,18 @@ def test_the_true_pose_controller_is_a_policy_collect_stores(tmp_path):
     ds = RolloutDataset.open(out)
     assert [r.policy for r in ds.shards()] == ["pose-controller"]
     assert sum(1 for _ in ds.episodes()) == 2
+
+
+def test_memory_keeps_the_goal_through_a_bad_estimate_and_follows_the_agents_own_turns():
+    c = PoseController(ControllerConfig(turn_threshold_deg=15, memory=0.9, turn_degrees=10, forward_step=0.25))
+    assert c.act(math.radians(40), 2.0, False) == TURN_LEFT
+    assert c.act(math.radians(30), 2.0, False) == TURN_LEFT  # the same goal, seen after the turn
+    # One estimate pointing behind the agent does not turn it around: the fused goal is still ahead-left.
+    assert c.act(math.radians(-170), 2.0, False) == TURN_LEFT
+    # Dead reckoning: estimates that agree with the agent's own turns keep the fused goal where it was.
+    c2 = PoseController(ControllerConfig(turn_threshold_deg=15, memory=0.9, turn_degrees=10))
+    c2.act(math.radians(40), 2.0, False)  # turns left 10 degrees
+    first = c2.goal.copy()
+    c2.act(math.radians(30), 2.0, False)  # the same goal, 10 degrees less to the left
+    np.testing.assert_allclose(c2.goal, first, atol=1e-9)
+    np.testing.assert_allclose(first, [2 * math.cos(math.radians(40)), 2 * math.sin(math.radians(40))])

@@ -6,6 +6,12 @@ it: :class:`RelPosePolicy` takes it from the relative-pose network (the goal pan
 the current panorama every step); :class:`TruePosePolicy` reads the true one from ``info`` (privileged: the
 ceiling a perfect estimate would reach, never a deployable agent).
 
+Memory (``memory`` > 0): the controller keeps where it believes the goal is, in the frame of its own odometry
+(dead reckoning from the actions it took: a turn is ``turn_degrees``, an unblocked step ``forward_step``, as the
+env defines them), and fuses each new estimate into it as a running average that forgets at rate ``memory``. So a
+direction seen clearly from afar still steers when the goal is hidden behind a wall, and one bad estimate does not
+turn the agent around.
+
 Getting around walls: a blocked step starts an escape, which turns away by ``escape_turns`` turns (toward the
 goal's side first, and away from the side the previous escape took after a second collision) and then walks up to
 ``escape_steps`` steps before it looks at the estimate again.
@@ -33,11 +39,14 @@ class ControllerConfig:
     """The controller's thresholds; tuned on training scenes only."""
 
     turn_threshold_deg: float = 15.0  # turn toward the goal when it is further off the heading than this
-    stop_distance: float = 0.8  # STOP when the estimated distance is below this (success radius: 1.0 m)
+    stop_distance: float = 0.6  # STOP when the estimated distance is below this (success radius: 1.0 m)
     stop_patience: int = 1  # consecutive steps under stop_distance before STOP
     escape_turns: int = 9  # turns (10 degrees each) away from a wall after a blocked step
     escape_steps: int = 4  # forward steps of an escape before the estimate steers again
     min_steps: int = 0  # never STOP before this many steps
+    memory: float = 0.9  # 0: act on each step's estimate alone; else the weight kept of the fused goal per step
+    turn_degrees: float = 10.0  # the env's turn and step (ImageNavConfig), for dead reckoning
+    forward_step: float = 0.25
 
 
 class PoseController:
@@ -53,13 +62,45 @@ class PoseController:
         self.steps = 0
         self.last_side = 0  # +1 left, -1 right: the side the last escape turned to
         self.escapes = 0
+        self.pose = np.zeros(3)  # odometry (x, y, yaw) from the episode's start
+        self.goal: np.ndarray | None = None  # the fused goal position in the odometry frame
+        self.weight = 0.0
+        self.last_action: int | None = None
+
+    def _dead_reckon(self, collided: bool) -> None:
+        """Move the odometry pose by the last action (a blocked step does not move: the env does not slide)."""
+        if self.last_action == MOVE_FORWARD and not collided:
+            self.pose[:2] += self.cfg.forward_step * np.array([math.cos(self.pose[2]), math.sin(self.pose[2])])
+        elif self.last_action in (TURN_LEFT, TURN_RIGHT):
+            turn = math.radians(self.cfg.turn_degrees)
+            self.pose[2] += turn if self.last_action == TURN_LEFT else -turn
+
+    def _fuse(self, bearing: float, distance: float) -> tuple[float, float]:
+        """The goal's bearing and distance from the fused estimate (just this one without memory). It steers;
+        the stop is decided on each step's own distance, since a fused point can sit where no goal is."""
+        if self.cfg.memory <= 0:
+            return bearing, distance
+        x, y, yaw = self.pose
+        seen = np.array([x + distance * math.cos(yaw + bearing), y + distance * math.sin(yaw + bearing)])
+        kept = self.cfg.memory * self.weight
+        self.goal = seen if self.goal is None else (kept * self.goal + seen) / (kept + 1.0)
+        self.weight = kept + 1.0
+        dx, dy = self.goal - self.pose[:2]
+        return (math.atan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi, math.hypot(dx, dy)
 
     def act(self, bearing: float, distance: float, collided: bool) -> int:
         """The next action from the goal's estimated bearing (radians, CCW) and distance, and whether the last
         step was blocked."""
+        action = self._act(bearing, distance, collided)
+        self.last_action = action
+        return action
+
+    def _act(self, bearing: float, distance: float, collided: bool) -> int:
         cfg = self.cfg
         self.steps += 1
-        self.near = self.near + 1 if distance < cfg.stop_distance else 0
+        self._dead_reckon(collided)
+        self.near = self.near + 1 if distance < cfg.stop_distance else 0  # on this step's view: stopping is local
+        bearing, _ = self._fuse(bearing, distance)
         if self.near >= cfg.stop_patience and self.steps > cfg.min_steps:
             self.plan = []
             return STOP
