@@ -3,7 +3,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.envs.imagenav.env import ImageNavEnv

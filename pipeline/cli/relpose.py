@@ -4,6 +4,10 @@ Any two stored frames of one scene are a labelled pair (their stored poses say w
 ImageNav dataset trains it, whatever policy played it. Examples:
   navpipe relpose --config configs/relpose/correlation.yaml --run runs/relpose_correlation
   navpipe relpose --config configs/relpose/correlation.yaml --run runs/relpose_late fusion=late minutes=20
+  navpipe relpose --package runs/relpose_correlation --out models/imagenav controller.stop_distance=0.6
+
+A relpose checkpoint plays as the controller over its estimate (``navpipe eval --checkpoint``); ``--package``
+copies one with the controller settings given (``controller.*``, tuned on training scenes).
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="YAML file under configs/relpose/ (defaults: correlation fusion, 30 min)")
     parser.add_argument("--run", help="run folder to create (default runs/relpose_<config name>)")
     parser.add_argument("--quiet", action="store_true", help="no per-evaluation summary lines")
+    parser.add_argument("--package", metavar="CHECKPOINT", help="copy this checkpoint (or run's latest) to --out")
+    parser.add_argument("--out", help="with --package: the folder to write (e.g. models/imagenav)")
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. fusion=late minutes=10")
 
 
@@ -32,8 +38,19 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from pipeline.config import load_config, route_overrides
-    from pipeline.relpose.train import RelPoseConfig, train_relpose
+    from pipeline.errors import NavpipeError
+    from pipeline.relpose.train import RelPoseConfig, package_controller, train_relpose
 
+    if args.package:
+        if not args.out or args.config or args.run:
+            raise NavpipeError("--package CHECKPOINT needs --out DIR and takes no --config or --run")
+        bad = [o for o in args.overrides if not o.startswith("controller.")]
+        if bad:
+            raise NavpipeError(f"--package takes only controller.* overrides, not {bad}")
+        controller = load_config(RelPoseConfig, None, args.overrides).controller
+        out = package_controller(args.package, args.out, controller)
+        print(f"packaged {args.package} as {out} (controller {controller})")
+        return 0
     cfg = load_config(RelPoseConfig, args.config, route_overrides(args.overrides, RelPoseConfig, None))
     root = Path(args.run or f"runs/relpose_{Path(args.config).stem if args.config else 'default'}")
     last = train_relpose(cfg, root, show_progress=not args.quiet)

@@ -17,8 +17,10 @@ Held-out figures come from fixed pairs of the evaluation dataset (test scenes) i
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +31,7 @@ import torch
 
 from pipeline.config import ConfigError, save_config, to_dict
 from pipeline.errors import NavpipeError
-from pipeline.learn.checkpoint import save_checkpoint
+from pipeline.learn.checkpoint import load_checkpoint, save_checkpoint
 from pipeline.models.relpose import FUSIONS, RelPoseNet
 from pipeline.relpose.controller import ControllerConfig
 from pipeline.relpose.geometry import column_to_angle, relative_pose, shift_to_yaw, wrap
@@ -277,3 +279,18 @@ def _summary(line: dict[str, Any]) -> str:
         f"distance {m['distance_median_m']:.2f} m (constant {m['constant_distance_median_m']:.2f}), "
         f"near {m['near_distance_median_m']:.2f} m, yaw {m['yaw_median_deg']:.1f} deg"
     )
+
+
+def package_controller(checkpoint: str | Path, out: str | Path, controller: ControllerConfig) -> Path:
+    """Copy a relpose checkpoint to ``out`` (e.g. ``models/imagenav``) as a policy that plays ``controller``:
+    the weights unchanged (their recorded sha256 still holds), the meta's ``config.controller`` replaced. Files
+    already in ``out`` other than these two (a card, results) stay."""
+    ckpt = load_checkpoint(checkpoint)  # verifies the weights against their sha256
+    if ckpt.meta.get("agent") != "RelPoseNet":
+        raise NavpipeError(f"{ckpt.path} holds a {ckpt.meta.get('agent')}, not a relative-pose network")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {**ckpt.meta, "config": {**ckpt.meta.get("config", {}), "controller": dataclasses.asdict(controller)}}
+    shutil.copyfile(ckpt.path / "model.safetensors", out / "model.safetensors")
+    (out / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return out
