@@ -20,7 +20,7 @@ import torch
 from timing import fastest
 from torch.nn import functional as F
 
-from pipeline.learn.augment import StrongAugment, resized_crops
+from pipeline.algos.augment import StrongAugment, resized_crops
 
 
 def main() -> None:

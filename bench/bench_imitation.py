@@ -32,11 +32,11 @@ from pathlib import Path
 import torch
 
 from pipeline.actors.collect import CollectConfig, collect
+from pipeline.algos.imitation import EpisodeCache, imitation_batches, label_shards, open_label_datasets
+from pipeline.algos.tasks import IMAGENAV_VIEWS
+from pipeline.algos.trainer import Learner
 from pipeline.config import load_config
-from pipeline.learn.imitation import EpisodeCache, imitation_batches, label_shards, open_label_datasets
-from pipeline.learn.loop import TrainConfig, build_agent
-from pipeline.learn.tasks import IMAGENAV_VIEWS
-from pipeline.learn.trainer import Learner
+from pipeline.training.loop import TrainConfig, build_agent
 
 ENV = {"resolution": 64, "difficulty": "easy", "max_steps": 100, "layout": {"min_rooms": 2, "max_rooms": 3}}
 RECIPES = {

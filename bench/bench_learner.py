@@ -59,11 +59,11 @@ import torch
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, resolve_env_config
-from pipeline.learn.augment import StrongAugment, to_float_image
-from pipeline.learn.loop import TrainConfig, build_agent
-from pipeline.learn.trainer import AugmentConfig, Learner, ModelConfig, SSLTrainConfig, resolve_device
+from pipeline.algos.augment import StrongAugment, to_float_image
+from pipeline.algos.trainer import AugmentConfig, Learner, ModelConfig, SSLTrainConfig, resolve_device
 from pipeline.store import Episode, RolloutDataset
 from pipeline.store.manifest import is_dataset
+from pipeline.training.loop import TrainConfig, build_agent
 
 FORMATS = ("lerobot", "mcap")
 THREAD_VARIANTS = (  # (label, torch threads, OMP_WAIT_POLICY or None for OpenMP's default)

@@ -18,7 +18,7 @@ from collections.abc import Callable
 import torch
 from timing import fastest
 
-from pipeline.learn.augment import StrongAugment, WeakAugment
+from pipeline.algos.augment import StrongAugment, WeakAugment
 from pipeline.models.encoders import build_encoder
 
 ENCODER_BATCH = {"small_cnn": 256, "resnet18_half": 64}

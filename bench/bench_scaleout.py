@@ -91,10 +91,10 @@ def make_episodes(args, root: Path) -> None:
 
 def learner_worker(root: Path, rounds: int) -> None:
     """One learner case in this process (a torchrun rank when WORLD_SIZE > 1); rank 0 prints its JSON."""
-    from pipeline.learn.loop import TrainConfig, build_agent
-    from pipeline.learn.ranks import torchrun_ranks, torchrun_world_size
-    from pipeline.learn.trainer import Learner
+    from pipeline.algos.trainer import Learner
     from pipeline.store import RolloutDataset
+    from pipeline.training.loop import TrainConfig, build_agent
+    from pipeline.training.ranks import torchrun_ranks, torchrun_world_size
 
     ds = RolloutDataset.open(root)
     env_config = ds.manifest.env_config
@@ -107,8 +107,8 @@ def learner_worker(root: Path, rounds: int) -> None:
 
         print(json.dumps(_time_updates(Learner(agent, cfg, env_config), read_all, rounds)))
         return
-    from pipeline.learn.ddp import DistributedLearner
-    from pipeline.learn.rank_episodes import global_episodes, read_share
+    from pipeline.training.ddp import DistributedLearner
+    from pipeline.training.rank_episodes import global_episodes, read_share
 
     with torchrun_ranks() as ranks:
 

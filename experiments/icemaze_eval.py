@@ -14,9 +14,9 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from pipeline.learn.checkpoint import load_checkpoint, resolve_checkpoint
-from pipeline.learn.evaluate import evaluate_checkpoint
+from pipeline.checkpoints.files import load_checkpoint, resolve_checkpoint
 from pipeline.store import RolloutDataset
+from pipeline.training.evaluate import evaluate_checkpoint
 
 
 def evaluate(run: Path, episodes: int, seed: int, actors: int) -> str:

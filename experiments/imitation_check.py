@@ -26,12 +26,12 @@ from tqdm import tqdm
 
 import pipeline  # noqa: F401
 from pipeline.actors.collect import CollectConfig, collect
-from pipeline.learn.checkpoint import save_checkpoint
-from pipeline.learn.evaluate import evaluate_checkpoint
-from pipeline.learn.tasks import ImageNavTask
-from pipeline.learn.trainer import to_rollouts
+from pipeline.algos.tasks import ImageNavTask
+from pipeline.algos.trainer import to_rollouts
+from pipeline.checkpoints.files import save_checkpoint
 from pipeline.models import ImageNavAgent
 from pipeline.store import RolloutDataset
+from pipeline.training.evaluate import evaluate_checkpoint
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "train" / "cpu_row5_episodic.yaml"
 

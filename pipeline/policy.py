@@ -1,7 +1,7 @@
 """What every behaviour policy is: the protocol the actors play and the output each step returns.
 
-It sits below both its users, the actors' policies (``pipeline/actors/policies.py``) and the learner's
-checkpoint policy (``pipeline/learn/checkpoint_policy.py``), so neither imports the other for it.
+It sits below both its users, the actors' policies (``pipeline/actors/policies.py``) and the checkpoint
+policy (``pipeline/checkpoints/policy.py``), so neither imports the other for it.
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ def checkpoint_request(arg: str) -> RowRequest:
 
 
 def _checkpoint_row_name(path: str) -> str:
-    from pipeline.learn.checkpoint import resolve_checkpoint
+    from pipeline.checkpoints.files import resolve_checkpoint
 
     folder = resolve_checkpoint(path)
     return f"{folder.parent.parent.name}/{folder.name}" if folder.parent.name == "checkpoints" else folder.name
@@ -90,7 +90,7 @@ def _checkpoint_row_name(path: str) -> str:
 
 def _load_checkpoints(requests: list[RowRequest], expect: str | None) -> dict[str, tuple]:
     """Encoders of every checkpoint row, loaded up front so a bad checkpoint fails before any training."""
-    from pipeline.learn.checkpoint import load_encoder
+    from pipeline.checkpoints.files import load_encoder
 
     return {r.checkpoint: load_encoder(r.checkpoint, expect=expect) for r in requests if r.kind == "checkpoint"}
 

@@ -25,8 +25,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from pipeline.algos.augment import crop_boxes
 from pipeline.config import ConfigError
-from pipeline.learn.augment import crop_boxes
 from probes.dataset import ProbeDataset, ProbeSplit
 
 
@@ -85,7 +85,7 @@ class RandomResizedCropFlip(nn.Module):
     """torchvision's RandomResizedCrop + RandomHorizontalFlip, drawn per image, as one batched ``grid_sample``.
 
     The crop box follows torchvision's ``RandomResizedCrop.get_params`` (10 tries of area and log-ratio, then a
-    centre crop with the ratio clamped), drawn by the one implementation, :func:`pipeline.learn.augment.crop_boxes`;
+    centre crop with the ratio clamped), drawn by the one implementation, :func:`pipeline.algos.augment.crop_boxes`;
     the flip is a negative x scale of the same affine map, so a batch costs one bilinear resampling. Draws come
     from the generator passed in, never from global RNG state.
     """

@@ -6,8 +6,8 @@ import pytest
 import torch
 from torchvision.transforms.v2 import functional as TF
 
+from pipeline.algos.augment import RECENT_DRAWS, AugParams, StrongAugment, WeakAugment, crop_boxes, stream_seed
 from pipeline.config import ConfigError
-from pipeline.learn.augment import RECENT_DRAWS, AugParams, StrongAugment, WeakAugment, crop_boxes, stream_seed
 
 T, V, SIZE = 6, 4, 64
 

@@ -7,8 +7,8 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from pipeline.learn.augment import StrongAugment, WeakAugment, _chunks, resized_crops
-from pipeline.learn.tasks import episode_frames
+from pipeline.algos.augment import StrongAugment, WeakAugment, _chunks, resized_crops
+from pipeline.algos.tasks import episode_frames
 from pipeline.threads import augment_threads, fine_grained_ops, one_thread
 
 SIZE = 64

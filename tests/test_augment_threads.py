@@ -8,10 +8,10 @@ import pytest
 import torch
 from test_learner_device import SIZE, episode  # tests/ is on sys.path (rootdir conftest, no package)
 
+from pipeline.algos.augment import ImageAugment
+from pipeline.algos.trainer import Learner
 from pipeline.config import ConfigError, load_config
-from pipeline.learn.augment import ImageAugment
-from pipeline.learn.loop import TrainConfig, build_agent
-from pipeline.learn.trainer import Learner
+from pipeline.training.loop import TrainConfig, build_agent
 
 SMALL = ["model.hidden_size=32", "episodes_per_iteration=4", "ppo.update_epochs=1"]
 POLICIES = ["PASSIVE", "ACTIVE", None]  # None: unset, as in a notebook

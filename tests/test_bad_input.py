@@ -18,15 +18,15 @@ import torch
 from test_store import make_dataset  # tests/ is on sys.path (rootdir conftest, no package)
 
 from pipeline.actors.collect import CollectConfig, collect
+from pipeline.algos.imitation import open_label_datasets
+from pipeline.checkpoints import files as checkpoint_module
+from pipeline.checkpoints.files import latest_checkpoint, load_agent, save_checkpoint
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_config
 from pipeline.errors import NavpipeError
-from pipeline.learn import checkpoint as checkpoint_module
-from pipeline.learn.checkpoint import latest_checkpoint, load_agent, save_checkpoint
-from pipeline.learn.imitation import open_label_datasets
-from pipeline.learn.loop import Run, TrainConfig
 from pipeline.models import IceMazeAgent, ImageNavAgent
 from pipeline.store import export as export_module
+from pipeline.training.loop import Run, TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 ICEMAZE_MODEL = ROOT / "models" / "icemaze"

@@ -15,7 +15,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_config
-from pipeline.learn.loop import TrainConfig
+from pipeline.training.loop import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 ICEMAZE_MODEL = ROOT / "models" / "icemaze"
@@ -44,7 +44,7 @@ def _one_error(capsys, argv: list[str]) -> str:
 
 # ------------------------------------------------------------------------------------------- one override rule
 def test_train_takes_env_fields_bare_or_under_env_config(monkeypatch, tmp_path):
-    from pipeline.learn.loop import Run
+    from pipeline.training.loop import Run
 
     monkeypatch.setattr(Run, "create", _record)
     for item in ("resolution=32", "env_config.resolution=32"):
@@ -64,7 +64,7 @@ def test_collect_takes_env_fields_bare_or_under_env_config(monkeypatch):
 
 
 def test_eval_takes_its_own_fields_and_env_fields_either_way(monkeypatch, tmp_path):
-    import pipeline.learn.evaluate as evaluate
+    import pipeline.training.evaluate as evaluate
 
     monkeypatch.setattr(evaluate, "evaluate_checkpoint", _record)
     base = ["eval", "--checkpoint", str(ICEMAZE_MODEL), "--out", str(tmp_path / "e")]
@@ -124,7 +124,8 @@ def test_no_module_of_ours_picks_an_env_by_comparing_its_name():
     files = [
         *sorted((ROOT / "pipeline" / "cli").glob("*.py")),
         ROOT / "pipeline" / "actors" / "envs.py",
-        *(ROOT / "pipeline" / "learn" / name for name in ("loop.py", "trainer.py", "evaluate.py", "rewards.py")),
+        *(ROOT / "pipeline" / "training" / name for name in ("loop.py", "evaluate.py")),
+        *(ROOT / "pipeline" / "algos" / name for name in ("trainer.py", "rewards.py")),
     ]
     pattern = re.compile(r"""[!=]=\s*["'](imagenav|icemaze|synthetic)["']""")
     found = [f"{p.relative_to(ROOT)}: {m.group(0)}" for p in files for m in pattern.finditer(p.read_text())]

@@ -205,17 +205,19 @@ def test_real_icemaze_round_trip(tmp_path):
 
 def test_plug_in_hooks_are_functions_that_import_late():
     """Env entries and the checkpoint loader are plain functions that import on call: loading the actors imports
-    no learner, every entry resolves, and a broken env module is one clear message."""
+    neither the checkpoint loader nor the learner, every entry resolves, and a broken env module is one clear
+    message."""
     code = """
         import dataclasses, sys
         from pipeline.actors import envs, policies
-        assert not any(m.startswith("pipeline.learn") for m in sys.modules), "actors imported the learner"
+        above = ("pipeline.checkpoints", "pipeline.algos", "pipeline.training")
+        assert not any(m.startswith(above) for m in sys.modules), "actors imported the checkpoint loader or learner"
         for entry in envs.ENVS.values():
             assert dataclasses.is_dataclass(envs._load(entry.config_class, "config")), entry.name
             assert callable(envs._load(entry.oracle_class, "oracle")), entry.name
-        assert not any(m.startswith("pipeline.learn") for m in sys.modules), "an env entry imported the learner"
-        from pipeline.learn.checkpoint_policy import load_policy
-        assert policies.learner_checkpoint_loader() is load_policy
+        assert not any(m.startswith(above) for m in sys.modules), "an env entry imported the learner"
+        from pipeline.checkpoints.policy import load_policy
+        assert policies.default_checkpoint_loader() is load_policy
         print("ok")
     """
     import textwrap

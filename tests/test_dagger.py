@@ -12,9 +12,7 @@ import torch
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.policies import MixturePolicy, PolicyOutput
-from pipeline.config import ConfigError, load_config
-from pipeline.envs.imagenav.oracle import goal_in_agent_frame
-from pipeline.learn.imitation import (
+from pipeline.algos.imitation import (
     EpisodeCache,
     ImitationConfig,
     imitation_batches,
@@ -23,11 +21,13 @@ from pipeline.learn.imitation import (
     relative_goal,
     subsample_frames,
 )
-from pipeline.learn.loop import DaggerConfig, Run, TrainConfig, build_agent
-from pipeline.learn.tasks import IMAGENAV_VIEWS
-from pipeline.learn.trainer import Learner
+from pipeline.algos.tasks import IMAGENAV_VIEWS
+from pipeline.algos.trainer import Learner
+from pipeline.config import ConfigError, load_config
+from pipeline.envs.imagenav.oracle import goal_in_agent_frame
 from pipeline.models import ImageNavAgent
 from pipeline.store import RolloutDataset
+from pipeline.training.loop import DaggerConfig, Run, TrainConfig, build_agent
 
 ENV = {"max_steps": 10, "difficulty": "easy", "layout": {"max_rooms": 3}}
 

@@ -442,7 +442,7 @@ def test_images_off_keeps_the_spaces_passes_the_checker_and_renders_nothing():
 def test_images_off_observations_convert_for_the_learner_and_store():
     import torch
 
-    from pipeline.learn.tasks import icemaze_inputs
+    from pipeline.algos.tasks import icemaze_inputs
     from pipeline.models.icemaze_agent import IceMazeAgent
     from pipeline.store.schema import build_schema
 

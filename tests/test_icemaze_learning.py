@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import torch
 
+from pipeline.algos.trainer import Learner
+from pipeline.checkpoints.files import load_agent, save_checkpoint
 from pipeline.config import ConfigError, load_config
 from pipeline.envs.icemaze import robot
-from pipeline.learn.checkpoint import load_agent, save_checkpoint
-from pipeline.learn.loop import Run, TrainConfig
-from pipeline.learn.trainer import Learner
 from pipeline.models.icemaze_agent import COMMAND_HIGH, IceMazeAgent
 from pipeline.models.normalization import RunningNorm
 from pipeline.store import RolloutDataset
+from pipeline.training.loop import Run, TrainConfig
 
 SMALL = {"hidden_size": 16, "branch_dim": 8}
 

@@ -12,13 +12,13 @@ import pipeline  # noqa: F401  (registers the envs)
 from pipeline.actors.actor import ActorTask, play
 from pipeline.actors.collect import _probe_schema
 from pipeline.actors.envs import env_entry, resolve_env_config
+from pipeline.algos.rewards import imagenav_rewards
 from pipeline.envs import IMAGENAV_ID
 from pipeline.envs.imagenav import rules
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP
 from pipeline.envs.imagenav.env import EpisodeSource, ImageNavEnv
 from pipeline.envs.imagenav.scripted import GeodesicFollower
 from pipeline.envs.imagenav.vector import ImageNavVectorEnv
-from pipeline.learn.rewards import imagenav_rewards
 from pipeline.store import Episode, RolloutDataset
 from pipeline.store.manifest import config_hash
 

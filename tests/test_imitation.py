@@ -10,9 +10,7 @@ import pytest
 import torch
 
 from pipeline.actors.collect import CollectConfig, collect
-from pipeline.config import ConfigError, load_config
-from pipeline.learn.checkpoint import load_agent
-from pipeline.learn.imitation import (
+from pipeline.algos.imitation import (
     EpisodeCache,
     ImitationConfig,
     imitation_batches,
@@ -21,9 +19,11 @@ from pipeline.learn.imitation import (
     open_label_datasets,
     with_labels,
 )
-from pipeline.learn.loop import Run, TrainConfig, build_agent
-from pipeline.learn.trainer import Learner
+from pipeline.algos.trainer import Learner
+from pipeline.checkpoints.files import load_agent
+from pipeline.config import ConfigError, load_config
 from pipeline.store import Episode, RolloutDataset
+from pipeline.training.loop import Run, TrainConfig, build_agent
 
 ICE = {"max_steps": 8, "render_images": False}
 SMALL_MODEL = ["model.hidden_size=32", "model.use_images=false", "model.action_head=bounded"]

@@ -27,18 +27,38 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "envs": (("pipeline.envs",), ("leaves",)),
     "store": (("pipeline.store",), ("leaves", "envs")),
     "models": (("pipeline.models",), ("leaves", "envs")),
-    "actors": (("pipeline.actors",), ("leaves", "policy", "envs", "store", "models", "relpose")),
-    "metrics": (("pipeline.metrics",), ("leaves", "envs", "store")),
-    # Relative pose: pair labels, batches, the loss and the controller policy sit below the actors (which play
-    # the controller on the true pose) and the learner (whose checkpoint loader plays a relpose checkpoint); its
-    # training stage sits above the learner (it writes checkpoints).
+    # The learning algorithms know no actor, checkpoint file or run folder.
+    "algos": (("pipeline.algos",), ("leaves", "envs", "store", "models")),
+    # Relative pose: pair labels, batches, the loss and the controller policy sit below the checkpoints (whose
+    # loader plays a relpose checkpoint as the controller) and the actors (which play the controller on the true
+    # pose); its training stage sits above the checkpoints (it writes them).
     "relpose": (("pipeline.relpose",), ("leaves", "policy", "envs", "store", "models")),
-    "learn": (("pipeline.learn",), ("leaves", "policy", "envs", "store", "models", "actors", "metrics", "relpose")),
-    "relpose.train": (("pipeline.relpose.train",), ("leaves", "envs", "store", "models", "learn", "relpose")),
+    # The checkpoint folder and the checkpoint policy, below the actors that play it and the loops that write it.
+    "checkpoints": (("pipeline.checkpoints",), ("leaves", "policy", "envs", "store", "models", "algos", "relpose")),
+    "relpose.train": (("pipeline.relpose.train",), ("leaves", "envs", "store", "models", "relpose", "checkpoints")),
+    "actors": (("pipeline.actors",), ("leaves", "policy", "envs", "store", "models", "relpose", "checkpoints")),
+    "metrics": (("pipeline.metrics",), ("leaves", "envs", "store")),
+    "training": (
+        ("pipeline.training",),
+        ("leaves", "policy", "envs", "store", "models", "algos", "relpose", "checkpoints", "actors", "metrics"),
+    ),
     "report": (("pipeline.report",), ("leaves", "envs", "store", "metrics")),
     "probes": (
         ("probes",),
-        ("leaves", "policy", "envs", "store", "models", "actors", "metrics", "relpose", "learn", "report"),
+        (
+            "leaves",
+            "policy",
+            "envs",
+            "store",
+            "models",
+            "algos",
+            "relpose",
+            "checkpoints",
+            "actors",
+            "metrics",
+            "training",
+            "report",
+        ),
     ),
     "cli": (
         ("pipeline.cli",),
@@ -48,11 +68,13 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
             "envs",
             "store",
             "models",
+            "algos",
+            "relpose",
+            "checkpoints",
+            "relpose.train",
             "actors",
             "metrics",
-            "relpose",
-            "learn",
-            "relpose.train",
+            "training",
             "report",
             "probes",
         ),
@@ -62,9 +84,9 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 # Importing the package registers the envs: pipeline/__init__.py imports pipeline.envs and nothing else.
 PACKAGE_LAYER = {"pipeline": "envs", "probes": "probes"}
 
-# The one arrow upwards, named in ARCHITECTURE section 2: an actor that plays a checkpoint loads it with the
-# learner's loader, imported inside the function that first needs it, so actors load without torch.
-UPWARDS = {("pipeline.actors.policies", "pipeline.learn.checkpoint_policy")}
+# Arrows upwards that ARCHITECTURE section 2 names as exceptions: none now (the checkpoint loader the actors
+# import sits below them). An exception would be (importer, imported) here and in that section.
+UPWARDS: set[tuple[str, str]] = set()
 
 STORE_QUESTIONS = {"STORE_ROOT", "dataset_root", "covered_seed_indices"}
 
@@ -185,6 +207,15 @@ def test_no_module_imports_itself_through_others(known):
     )
 
 
+def test_each_layer_may_import_only_layers_below_it():
+    """LAYERS runs from the bottom up, as ARCHITECTURE section 2's list does, so the direction has no circle."""
+    order = list(LAYERS)
+    wrong = [
+        f"{layer} -> {d}" for i, (layer, (_, deps)) in enumerate(LAYERS.items()) for d in deps if d not in order[:i]
+    ]
+    assert not wrong, "layers allowed to import a layer at or above their own: " + ", ".join(wrong)
+
+
 def test_every_import_follows_the_documented_direction(known):
     wrong = []
     for name, edges in import_graph(known).items():
@@ -219,8 +250,8 @@ def test_store_questions_are_asked_of_the_store(known):
 def test_a_circle_is_found_where_one_is_added(known, tmp_path):
     """The checkpoint policy taking PolicyOutput from the actors again would close a circle with the actors'
     lazy import of the checkpoint loader: the graph must see it."""
-    path = known["pipeline.learn.checkpoint_policy"]
-    edited = tmp_path / "checkpoint_policy.py"
+    path = known["pipeline.checkpoints.policy"]
+    edited = tmp_path / "policy.py"
     edited.write_text(path.read_text() + "\n\ndef _again():\n    from pipeline.actors.policies import PolicyOutput\n")
-    graph = import_graph({**known, "pipeline.learn.checkpoint_policy": edited})
-    assert ["pipeline.actors.policies", "pipeline.learn.checkpoint_policy"] in cycles(graph)
+    graph = import_graph({**known, "pipeline.checkpoints.policy": edited})
+    assert ["pipeline.actors.policies", "pipeline.checkpoints.policy"] in cycles(graph)

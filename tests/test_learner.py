@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import torch
 
+from pipeline.algos.rewards import imagenav_rewards
+from pipeline.algos.trainer import Learner
+from pipeline.checkpoints.files import load_agent
 from pipeline.config import ConfigError, load_config
-from pipeline.learn.checkpoint import load_agent
-from pipeline.learn.loop import Run, TrainConfig
-from pipeline.learn.rewards import imagenav_rewards
-from pipeline.learn.trainer import Learner
 from pipeline.store import RolloutDataset
+from pipeline.training.loop import Run, TrainConfig
 
 TINY = [
     "episodes_per_iteration=4",
@@ -124,7 +124,7 @@ def test_ssl_and_blind_updates(tmp_path, one_iteration):
     ):
         cfg = load_config(TrainConfig, overrides=[*TINY, *overrides])
         run = Run(tmp_path, cfg)
-        from pipeline.learn.loop import build_agent
+        from pipeline.training.loop import build_agent
 
         agent = build_agent(cfg, run.image_size)
         before = [p.detach().clone() for p in agent.parameters()]

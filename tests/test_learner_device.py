@@ -8,12 +8,12 @@ import pytest
 import torch
 import yaml
 
+from pipeline.algos.tasks import IMAGENAV_GOALS, IMAGENAV_VIEWS
+from pipeline.algos.trainer import Learner, resolve_device
+from pipeline.checkpoints.files import load_agent, load_trainer_state, save_checkpoint
 from pipeline.config import ConfigError, load_config, to_dict
-from pipeline.learn.checkpoint import load_agent, load_trainer_state, save_checkpoint
-from pipeline.learn.loop import Run, TrainConfig, build_agent
-from pipeline.learn.tasks import IMAGENAV_GOALS, IMAGENAV_VIEWS
-from pipeline.learn.trainer import Learner, resolve_device
 from pipeline.store import Episode
+from pipeline.training.loop import Run, TrainConfig, build_agent
 
 SIZE = 64  # the smallest image size the encoders take
 SMALL = ["model.hidden_size=32", "episodes_per_iteration=4"]

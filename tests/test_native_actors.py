@@ -9,11 +9,11 @@ import pytest
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, make_policy, make_vector_env
 from pipeline.actors.policies import InfoOraclePolicy
+from pipeline.checkpoints.files import save_checkpoint
+from pipeline.checkpoints.policy import load_policy
 from pipeline.config import ConfigError, load_config
-from pipeline.learn.checkpoint import save_checkpoint
-from pipeline.learn.checkpoint_policy import load_policy
-from pipeline.learn.loop import TrainConfig, build_agent
 from pipeline.store import RolloutDataset
+from pipeline.training.loop import TrainConfig, build_agent
 
 TASK = {"resolution": 64, "difficulty": "easy", "max_steps": 12, "layout": {"min_rooms": 2, "max_rooms": 3}}
 

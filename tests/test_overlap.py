@@ -8,8 +8,8 @@ import pytest
 from test_learner import kill_after_first_update_then_resume  # tests/ is on sys.path (rootdir conftest)
 
 from pipeline.config import ConfigError, load_config
-from pipeline.learn.loop import Run, TrainConfig
 from pipeline.store import RolloutDataset
+from pipeline.training.loop import Run, TrainConfig
 
 TINY = [
     "episodes_per_iteration=4",

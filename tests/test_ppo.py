@@ -7,8 +7,7 @@ import math
 import pytest
 import torch
 
-from pipeline.config import ConfigError
-from pipeline.learn.ppo import (
+from pipeline.algos.ppo import (
     PPOConfig,
     compute_gae,
     episode_minibatches,
@@ -19,6 +18,7 @@ from pipeline.learn.ppo import (
     total_loss,
     value_loss,
 )
+from pipeline.config import ConfigError
 
 NAN = float("nan")
 

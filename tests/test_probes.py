@@ -16,13 +16,13 @@ import torch
 from torch import nn
 from torchvision.transforms import RandomResizedCrop
 
+from pipeline.checkpoints.files import load_encoder, save_checkpoint
 from pipeline.cli import main
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav.env import ROOM_TYPES, Scene
 from pipeline.errors import NavpipeError
 from pipeline.filenames import slug
 from pipeline.jsonsafe import to_jsonable
-from pipeline.learn.checkpoint import load_encoder, save_checkpoint
 from pipeline.models import ImageNavAgent, build_encoder
 from pipeline.store import RolloutDataset, validate_dataset
 from probes import ProbeConfig, ProbeDataConfig, ensure_probe_dataset, linear_probe, load_probe_dataset

@@ -45,7 +45,7 @@ def test_readme_configs_exist(path):
 
 def test_train_configs_load():
     from pipeline.config import load_config
-    from pipeline.learn.loop import Run, TrainConfig
+    from pipeline.training.loop import Run, TrainConfig
 
     for path in sorted((ROOT / "configs" / "train").glob("*.yaml")):
         cfg = load_config(TrainConfig, path)

@@ -102,7 +102,7 @@ def _tree(root: Path) -> dict[str, bytes]:
 
 def test_a_checkpoint_of_another_env_touches_no_stored_data(tmp_path):
     """The policy is loaded and tried on the env in the collector, before the dataset folder is touched."""
-    from pipeline.learn.checkpoint import save_checkpoint
+    from pipeline.checkpoints.files import save_checkpoint
     from pipeline.models import IceMazeAgent
 
     run = tmp_path / "icemaze-run"

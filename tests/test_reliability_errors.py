@@ -14,11 +14,11 @@ from pathlib import Path
 import pytest
 import torch
 
+from pipeline.checkpoints.files import load_agent, load_trainer_state, save_checkpoint
 from pipeline.config import ConfigError, load_config
 from pipeline.errors import NavpipeError
-from pipeline.learn.checkpoint import load_agent, load_trainer_state, save_checkpoint
-from pipeline.learn.loop import Run, TrainConfig
 from pipeline.models import ImageNavAgent
+from pipeline.training.loop import Run, TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -22,15 +22,15 @@ from test_learner import TINY as LEARNER_TINY  # tests/ is on sys.path (rootdir 
 from pipeline.actors.actor import ActorTask, play
 from pipeline.actors.collect import _probe_schema
 from pipeline.actors.envs import env_entry
+from pipeline.checkpoints.files import load_agent
 from pipeline.config import load_config
 from pipeline.errors import NavpipeError
-from pipeline.learn import evaluate as evaluate_module
-from pipeline.learn import loop
-from pipeline.learn.checkpoint import load_agent
-from pipeline.learn.loop import Run, TrainConfig
 from pipeline.store import RolloutDataset
 from pipeline.store.manifest import config_hash
 from pipeline.store.shards import _pid_alive
+from pipeline.training import evaluate as evaluate_module
+from pipeline.training import loop
+from pipeline.training.loop import Run, TrainConfig
 
 TINY = ["iterations=1", *LEARNER_TINY]  # the learner tests' tiny ImageNav run, one iteration
 
@@ -116,8 +116,8 @@ def test_resume_redoes_a_final_evaluation_killed_half_way(tmp_path, monkeypatch)
 
 
 def test_checkpoint_leftovers_of_killed_writers_are_removed_and_one_trainer_per_run(tmp_path):
-    from pipeline.learn.checkpoint import save_checkpoint
-    from pipeline.learn.loop import build_agent
+    from pipeline.checkpoints.files import save_checkpoint
+    from pipeline.training.loop import build_agent
 
     run = Run.create(tmp_path / "run", load_config(TrainConfig, overrides=TINY))
     save_checkpoint(run.root, 1, build_agent(run.cfg, run.image_size))  # the run is done: train only tidies up

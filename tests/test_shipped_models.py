@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pipeline.checkpoints.files import load_agent
+from pipeline.checkpoints.policy import load_policy
 from pipeline.envs.icemaze.env import IceMazeConfig, IceMazeEnv
-from pipeline.learn.checkpoint import load_agent
-from pipeline.learn.checkpoint_policy import load_policy
 
 ICEMAZE = Path(__file__).resolve().parents[1] / "models" / "icemaze"
 

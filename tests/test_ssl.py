@@ -8,9 +8,9 @@ import pytest
 import torch
 from torch import nn
 
+from pipeline.algos.augment import StrongAugment
+from pipeline.algos.ssl import MomentumContrast, SSLConfig, ema_update, encode_panorama, info_nce, ssl_loss
 from pipeline.config import ConfigError
-from pipeline.learn.augment import StrongAugment
-from pipeline.learn.ssl import MomentumContrast, SSLConfig, ema_update, encode_panorama, info_nce, ssl_loss
 from pipeline.models.encoders import build_encoder
 
 

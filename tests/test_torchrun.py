@@ -166,7 +166,7 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
 
 def test_a_refused_trainer_names_the_pid_that_holds_the_run(tmp_path):
     from pipeline.errors import NavpipeError
-    from pipeline.learn.loop import run_lock
+    from pipeline.training.loop import run_lock
 
     refused = pytest.raises(NavpipeError, match=rf"another navpipe train \(pid {os.getpid()}\) is running")
     with run_lock(tmp_path), refused, run_lock(tmp_path):  # the second start, in this same process
@@ -211,8 +211,8 @@ def test_a_torchrun_restart_goes_on_with_the_run_it_created(tmp_path, monkeypatc
     """torchrun --max-restarts reruns the same `--config ... --run-dir RUN`: on a restart, the run folder holding
     this very config is taken up again; a first start, or another config, is not."""
     from pipeline.config import load_config
-    from pipeline.learn.distributed_run import _restarted_with
-    from pipeline.learn.loop import Run, TrainConfig
+    from pipeline.training.distributed_run import _restarted_with
+    from pipeline.training.loop import Run, TrainConfig
 
     cfg = load_config(TrainConfig, overrides=TINY)
     Run.create(tmp_path / "run", cfg)
@@ -263,7 +263,7 @@ TRAINS_ON_RANKS = [  # learner options that train under torchrun (the tests abov
 
 def _config(*overrides: str):
     from pipeline.config import load_config
-    from pipeline.learn.loop import TrainConfig
+    from pipeline.training.loop import TrainConfig
 
     extra = ["imitation.label=info.oracle_action", "imitation.datasets=[x]"] if "algo=dagger" in overrides else []
     return load_config(TrainConfig, overrides=[*TINY, *extra, *overrides])
@@ -272,7 +272,7 @@ def _config(*overrides: str):
 @pytest.mark.parametrize("override", sorted(REFUSED))
 def test_an_option_that_cannot_train_on_ranks_is_refused_in_one_line(override):
     from pipeline.config import ConfigError
-    from pipeline.learn.distributed_run import check_ranked
+    from pipeline.training.distributed_run import check_ranked
 
     with pytest.raises(ConfigError, match=re.escape(REFUSED[override])) as refused:
         check_ranked(_config(*override.split()), world=2)
@@ -281,7 +281,7 @@ def test_an_option_that_cannot_train_on_ranks_is_refused_in_one_line(override):
 
 @pytest.mark.parametrize("overrides", TRAINS_ON_RANKS, ids=lambda o: " ".join(o) or "defaults")
 def test_every_other_learner_option_passes_the_check(overrides):
-    from pipeline.learn.distributed_run import check_ranked
+    from pipeline.training.distributed_run import check_ranked
 
     check_ranked(_config(*overrides), world=2)
 

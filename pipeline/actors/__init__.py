@@ -2,8 +2,8 @@
 
 Public face: :func:`collect` with a :class:`CollectConfig` (what ``navpipe collect`` runs), the
 :class:`Policy` protocol (defined in ``pipeline/policy.py``) with :class:`RandomPolicy`, :class:`OraclePolicy`
-and :class:`CheckpointPolicy`, and :func:`register_checkpoint_loader`, the hook through which the learner makes
-checkpoints playable.
+and :class:`CheckpointPolicy`, and :func:`register_checkpoint_loader`, the hook through which checkpoints become
+playable (by default ``pipeline/checkpoints/policy.py``, imported when an actor first plays one).
 """
 
 from pipeline.actors.collect import CollectConfig, CollectResult, collect

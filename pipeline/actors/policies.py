@@ -146,19 +146,20 @@ CheckpointLoader = Callable[[Path, gymnasium.Space, gymnasium.Space, int], Polic
 _loader: CheckpointLoader | None = None
 
 
-def learner_checkpoint_loader() -> CheckpointLoader:
-    """The learner's loader, ``pipeline.learn.checkpoint_policy.load_policy``, imported only when first needed.
+def default_checkpoint_loader() -> CheckpointLoader:
+    """The checkpoint loader, ``pipeline.checkpoints.policy.load_policy``, imported only when first needed.
 
-    Imported here, not at the top: actors must not import the learner (and with it torch) when they load, only
-    when an actor plays a checkpoint (docs/ARCHITECTURE.md section 2).
+    Imported here, not at the top: actors must not import the checkpoint policy (and with it torch) when they
+    load, only when an actor plays a checkpoint (docs/ARCHITECTURE.md section 2).
     """
-    from pipeline.learn.checkpoint_policy import load_policy
+    from pipeline.checkpoints.policy import load_policy
 
     return load_policy
 
 
 def register_checkpoint_loader(loader: CheckpointLoader | None) -> None:
-    """Install the function that loads checkpoints (the learner does; tests may install a fake one)."""
+    """Install the function that loads checkpoints (default: :func:`default_checkpoint_loader`'s; tests may
+    install a fake one)."""
     global _loader
     _loader = loader
 
@@ -167,10 +168,10 @@ def _resolve_loader() -> CheckpointLoader:
     if _loader is not None:
         return _loader
     try:
-        return learner_checkpoint_loader()
+        return default_checkpoint_loader()
     except ImportError as exc:
         raise NavpipeError(
-            f"checkpoint policies need the learner's loader (learner_checkpoint_loader), which cannot be imported: "
+            f"checkpoint policies need the checkpoint loader (default_checkpoint_loader), which cannot be imported: "
             f"{exc}; use --policy random or --policy oracle"
         ) from None
 

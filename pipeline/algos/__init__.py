@@ -1,13 +1,16 @@
-"""The learner: PPO functions, the SSL auxiliary loss, seeded image augmentation, the trainer and the loop.
+"""The learning algorithms: PPO, the SSL auxiliary loss, imitation, seeded image augmentation and the trainer.
 
-The store is its only input: ``loop.py`` runs a collection per iteration through ``pipeline.actors`` and reads
-the iteration's shards back through ``pipeline.store.RolloutDataset``; ``trainer.py`` collates those stored
-episodes (``pipeline.store.batches``) and recomputes rewards from their info. ``ppo.py``, ``ssl.py`` and
-``augment.py`` are pure tensor functions that know nothing of the store (docs/ARCHITECTURE.md, sections 2 and 4).
+Functions and classes over stored episodes and tensors, with no actor, checkpoint file or run folder in them:
+``ppo.py``, ``ssl.py`` and ``augment.py`` are pure tensor functions that know nothing of the store;
+``tasks.py`` turns stored fields into network inputs (for the learner and the checkpoint policy alike);
+``rewards.py`` recomputes rewards from stored info; ``imitation.py`` builds behaviour-cloning batches from
+stored oracle labels; ``trainer.py`` holds the :class:`~pipeline.algos.trainer.Learner`, which collates stored
+episodes (``pipeline.store.batches``) and updates on them. The loop that runs them is ``pipeline/training/``
+(docs/ARCHITECTURE.md, sections 2 and 4).
 """
 
-from pipeline.learn.augment import AugParams, ImageAugment, StrongAugment, WeakAugment
-from pipeline.learn.ppo import (
+from pipeline.algos.augment import AugParams, ImageAugment, StrongAugment, WeakAugment
+from pipeline.algos.ppo import (
     PPOConfig,
     compute_gae,
     explained_variance,
@@ -17,7 +20,7 @@ from pipeline.learn.ppo import (
     total_loss,
     value_loss,
 )
-from pipeline.learn.ssl import MomentumContrast, SSLConfig, ema_update, info_nce, ssl_loss
+from pipeline.algos.ssl import MomentumContrast, SSLConfig, ema_update, info_nce, ssl_loss
 
 __all__ = [
     "AugParams",

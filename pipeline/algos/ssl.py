@@ -19,8 +19,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from pipeline.algos.augment import AugParams, ImageAugment
 from pipeline.config import ConfigError
-from pipeline.learn.augment import AugParams, ImageAugment
 
 
 @dataclass

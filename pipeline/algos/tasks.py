@@ -2,7 +2,7 @@
 
 Each task turns collated episodes into tensors (``inputs``), prepares them once per update (ImageNav replays
 the actors' weak augmentation from the stored seeds), and evaluates the agent on a minibatch of whole episodes.
-The PPO update itself (pipeline/learn/trainer.py) is the same for both.
+The PPO update itself (pipeline/algos/trainer.py) is the same for both.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.learn.augment import AugParams, StrongAugment, WeakAugment
+from pipeline.algos.augment import AugParams, StrongAugment, WeakAugment
 from pipeline.store.batches import EpisodeBatch
 
 IMAGENAV_VIEWS = tuple(f"observation.images.rgb_{k}" for k in range(4))

@@ -15,9 +15,8 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from pipeline.config import ConfigError
-from pipeline.learn.augment import AUG_MODES, StrongAugment
-from pipeline.learn.ppo import (
+from pipeline.algos.augment import AUG_MODES, StrongAugment
+from pipeline.algos.ppo import (
     PPOConfig,
     compute_gae,
     episode_minibatches,
@@ -29,9 +28,10 @@ from pipeline.learn.ppo import (
     policy_loss,
     total_loss,
 )
-from pipeline.learn.rewards import episode_rewards
-from pipeline.learn.ssl import MomentumContrast, SSLConfig, ssl_loss
-from pipeline.learn.tasks import ImageNavTask, episode_frames, make_task
+from pipeline.algos.rewards import episode_rewards
+from pipeline.algos.ssl import MomentumContrast, SSLConfig, ssl_loss
+from pipeline.algos.tasks import ImageNavTask, episode_frames, make_task
+from pipeline.config import ConfigError
 from pipeline.models.encoders import Encoder, to_float_image
 from pipeline.store import Episode
 from pipeline.store.batches import collate
@@ -363,7 +363,7 @@ class Learner:
     ) -> dict[str, float]:
         """One behaviour-cloning step: the negative log-likelihood of the stored (oracle) actions, the weak
         augmentation replayed from the stored seeds, plus ``aux_weight`` times the goal distance/bearing
-        regression on the episodes and on panorama ``pairs`` (pipeline/learn/imitation.py)."""
+        regression on the episodes and on panorama ``pairs`` (pipeline/algos/imitation.py)."""
         self.agent.train()
         r = self._rollouts(episodes, None)
         out = self._forward(self._prepare(r), r, torch.arange(len(episodes), device=self.device))

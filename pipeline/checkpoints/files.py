@@ -1,4 +1,4 @@
-"""Policy checkpoints: written atomically by the learner, read by actors, ``navpipe eval`` and probes.
+"""Policy checkpoints: written atomically by the training loops, read by actors, ``navpipe eval`` and probes.
 
 A checkpoint is a folder ``<run>/checkpoints/ckpt_<version>/`` holding
 

@@ -17,10 +17,10 @@ import gymnasium
 import numpy as np
 import torch
 
+from pipeline.algos.augment import make_generator
+from pipeline.algos.tasks import icemaze_inputs, images_to_tensor, make_rl_augment
+from pipeline.checkpoints.files import load_agent
 from pipeline.errors import NavpipeError
-from pipeline.learn.augment import make_generator
-from pipeline.learn.checkpoint import load_agent
-from pipeline.learn.tasks import icemaze_inputs, images_to_tensor, make_rl_augment
 from pipeline.policy import PolicyOutput
 
 
@@ -123,7 +123,7 @@ POLICIES = {"ImageNavAgent": ImageNavCheckpointPolicy, "IceMazeAgent": IceMazeCh
 
 
 def load_policy(path: Path, observation_space: gymnasium.Space, action_space: gymnasium.Space, num_envs: int):
-    """The actors' checkpoint hook (``pipeline.actors.policies.learner_checkpoint_loader`` returns it)."""
+    """The actors' checkpoint hook (``pipeline.actors.policies.default_checkpoint_loader`` returns it)."""
     if multiprocessing.parent_process() is not None:
         # A spawned actor shares the cores with other actors and the renderer: with more than one intra-op
         # thread, torch's OpenMP workers spin-wait for descheduled peers (measured: 6x slower acting).

@@ -4,7 +4,7 @@ A command module exposes ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run
 arguments and calls one stage. A command with a config also exposes ``config_sections()``, the config dataclasses
 its ``--help`` lists field by field (:data:`OVERRIDE_RULE` says how trailing ``key=value`` arguments reach them).
 Stages are wired in two places: here, where each subcommand runs one stage on what another stored (``collect`` ->
-``train``/``eval`` -> ``probe`` -> ``report``), and in the training loop (``pipeline/learn/loop.py``), which runs
+``train``/``eval`` -> ``probe`` -> ``report``), and in the training loop (``pipeline/training/loop.py``), which runs
 a collection of actors per iteration and then the learner on its shards (docs/ARCHITECTURE.md, section 2).
 """
 

@@ -74,9 +74,9 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from pipeline.actors.envs import env_entry
+    from pipeline.checkpoints.files import load_checkpoint, resolve_checkpoint
     from pipeline.errors import NavpipeError
-    from pipeline.learn.checkpoint import load_checkpoint, resolve_checkpoint
-    from pipeline.learn.evaluate import evaluate_checkpoint
+    from pipeline.training.evaluate import evaluate_checkpoint
 
     checkpoint = resolve_checkpoint(args.checkpoint)
     run_config = load_checkpoint(checkpoint).meta.get("config", {})

@@ -46,7 +46,7 @@ def config_sections() -> list[tuple[str, str, type]]:
     from typing import get_args, get_type_hints
 
     from pipeline.cli import env_sections
-    from pipeline.learn.loop import TrainConfig
+    from pipeline.training.loop import TrainConfig
 
     envs = get_args(get_type_hints(TrainConfig)["env"])
     return [("Train config fields (TrainConfig)", "", TrainConfig), *env_sections(envs)]
@@ -56,7 +56,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     """--ray, then the trailing key=value pairs, as overrides of TrainConfig."""
     from pipeline.cli import chosen_env, env_config_class
     from pipeline.config import route_overrides
-    from pipeline.learn.loop import TrainConfig
+    from pipeline.training.loop import TrainConfig
 
     env_cls = env_config_class(chosen_env(TrainConfig, args.config, args.overrides))
     return [*([f"ray={args.ray}"] if args.ray else []), *route_overrides(args.overrides, TrainConfig, env_cls)]
@@ -70,8 +70,8 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.actors.ray_actors import ray_cluster
     from pipeline.config import load_config
     from pipeline.errors import NavpipeError
-    from pipeline.learn.loop import Run, TrainConfig
-    from pipeline.learn.ranks import torchrun_world_size
+    from pipeline.training.loop import Run, TrainConfig
+    from pipeline.training.ranks import torchrun_world_size
 
     if args.resume:
         if args.config or args.overrides:
@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = load_config(TrainConfig, args.config, _overrides(args))
         root = Path(args.run or f"runs/{Path(args.config).stem if args.config else 'train'}")
     if torchrun_world_size() > 1:
-        from pipeline.learn.distributed_run import train_on_ranks
+        from pipeline.training.distributed_run import train_on_ranks
 
         main, checkpoint = train_on_ranks(root, cfg, args.ray, show_progress=not args.quiet)
     else:

@@ -9,5 +9,6 @@ their stored poses), and the controller that navigates ImageNav by it:
 - :mod:`.train`: the training stage (``navpipe relpose``), its metrics and checkpoints;
 - :mod:`.controller`: a policy that turns toward the estimated goal, walks, gets around walls and stops.
 
-It imports envs, store and models, and nothing from learn/ or actors/ above it but the policy protocol.
+It imports envs, store and models, and nothing from checkpoints/, actors/ or training/ above it but the policy
+protocol (its training stage, :mod:`.train`, sits above checkpoints/: it writes checkpoints).
 """

@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipeline.checkpoints.files import load_checkpoint, save_checkpoint
 from pipeline.config import ConfigError, save_config, to_dict
 from pipeline.errors import NavpipeError
-from pipeline.learn.checkpoint import load_checkpoint, save_checkpoint
 from pipeline.models.relpose import FUSIONS, RelPoseNet
 from pipeline.relpose.controller import ControllerConfig
 from pipeline.relpose.geometry import column_to_angle, relative_pose, shift_to_yaw, wrap

@@ -1,7 +1,7 @@
 """Data-parallel PPO on R ranks: :class:`DistributedLearner` steps exactly as one :class:`Learner` would.
 
 Every rank holds the iteration's global episode list in seed order, its own episodes in full and the others' as
-stubs (``pipeline/learn/rank_episodes.py``), and the same generator, so every rank draws the same global
+stubs (``pipeline/training/rank_episodes.py``), and the same generator, so every rank draws the same global
 minibatches of whole episodes as one process. For each minibatch a rank computes the loss on its own episodes
 of it, a mean over its F_r real frames, and back-propagates that loss times F_r / F (F: the minibatch's frames
 over all ranks). Summing those gradients over ranks gives the gradient of the loss over all F frames, which is
@@ -28,15 +28,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from pipeline.config import ConfigError
-from pipeline.learn.ppo import (
+from pipeline.algos.ppo import (
     episode_minibatches,
     explained_variance,
 )
-from pipeline.learn.rank_episodes import EpisodeStub
-from pipeline.learn.ranks import Ranks
-from pipeline.learn.trainer import Learner, LearnerConfig
+from pipeline.algos.trainer import Learner, LearnerConfig
+from pipeline.config import ConfigError
 from pipeline.store import Episode
+from pipeline.training.rank_episodes import EpisodeStub
+from pipeline.training.ranks import Ranks
 
 ADVANTAGE_EPS = 1e-8  # ppo.normalize_advantages' eps
 NORM_INPUTS = ("goal_delta", "imu")  # what IceMazeAgent.update_obs_norm keeps statistics of

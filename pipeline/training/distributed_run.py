@@ -24,14 +24,14 @@ from pathlib import Path
 import torch
 
 from pipeline.actors.ray_actors import ray_cluster
+from pipeline.checkpoints.files import remove_checkpoint_temps
 from pipeline.config import ConfigError, from_dict, read_yaml_mapping, to_dict
-from pipeline.learn.checkpoint import remove_checkpoint_temps
-from pipeline.learn.ddp import DistributedLearner
-from pipeline.learn.loop import Run, TrainConfig, run_lock
-from pipeline.learn.rank_episodes import global_episodes, read_share
-from pipeline.learn.ranks import Ranks, torchrun_ranks, torchrun_world_size
 from pipeline.store import RolloutDataset
 from pipeline.store.manifest import is_dataset
+from pipeline.training.ddp import DistributedLearner
+from pipeline.training.loop import Run, TrainConfig, run_lock
+from pipeline.training.rank_episodes import global_episodes, read_share
+from pipeline.training.ranks import Ranks, torchrun_ranks, torchrun_world_size
 
 
 def check_ranked(cfg: TrainConfig, world: int) -> None:

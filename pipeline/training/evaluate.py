@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.actors.collect import CollectConfig, collect
-from pipeline.learn.checkpoint import resolve_checkpoint
+from pipeline.checkpoints.files import resolve_checkpoint
 from pipeline.metrics import episode_summary, table1_markdown
 from pipeline.store import RolloutDataset
 

@@ -37,19 +37,7 @@ from tqdm import tqdm
 from pipeline.actors.actor import contiguous_runs
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, resolve_env_config
-from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_config, to_dict
-from pipeline.errors import NavpipeError
-from pipeline.learn.checkpoint import (
-    checkpoint_dir,
-    latest_checkpoint,
-    load_agent,
-    load_trainer_state,
-    read_meta,
-    remove_checkpoint_temps,
-    save_checkpoint,
-)
-from pipeline.learn.evaluate import evaluate_checkpoint
-from pipeline.learn.imitation import (
+from pipeline.algos.imitation import (
     EpisodeCache,
     ImitationConfig,
     imitation_batches,
@@ -58,11 +46,23 @@ from pipeline.learn.imitation import (
     open_label_datasets,
     validation_episodes,
 )
-from pipeline.learn.tasks import IMAGENAV_VIEWS
-from pipeline.learn.trainer import Learner, LearnerConfig, ModelConfig
+from pipeline.algos.tasks import IMAGENAV_VIEWS
+from pipeline.algos.trainer import Learner, LearnerConfig, ModelConfig
+from pipeline.checkpoints.files import (
+    checkpoint_dir,
+    latest_checkpoint,
+    load_agent,
+    load_trainer_state,
+    read_meta,
+    remove_checkpoint_temps,
+    save_checkpoint,
+)
+from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_config, to_dict
+from pipeline.errors import NavpipeError
 from pipeline.metrics import episode_summary
 from pipeline.store import RolloutDataset, covered_seed_indices
 from pipeline.store.manifest import is_dataset
+from pipeline.training.evaluate import evaluate_checkpoint
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,7 @@ class TrainConfig(LearnerConfig):
     # The seed's phased training: e.g. a dry maze first, then ice with the swap. Empty: one phase throughout.
     curriculum: tuple[CurriculumPhase, ...] = ()
     # "ppo" (PPO, + SSL when ssl.enabled) collects every iteration; "bc" clones the stored actions of the
-    # datasets named in imitation.datasets (pipeline/learn/imitation.py) and collects nothing; "dagger" plays
+    # datasets named in imitation.datasets (pipeline/algos/imitation.py) and collects nothing; "dagger" plays
     # the mixture of dagger's schedule into the run's dataset each iteration, then clones the oracle labels of
     # every episode stored so far (the run's, plus imitation.datasets if any): the store is the aggregate.
     algo: Literal["ppo", "bc", "dagger"] = "ppo"
@@ -430,7 +430,7 @@ class Run:
             return
         learner_threads = torch.get_num_threads()
         if self.cfg.actors == 1 and not self.cfg.overlap:
-            torch.set_num_threads(1)  # acting beside the renderer: one thread, see pipeline/learn/checkpoint_policy.py
+            torch.set_num_threads(1)  # acting beside the renderer: one thread, see pipeline/checkpoints/policy.py
         try:
             for first, count in contiguous_runs(missing):
                 self._collect(checkpoint, version, first, count)

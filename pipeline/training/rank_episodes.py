@@ -15,9 +15,9 @@ from collections.abc import Collection
 
 import numpy as np
 
-from pipeline.learn.ranks import Ranks
 from pipeline.store import Episode, RolloutDataset
 from pipeline.store.readers import read_record
+from pipeline.training.ranks import Ranks
 
 
 class EpisodeStub(Episode):

@@ -3,7 +3,7 @@
 Movement and collision, the success / stop rule, the reward (paper section 4.2, eq. 2 and 3), the geodesic
 follower's action (the oracle label every step stores) and the goal's distance and bearing. The single env calls
 them with N = 1 on its own grids, the native vector env (:mod:`.vector`) with all its worlds, and the learner
-recomputes rewards from stored info with :func:`rewards` (``pipeline/learn/rewards.py``), so all of them play by
+recomputes rewards from stored info with :func:`rewards` (``pipeline/algos/rewards.py``), so all of them play by
 the same rules. Row i of ``pose`` (x, y, yaw) is world i.
 """
 
