@@ -28,10 +28,10 @@ fi
 if step relpose; then  # the relative-pose network, correlation fusion, 40 minutes on both cores
   "${NAVPIPE[@]}" relpose --config configs/relpose/correlation.yaml --run runs/relpose_correlation
 fi
-if step fusions; then  # late, mid and correlation fusion at equal wall time (12 minutes, one thread each, together)
+if step fusions; then  # late, mid and correlation fusion at equal wall time (10 minutes, one thread each, run together)
   for fusion in late mid correlation; do
-    "${NAVPIPE[@]}" relpose --config configs/relpose/correlation.yaml --run "runs/relpose_${fusion}_12min" \
-      fusion=$fusion minutes=12 threads=1 max_episodes=2000 eval_every=50 &
+    "${NAVPIPE[@]}" relpose --config configs/relpose/correlation.yaml --run "runs/relpose_${fusion}_10min" \
+      fusion=$fusion minutes=10 threads=1 max_episodes=2000 eval_every=25 &
   done
   wait
 fi

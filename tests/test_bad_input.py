@@ -239,7 +239,7 @@ def test_checkpoints_record_the_sha256_of_their_weights(tmp_path):
     assert meta["weights_sha256"] == hashlib.sha256((ckpt / "model.safetensors").read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("model", ["icemaze", "imagenav"])
+@pytest.mark.parametrize("model", ["icemaze", "imagenav", "imagenav_dagger_v0"])
 def test_flipped_bytes_in_a_copy_of_a_shipped_model_are_refused(tmp_path, model):
     copy = tmp_path / model
     shutil.copytree(ROOT / "models" / model, copy)

@@ -158,3 +158,18 @@ def test_the_read_out_finds_the_labelled_bin():
         5.0,
     )
     assert loss_right < loss_wrong
+
+
+def test_the_probes_read_a_relpose_checkpoints_strip_encoder_one_view_at_a_time(tmp_path):
+    from pipeline.checkpoints.files import load_encoder, save_checkpoint
+
+    torch.manual_seed(3)
+    net = RelPoseNet("correlation", image_size=64, dim=16, width=8, hidden=16).eval()
+    save_checkpoint(tmp_path, 0, net)
+    encoder, spec = load_encoder(tmp_path / "checkpoints" / "ckpt_000000")
+    assert spec["name"] == "relpose_strip" and encoder.feature_dim == 32
+    views = torch.randint(0, 256, (2, 64, 64, 3), dtype=torch.uint8)
+    with torch.no_grad():
+        columns = net.encode(views)  # a single view read as a (narrow) strip: the same weights, the same columns
+        probed = encoder(views.permute(0, 3, 1, 2).float() / 255.0)
+    torch.testing.assert_close(probed, torch.cat([columns.mean(-1), columns.amax(-1)], dim=1))

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from pipeline.checkpoints.files import load_agent
@@ -44,28 +45,47 @@ def test_icemaze_model_loads_and_acts_in_the_env():
         env.close()
 
 
-IMAGENAV = Path(__file__).resolve().parents[1] / "models" / "imagenav"
+MODELS = Path(__file__).resolve().parents[1] / "models"
+IMAGENAV = MODELS / "imagenav"  # the relative-pose controller (ImageNav-v1)
+IMAGENAV_V0 = MODELS / "imagenav_dagger_v0"  # the imitation agent of ImageNav-v0, kept as a baseline
 
 
-def test_imagenav_model_is_small_pickle_free_and_carded():
-    files = {p.name for p in IMAGENAV.iterdir()}
+@pytest.mark.parametrize("folder,trained_by", [(IMAGENAV, "navpipe relpose"), (IMAGENAV_V0, "navpipe train")])
+def test_imagenav_models_are_small_pickle_free_and_carded(folder, trained_by):
+    files = {p.name for p in folder.iterdir()}
     assert {"meta.json", "model.safetensors", "README.md", "results.json"} <= files
     assert not [f for f in files if f.endswith((".pt", ".pth", ".pkl", ".bin"))], files
-    assert sum(p.stat().st_size for p in IMAGENAV.iterdir()) <= 10 * 2**20  # a shipped model stays under 10 MiB
-    card = (IMAGENAV / "README.md").read_text()
-    assert "navpipe train" in card and "navpipe eval --checkpoint models/imagenav" in card
-    summary = json.loads((IMAGENAV / "results.json").read_text())["summary"]
+    assert sum(p.stat().st_size for p in folder.iterdir()) <= 10 * 2**20  # a shipped model stays under 10 MiB
+    card = (folder / "README.md").read_text()
+    assert trained_by in card and f"navpipe eval --checkpoint models/{folder.name}" in card
+    summary = json.loads((folder / "results.json").read_text())["summary"]
     assert {"sr/easy", "spl/easy", "sr/overall"} <= set(summary)
 
 
-def test_imagenav_model_loads_and_acts_in_the_env():
+def test_the_imagenav_model_is_the_relpose_controller_and_acts_in_the_env():
     from pipeline.envs.imagenav.env import ImageNavEnv
 
-    agent, ckpt = load_agent(IMAGENAV)
+    net, ckpt = load_agent(IMAGENAV)
+    assert ckpt.meta["agent"] == "RelPoseNet" and net.kwargs["fusion"] == "correlation"
+    env = ImageNavEnv({**ckpt.meta["config"]["env_config"], "split": "test"})
+    try:
+        obs, info = env.reset(seed=0)
+        policy = load_policy(IMAGENAV, env.observation_space, env.action_space, 1)
+        policy.reset(0, seed=0)
+        out = policy.act({k: np.asarray(v)[None] for k, v in obs.items()}, [info])
+        assert out.actions.shape == (1,) and 0 <= int(out.actions[0]) < 4 and np.isfinite(out.log_probs).all()
+    finally:
+        env.close()
+
+
+def test_the_v0_imitation_agent_still_loads_and_acts():
+    from pipeline.envs.imagenav.env import ImageNavEnv
+
+    agent, ckpt = load_agent(IMAGENAV_V0)
     env = ImageNavEnv({**ckpt.meta["config"]["env_config"], "split": "test"})
     try:
         obs, _ = env.reset(seed=0)
-        policy = load_policy(IMAGENAV, env.observation_space, env.action_space, 1)
+        policy = load_policy(IMAGENAV_V0, env.observation_space, env.action_space, 1)
         policy.reset(0, seed=0)
         out = policy.act({k: np.asarray(v)[None] for k, v in obs.items()}, [{}])
         assert out.actions.shape == (1,) and 0 <= int(out.actions[0]) < 4 and np.isfinite(out.log_probs).all()

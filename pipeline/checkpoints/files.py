@@ -323,6 +323,12 @@ def load_encoder(path: str | Path, expect: str | None = None) -> tuple[torch.nn.
 
     ckpt = load_checkpoint(path)
     kwargs = ckpt.meta.get("agent_kwargs", {})
+    if ckpt.meta.get("agent") == "RelPoseNet":  # its strip encoder, read one view at a time
+        kwargs = {
+            **kwargs,
+            "encoder": "relpose_strip",
+            "encoder_kwargs": {"dim": kwargs["dim"], "width": kwargs["width"]},
+        }
     name = kwargs.get("encoder")
     prefix = "encoder."
     weights = {k[len(prefix) :]: v for k, v in ckpt.state_dict.items() if k.startswith(prefix)}

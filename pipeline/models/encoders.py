@@ -159,7 +159,18 @@ class SmallCNN(Encoder):
         return self.pool(self.feature_maps(images)).flatten(1)
 
 
-ENCODERS: dict[str, type[Encoder]] = {"resnet18_half": ResNet18Half, "small_cnn": SmallCNN}
+def _relpose_view_encoder(**kwargs: int) -> Encoder:
+    from pipeline.models.relpose import RelPoseViewEncoder
+
+    return RelPoseViewEncoder(**kwargs)
+
+
+# relpose_strip: the relative-pose network's strip encoder, read one view at a time (probes only)
+ENCODERS: dict[str, Callable[..., Encoder]] = {
+    "resnet18_half": ResNet18Half,
+    "small_cnn": SmallCNN,
+    "relpose_strip": _relpose_view_encoder,
+}
 
 
 def build_encoder(name: str, image_size: int = 64, **kwargs: int) -> Encoder:

@@ -81,10 +81,27 @@ class StripEncoder(nn.Module):
         self.columns = nn.Conv1d(width * rows, dim, 1)
 
     def forward(self, strips: torch.Tensor) -> torch.Tensor:
-        x = strips.permute(0, 3, 1, 2).float().div_(255.0).sub_(0.5)
-        x = self.convs(x)  # (B, width, rows, N)
+        return self.column_features(strips.permute(0, 3, 1, 2).float().div_(255.0))
+
+    def column_features(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) float images in [0, 1] -> (B, dim, W / 8)."""
+        x = self.convs(images - 0.5)  # (B, width, rows, N)
         b, c, h, n = x.shape
         return self.columns(x.reshape(b, c * h, n))
+
+
+class RelPoseViewEncoder(StripEncoder):
+    """The strip encoder read as a single-image encoder, for the room-type probes: (B, 3, H, W) float images in
+    [0, 1] -> (B, 2 * dim), each column feature's mean and max over the image. Its weights are a RelPoseNet's
+    ``encoder.*``; a single view wraps around at its edges where a strip would continue."""
+
+    def __init__(self, image_size: int = 64, dim: int = 64, width: int = 32):
+        super().__init__(image_size, dim, width)
+        self.image_size, self.feature_dim = image_size, 2 * dim
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        f = self.column_features(images)
+        return torch.cat([f.mean(-1), f.amax(-1)], dim=1)
 
 
 def _view_vectors(f: torch.Tensor) -> torch.Tensor:
