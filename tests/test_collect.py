@@ -85,7 +85,10 @@ def test_collect_validate_append_and_refuse(tmp_path):
     [
         (["--env", "minigrid"], "unknown env 'minigrid'"),
         (["--format", "lerobot,hdf5"], "unknown ['hdf5']"),
-        (["--policy", "missing.pt"], "neither random, oracle nor an existing checkpoint"),
+        (
+            ["--policy", "missing.pt"],
+            "neither one of ['random', 'oracle', 'pose-controller'] nor an existing checkpoint",
+        ),
         (["--policy", "pyproject.toml"], "not a navpipe checkpoint"),  # exists, but is no checkpoint
         (["--policy", "configs"], "not a navpipe checkpoint"),
         (["--episodes", "0"], "episodes=0 must be >= 1"),

@@ -255,7 +255,14 @@ REFUSED = {
 }
 TRAINS_ON_RANKS = [  # learner options that train under torchrun (the tests above run several of them)
     [],
-    ["ssl.enabled=true", "precision=bf16", "env=imagenav", "augment.mode=inconsistent", "augment.strong_in_rl=true"],
+    [
+        "ssl.enabled=true",
+        "precision=bf16",
+        "env=imagenav",
+        "reward=dense",
+        "augment.mode=inconsistent",
+        "augment.strong_in_rl=true",
+    ],
     ["max_policy_lag=1", "value_warmup_iterations=1", "ppo.target_kl=0.05", "model.value_head=hl_gauss"],
     ["model.memory=none", "device=auto", "ray=local", "ppo.normalize_advantages=false"],
 ]

@@ -98,12 +98,12 @@ def chosen_env(cls: type, path: str | None, items: list[str]) -> str:
     return cls().env
 
 
-def env_config_class(env: str) -> type | None:
-    """The config dataclass of the registry's env ``env`` (None for a name it does not know: the config's own
-    validation says so, with the choices)."""
-    from pipeline.actors.envs import ENVS
+def env_config_class(env: str) -> type:
+    """The config dataclass of the registry's env ``env``; a name it does not know is an error listing the envs,
+    before any override is read against a config that does not exist."""
+    from pipeline.actors.envs import env_entry
 
-    return ENVS[env].load_config_class() if env in ENVS else None
+    return env_entry(env).load_config_class()
 
 
 def refuse_overrides(command: str, items: list[str]) -> None:

@@ -46,8 +46,11 @@ class Agreement:
         return dataclasses.asdict(self)
 
 
-# For a batch of panoramas over several scenes; measured 0.54-0.67 / 39-45 dB / 0.0002-0.0028 from 16 to 128 px.
-AGREEMENT_LIMITS = Agreement(mean_abs_error=2.0, psnr_db=32.0, mismatch_fraction=0.01)
+# For a batch of panoramas over several scenes (ImageNav-v1's 90-degree views; 16 panoramas of scenes 0, 5, 40, 80):
+# measured 1.28 / 34.4 dB / 0.013 at 16 px, 0.99 / 37.4 / 0.0063 at 32 px, 0.78 / 40.3 / 0.0024 at 64 px (a
+# pixel covers more of the scene than with v0's 45-degree views, so more pixels hold an edge). The controls, views
+# in the wrong order or upside down, give 28-59 / 10-14 dB / 0.39-0.66.
+AGREEMENT_LIMITS = Agreement(mean_abs_error=4.0, psnr_db=29.0, mismatch_fraction=0.04)
 
 
 def image_agreement(reference: np.ndarray, other: np.ndarray) -> Agreement:
