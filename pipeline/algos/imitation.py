@@ -27,13 +27,17 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav.oracle import goal_in_agent_frame
+from pipeline.errors import NavpipeError
 from pipeline.store import Episode, RolloutDataset, dataset_root
 from pipeline.store.batches import shuffled
 from pipeline.store.manifest import ShardRecord
@@ -215,6 +219,55 @@ def label_shards(datasets: list[RolloutDataset], max_episodes: int = 0) -> list[
     return out
 
 
+FROZEN_SHARDS = "imitation_shards.json"  # in the run folder: the labelled shards a run learns from, fixed at start
+
+
+def _shard_entry(ds: RolloutDataset, record: ShardRecord) -> dict:
+    """What identifies a shard for good: where it is, and its files' checksums (a rewrite changes them)."""
+    return {
+        "dataset": str(ds.root),
+        "shard_id": record.shard_id,
+        "format": record.format,
+        "episodes": record.episodes,
+        "frames": record.frames,
+        "files": dict(record.files),
+    }
+
+
+def save_frozen_shards(path: Path, shards: list[LabelShard]) -> None:
+    """Record ``shards`` at ``path`` atomically, so a resume reads these and not what the datasets hold later."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        json.dump([_shard_entry(ds, record) for ds, record in shards], f, indent=1)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_frozen_shards(path: Path, datasets: list[RolloutDataset]) -> list[LabelShard]:
+    """The shards ``path`` records, found in ``datasets`` as they are now; one gone or rewritten since the run
+    started is refused, since the run would no longer learn from what it learned from before."""
+    by_root = {str(ds.root): ds for ds in datasets}
+    out: list[LabelShard] = []
+    for entry in json.loads(path.read_text()):
+        name = f"shard {entry['shard_id']} ({entry['format']}) of imitation dataset {entry['dataset']}"
+        ds = by_root.get(entry["dataset"])
+        if ds is None:
+            raise NavpipeError(
+                f"{name} is one this run learns from, but the dataset is no longer in imitation.datasets: "
+                "restore the run's config.yaml, or start a new run"
+            )
+        record = next((r for r in ds.shards() if (r.shard_id, r.format) == (entry["shard_id"], entry["format"])), None)
+        if record is None or _shard_entry(ds, record) != entry:
+            state = "is gone" if record is None else "has changed"
+            raise NavpipeError(
+                f"{name} {state} since this run started, so the run cannot resume exactly: restore that shard, "
+                "or start a new run"
+            )
+        out.append((ds, record))
+    return out
+
+
 def labelled_frames(shards: list[LabelShard]) -> int:
     """Frames stored in ``shards``: the size of the labelled set a run reads."""
     return sum(record.frames for _, record in shards)
@@ -274,12 +327,24 @@ def imitation_batches(
     views: tuple[str, ...] = (),
     cache: EpisodeCache | None = None,
 ) -> Iterator[ImitationBatch]:
-    """Iteration ``iteration``'s ``steps_per_iteration`` batches of ``batch_episodes`` episodes. Its stream and
-    draws come from (seed, iteration) alone, passing over the data as often as needed, so a resumed run sees
-    the same. ``views`` names the stored panorama fields that pairs take their goals from; with a ``cache``
-    the episodes come from memory (refreshed with the datasets' new shards first) instead of the shards.
-    ``imitation.max_episodes`` limits which shards are read (``label_shards``)."""
-    shards = label_shards(datasets, cfg.max_episodes)
+    """``shard_batches`` over the shards of ``datasets`` that ``imitation.max_episodes`` allows
+    (``label_shards``)."""
+    return shard_batches(label_shards(datasets, cfg.max_episodes), cfg, seed, iteration, views, cache)
+
+
+def shard_batches(
+    shards: list[LabelShard],
+    cfg: ImitationConfig,
+    seed: int,
+    iteration: int,
+    views: tuple[str, ...] = (),
+    cache: EpisodeCache | None = None,
+) -> Iterator[ImitationBatch]:
+    """Iteration ``iteration``'s ``steps_per_iteration`` batches of ``batch_episodes`` episodes of ``shards``.
+    Its stream and draws come from (seed, iteration) alone, passing over the data as often as needed, so a
+    resumed run given the same shards sees the same. ``views`` names the stored panorama fields that pairs take
+    their goals from; with a ``cache`` the episodes come from memory (refreshed with new shards first) instead
+    of the shards."""
 
     def endless() -> Iterator[Episode]:
         for p in itertools.count():

@@ -12,8 +12,9 @@ A run folder holds ``config.yaml``, ``dataset/`` (the run's rollout store), ``ch
 
 Killed anywhere, ``navpipe train --resume RUN`` restarts from the latest checkpoint: committed shards of the
 current version are kept and the missing ones refilled, an evaluation the kill interrupted is redone, and
-nothing is played or learned twice. One trainer at a time holds ``train.lock``; under it, a start clears the
-temporaries of killed checkpoint writes.
+nothing is played or learned twice (imitation reads the labelled shards recorded in ``imitation_shards.json``
+when the run started, whatever was added to their datasets since). One trainer at a time holds ``train.lock``;
+under it, a start clears the temporaries of killed checkpoint writes.
 """
 
 from __future__ import annotations
@@ -38,12 +39,16 @@ from pipeline.actors.actor import contiguous_runs
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.algos.imitation import (
+    FROZEN_SHARDS,
     EpisodeCache,
     ImitationConfig,
-    imitation_batches,
+    LabelShard,
     label_shards,
     labelled_frames,
+    load_frozen_shards,
     open_label_datasets,
+    save_frozen_shards,
+    shard_batches,
     validation_episodes,
 )
 from pipeline.algos.tasks import IMAGENAV_VIEWS
@@ -366,6 +371,19 @@ class Run:
             return []
         return open_label_datasets(cfg.imitation.datasets, self.entry.gym_id, size)
 
+    def frozen_label_shards(self, labels: list[RolloutDataset], fresh: bool) -> list[LabelShard]:
+        """The shards of ``labels`` the run learns from: chosen when it starts and recorded in the run folder,
+        so episodes added to those datasets later cannot change a resumed iteration (DAgger's own dataset grows
+        by design and is read afresh each iteration). A run begun before this record existed fixes them now."""
+        if not labels:
+            return []
+        path = self.root / FROZEN_SHARDS
+        if not fresh and path.is_file():
+            return load_frozen_shards(path, labels)
+        shards = label_shards(labels, self.cfg.imitation.max_episodes)
+        save_frozen_shards(path, shards)
+        return shards
+
     # ---------------------------------------------------------------------------------------------- phases
     def phase_for(self, version: int) -> int:
         """Index of the curriculum phase iteration ``version`` belongs to (0 without a curriculum)."""
@@ -538,13 +556,14 @@ class Run:
         checkpoint = latest_checkpoint(self.root)
         if checkpoint is None:
             agent = self.initial_agent()
-            labels = self.label_datasets(agent)  # before checkpoint 0: bad input must leave no run behind
+            # before checkpoint 0: bad input must leave no run behind
+            frozen = self.frozen_label_shards(self.label_datasets(agent), fresh=True)
             learner = self.make_learner(agent)
             checkpoint = self.write_checkpoint(0, agent, config=to_dict(cfg), trainer_state=learner.trainer_state())
             frames_total = 0
         else:
             agent, ckpt = load_agent(checkpoint)
-            labels = self.label_datasets(agent)
+            frozen = self.frozen_label_shards(self.label_datasets(agent), fresh=False)
             learner = self.make_learner(agent)
             state = load_trainer_state(checkpoint)
             if state is not None:
@@ -561,17 +580,17 @@ class Run:
             player = self.player(version)  # the checkpoint version whose episodes this iteration learns from
             if cfg.algo == "bc":  # offline: nothing is collected, the labelled datasets are read instead
                 t1, episodes = t0, []
-                stats = self._imitate(learner, labels, version)
-                record = {"labelled_frames": labelled_frames(label_shards(labels, cfg.imitation.max_episodes))}
+                stats = self._imitate(learner, frozen, version)
+                record = {"labelled_frames": labelled_frames(frozen)}
             elif cfg.algo == "dagger":  # play the mixture into the store, then clone everything stored so far
                 self.collect_for(version, checkpoint)
                 t1 = time.perf_counter()
                 episodes = self.episodes_for(version, fields=["action"])
-                aggregate = [*labels, *self._own_datasets(version)]
+                aggregate = [*frozen, *label_shards(self._own_datasets(version))]
                 stats = self._imitate(learner, aggregate, version)
                 record = {
                     "dagger/beta": cfg.dagger.beta(version),
-                    "labelled_frames": labelled_frames(label_shards(aggregate)),
+                    "labelled_frames": labelled_frames(aggregate),
                     **episode_summary(episodes),
                 }
             else:
@@ -644,14 +663,14 @@ class Run:
         roots = sorted({self.dataset_for(v) for v in range(version + 1)})
         return [RolloutDataset.open(root) for root in roots if is_dataset(root)]
 
-    def _imitate(self, learner: Learner, labels: list[RolloutDataset], version: int) -> dict[str, float]:
+    def _imitate(self, learner: Learner, shards: list[LabelShard], version: int) -> dict[str, float]:
         """One behaviour-cloning iteration: ``imitation.steps_per_iteration`` steps on stored oracle episodes."""
         im = self.cfg.imitation
         if im.in_memory and self._cache is None:
             self._cache = EpisodeCache()
         steps = [
             learner.imitation_step(batch.episodes, batch.pairs, im.action_weight, im.aux_weight)
-            for batch in imitation_batches(labels, im, self.cfg.seed, version, IMAGENAV_VIEWS, self._cache)
+            for batch in shard_batches(shards, im, self.cfg.seed, version, IMAGENAV_VIEWS, self._cache)
         ]
         out = {k: float(np.mean([s[k] for s in steps])) for k in steps[0] if k != "frames"}
         return {**out, "frames": sum(s["frames"] for s in steps)}
