@@ -16,10 +16,12 @@ earlier, killed collector still holds it, so no seed index can be played and sto
 from __future__ import annotations
 
 import dataclasses
+import errno
 import fcntl
 import multiprocessing as mp
 import os
 import queue
+import re
 import socket
 import sys
 import time
@@ -313,6 +315,33 @@ def _run_ray(
         return run_ray_actors(ds, tasks, cfg.episodes, show_progress, cfg.ray_gpus, cfg.ray_replacements)
 
 
+# The last line of an actor's traceback for a full disk: "OSError: [Errno 28] No space left on device: '<path>'".
+_DISK_FULL = re.compile(rf"^OSError: \[Errno {errno.ENOSPC}\] [^:\n]*: '([^'\n]*)'", re.MULTILINE)
+
+
+def disk_full(path: str) -> NavpipeError:
+    """The one-line failure of a collect that ran out of disk: the fix is space, then the same command."""
+    return NavpipeError(
+        f"the disk is full writing {path}; free space, then run the same collect again (it fills the missing episodes)"
+    )
+
+
+def _disk_full_path(failures: dict[int, str]) -> str | None:
+    """The path a failed actor could not write for lack of space, if that is why one failed."""
+    return next((m.group(1) for msg in failures.values() if (m := _DISK_FULL.search(msg))), None)
+
+
+def _play_in_process(tasks: list[ActorTask]) -> int:
+    """The tasks in this process; errors propagate (play() aborts its pending shards first), a full disk as one
+    line."""
+    try:
+        return sum(play(t) for t in tasks)
+    except OSError as exc:
+        if exc.errno != errno.ENOSPC:
+            raise
+        raise disk_full(str(exc.filename)) from None
+
+
 def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
     """Run a collection into ``cfg.out``; raises NavpipeError with one clear message on bad input or failure."""
     entry = env_entry(cfg.env)
@@ -353,13 +382,15 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
         tasks = [t for ts in plans for t in ts]
         start = time.perf_counter()
         if cfg.in_process:
-            frames = sum(play(t) for t in tasks)  # errors propagate; play() aborts its pending shards first
+            frames = _play_in_process(tasks)
             episodes, failures = len(indices), {}
         elif cfg.ray is not None:
             episodes, frames, failures = _run_ray(cfg, ds, tasks, show_progress)
         else:
             episodes, frames, failures = _run_actors(plans, cfg.episodes, show_progress)
         seconds = time.perf_counter() - start
+    if failures and (path := _disk_full_path(failures)) is not None:
+        raise disk_full(path)
     if failures:
         lines = "\n".join(f"  actor {k}: {msg.strip()}" for k, msg in sorted(failures.items()))
         raise NavpipeError(
