@@ -1,14 +1,15 @@
 """Resuming a damaged collection: holes in a seed's indices are filled first, a shard stored in only some of the
 dataset's formats is reported and replaced, and actors of a dead driver create nothing.
 
-Datasets come from in-process collects of the render-free synthetic env; the one Ray test uses ``--ray local``.
+Datasets come from in-process collects of the render-free synthetic env. The Ray collect that fills a hole is in
+tests/test_ray_collect.py, whose module sets the one Ray token of the test session: a second in-process Ray
+cluster with other auth settings makes the next one's GCS refuse the driver (InvalidAuthToken).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import shutil
 import socket
 import subprocess
@@ -142,24 +143,3 @@ def test_the_next_collect_clears_a_dead_drivers_staging(tmp_path):
     (staging / "shards" / ".tmp.7.s0-i000002-000.mcap").write_bytes(b"half")
     _collect(root, 2)
     assert not staging.exists() and not untrusted_entries(root)
-
-
-@pytest.fixture()
-def loopback_ray(monkeypatch):
-    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-
-
-def test_ray_collect_fills_holes_and_leaves_no_ray_process(tmp_path, loopback_ray):
-    """``ray=local`` plays the hole and the appended indices; after it, no process of its cluster is left."""
-    import psutil
-    import ray
-
-    root = tmp_path / "ds"
-    _with_hole(root)
-    _collect(root, 6, ray="local", actors=2)
-    assert not ray.is_initialized()
-    assert _indices(root) == list(range(12))
-    report = validate_dataset(root)
-    assert report.ok and not report.warnings, report.render()
-    mine = psutil.Process(os.getpid()).children(recursive=True)
-    assert not [p for p in mine if p.is_running() and p.status() != psutil.STATUS_ZOMBIE], mine

@@ -190,3 +190,24 @@ def test_train_with_ray_actors_learns_what_local_actors_learn(ray_head, tmp_path
     name = "checkpoints/ckpt_000001/model.safetensors"
     a, b = (load_file(str(tmp_path / run / name)) for run in ("ray", "local"))
     assert max((a[k] - b[k]).abs().max().item() for k in a) < 1e-5
+
+
+def test_ray_collect_fills_holes_and_leaves_no_ray_process(tmp_path):
+    """``ray=local`` plays the seed's missing indices, then appends; after it, no process of its cluster is left."""
+    import psutil
+    import ray
+
+    root = tmp_path / "ds"
+    local = {**SYNTHETIC, "actors": 1, "in_process": True, "env_config": {"max_steps": 12}, "out": str(root)}
+    collect(CollectConfig(**local, episodes=4), show_progress=False)
+    collect(CollectConfig(**local, episodes=2, first_index=8), show_progress=False)  # a hole at 4..7
+    ray_settings = {k: v for k, v in local.items() if k != "in_process"}
+    before = {p.pid for p in psutil.Process(os.getpid()).children(recursive=True)}  # e.g. the module's ray head
+    collect(CollectConfig(**{**ray_settings, "actors": 2}, episodes=6, ray="local"), show_progress=False)
+    assert not ray.is_initialized()
+    played = RolloutDataset.open(root).episodes(fields=["action"])
+    assert sorted(int(ep.meta["seed_index"]) for ep in played) == list(range(12))
+    report = validate_dataset(root)
+    assert report.ok and not report.warnings, report.render()
+    mine = [p for p in psutil.Process(os.getpid()).children(recursive=True) if p.pid not in before]
+    assert not [p for p in mine if p.is_running() and p.status() != psutil.STATUS_ZOMBIE], mine
