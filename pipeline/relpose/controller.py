@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipeline.envs.angles import wrap_angle
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.models.relpose import RelPoseNet
 from pipeline.policy import PolicyOutput
@@ -86,7 +87,7 @@ class PoseController:
         self.goal = seen if self.goal is None else (kept * self.goal + seen) / (kept + 1.0)
         self.weight = kept + 1.0
         dx, dy = self.goal - self.pose[:2]
-        return (math.atan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi, math.hypot(dx, dy)
+        return wrap_angle(math.atan2(dy, dx) - yaw), math.hypot(dx, dy)
 
     def act(self, bearing: float, distance: float, collided: bool) -> int:
         """The next action from the goal's estimated bearing (radians, CCW) and distance, and whether the last

@@ -16,12 +16,9 @@ import math
 
 import numpy as np
 
+from pipeline.envs.angles import wrap_angle
+
 STRIP_ORDER = (0, 3, 2, 1)  # the views, left to right, in a seamless clockwise strip
-
-
-def wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles (radians) wrapped to [-pi, pi)."""
-    return (np.asarray(angle) + math.pi) % (2 * math.pi) - math.pi
 
 
 def relative_pose(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -29,8 +26,8 @@ def relative_pose(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     counter-clockwise from A's heading, their distance in metres, and B's heading minus A's, wrapped."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    bearing = wrap(np.arctan2(dy, dx) - a[..., 2])
-    return bearing, np.hypot(dx, dy), wrap(b[..., 2] - a[..., 2])
+    bearing = wrap_angle(np.arctan2(dy, dx) - a[..., 2])
+    return bearing, np.hypot(dx, dy), wrap_angle(b[..., 2] - a[..., 2])
 
 
 def to_strip(views: np.ndarray) -> np.ndarray:
@@ -47,7 +44,7 @@ def angle_to_column(angle: np.ndarray, columns: int) -> np.ndarray:
 
 def column_to_angle(column: np.ndarray, columns: int) -> np.ndarray:
     """Inverse of :func:`angle_to_column`: the heading-relative angle of a (fractional) column, wrapped."""
-    return wrap(math.pi / 4 - (np.asarray(column) + 0.5) * 2 * math.pi / columns)
+    return wrap_angle(math.pi / 4 - (np.asarray(column) + 0.5) * 2 * math.pi / columns)
 
 
 def yaw_to_shift(yaw: np.ndarray, columns: int) -> np.ndarray:
@@ -58,4 +55,4 @@ def yaw_to_shift(yaw: np.ndarray, columns: int) -> np.ndarray:
 
 def shift_to_yaw(shift: np.ndarray, columns: int) -> np.ndarray:
     """Inverse of :func:`yaw_to_shift`, wrapped."""
-    return wrap(np.asarray(shift) * 2 * math.pi / columns)
+    return wrap_angle(np.asarray(shift) * 2 * math.pi / columns)

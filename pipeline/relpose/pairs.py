@@ -19,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from pipeline.envs.angles import wrap_angle
 from pipeline.errors import NavpipeError
-from pipeline.relpose.geometry import angle_to_column, relative_pose, to_strip, wrap, yaw_to_shift
+from pipeline.relpose.geometry import angle_to_column, relative_pose, to_strip, yaw_to_shift
 from pipeline.relpose.loss import PairTargets
 from pipeline.store import RolloutDataset
 
@@ -92,7 +93,7 @@ def quarter_turn(strips: np.ndarray, poses: np.ndarray, turns: np.ndarray) -> tu
         sel = turns % 4 == q
         out[sel] = np.roll(strips[sel], q * view, axis=-2)
     turned = poses.copy()
-    turned[:, 2] = wrap(poses[:, 2] + turns * np.pi / 2)
+    turned[:, 2] = wrap_angle(poses[:, 2] + turns * np.pi / 2)
     return out, turned
 
 

@@ -31,10 +31,11 @@ import torch
 
 from pipeline.checkpoints.files import load_checkpoint, save_checkpoint
 from pipeline.config import ConfigError, save_config, to_dict
+from pipeline.envs.angles import wrap_angle
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import FUSIONS, RelPoseNet
 from pipeline.relpose.controller import ControllerConfig
-from pipeline.relpose.geometry import column_to_angle, relative_pose, shift_to_yaw, wrap
+from pipeline.relpose.geometry import column_to_angle, relative_pose, shift_to_yaw
 from pipeline.relpose.loss import circular_peak, expected_distance, relpose_loss
 from pipeline.relpose.pairs import (
     FrameBank,
@@ -118,7 +119,7 @@ class RelPoseConfig:
 
 
 def degrees(x: np.ndarray) -> np.ndarray:
-    return np.degrees(np.abs(wrap(x)))
+    return np.degrees(np.abs(wrap_angle(x)))
 
 
 @torch.no_grad()
@@ -171,7 +172,9 @@ def held_out(cfg: RelPoseConfig, evaluation: FrameBank, train: FrameBank) -> Hel
         train, cfg.eval_pairs, cfg.eval_band, cfg.seed + 3, at_most=True
     )  # constants from training pairs
     bearing, distance, _ = relative_pose(train.poses[ta], train.poses[tb])
-    bearing = wrap(bearing - np.random.default_rng(cfg.seed + 3).integers(4, size=len(ta)) * math.pi / 2)  # turned A
+    bearing = wrap_angle(
+        bearing - np.random.default_rng(cfg.seed + 3).integers(4, size=len(ta)) * math.pi / 2
+    )  # turned A
     grid = np.linspace(-math.pi, math.pi, 360, endpoint=False)
     constant = grid[np.argmin([np.median(degrees(bearing - g)) for g in grid])]
     return HeldOut(bank, a, b, shuffled_partners(bank, a, b, cfg.seed + 4), near_a, near_b, float(constant),
