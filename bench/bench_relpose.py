@@ -1,6 +1,8 @@
 """Relative-pose training speed: pairs per second of one gradient step, for the all-pairs batch (B frames of a few
 scenes encoded once, every in-band pair among them scored) against one pair per sample (each pair's two frames
-encoded for it), and what rendering fresh pairs on the fly would cost instead of reading stored frames.
+encoded for it), with glibc's default allocator against the freed blocks kept (``pipeline.allocator``, what
+``navpipe relpose`` runs with), and what rendering fresh pairs on the fly would cost instead of reading stored
+frames.
 
   MUJOCO_GL=egl .venv/bin/python bench/bench_relpose.py --dataset datasets/imagenav_oracle_test
   MUJOCO_GL=egl .venv/bin/python bench/bench_relpose.py --threads 1 --steps 3
@@ -17,6 +19,7 @@ import time
 import numpy as np
 import torch
 
+from pipeline.allocator import keep_freed_blocks
 from pipeline.envs.imagenav.env import ImageNavConfig, Scene, load_apartment
 from pipeline.envs.render_agreement import random_poses
 from pipeline.relpose.pairs import FrameBank, load_frames, scene_batch
@@ -79,9 +82,13 @@ def main() -> None:
     bank = load_frames([args.dataset], frame_stride=1)
     base = RelPoseConfig(datasets=(args.dataset,), eval_dataset=args.dataset)
     rows = []
+    shipped = RelPoseConfig(**{**base.__dict__, "scenes_per_batch": 8, "frames_per_scene": 24})
+    pairs, sec = step_seconds(shipped, bank, args.steps)  # before keep_freed_blocks: glibc's default allocator
+    rows.append(("all pairs: 8 scenes x 24 frames, glibc's default allocator", pairs, sec))
+    keep_freed_blocks()  # what navpipe relpose does; process-wide, so every row below has it
     pairs, sec = step_seconds(base, bank, args.steps, one_pair_per_sample=192)
     rows.append(("one pair per sample, 192 pairs (384 encodings)", pairs, sec))
-    for scenes, frames in ((12, 16), (8, 24), (4, 48)):
+    for scenes, frames in ((12, 16), (8, 24), (6, 32), (4, 48)):
         cfg = RelPoseConfig(**{**base.__dict__, "scenes_per_batch": scenes, "frames_per_scene": frames})
         pairs, sec = step_seconds(cfg, bank, args.steps)
         rows.append((f"all pairs: {scenes} scenes x {frames} frames ({scenes * frames} encodings)", pairs, sec))

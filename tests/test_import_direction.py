@@ -20,7 +20,14 @@ PACKAGES = ("pipeline", "probes")
 # import besides its own. A module belongs to the layer of its longest matching prefix.
 LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "leaves": (
-        ("pipeline.errors", "pipeline.config", "pipeline.filenames", "pipeline.jsonsafe", "pipeline.threads"),
+        (
+            "pipeline.errors",
+            "pipeline.config",
+            "pipeline.filenames",
+            "pipeline.jsonsafe",
+            "pipeline.threads",
+            "pipeline.allocator",
+        ),
         (),
     ),
     "policy": (("pipeline.policy",), ("leaves",)),
@@ -37,6 +44,11 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "checkpoints": (("pipeline.checkpoints",), ("leaves", "policy", "envs", "store", "models", "algos", "relpose")),
     "relpose.train": (("pipeline.relpose.train",), ("leaves", "envs", "store", "models", "relpose", "checkpoints")),
     "actors": (("pipeline.actors",), ("leaves", "policy", "envs", "store", "models", "relpose", "checkpoints")),
+    # The learned agent's training stage plays its checkpoints into the store for DAgger: above the actors.
+    "relpose.agent_train": (
+        ("pipeline.relpose.agent_train",),
+        ("leaves", "envs", "store", "models", "relpose", "checkpoints", "relpose.train", "actors"),
+    ),
     "metrics": (("pipeline.metrics",), ("leaves", "envs", "store")),
     "training": (
         ("pipeline.training",),
@@ -73,6 +85,7 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
             "checkpoints",
             "relpose.train",
             "actors",
+            "relpose.agent_train",
             "metrics",
             "training",
             "report",

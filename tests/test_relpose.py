@@ -125,7 +125,9 @@ def test_the_all_pairs_batch_gives_the_loss_of_pairs_taken_one_by_one():
     assert len(i) and (bank.scenes[i] == bank.scenes[j]).all() and (i != j).all()
     feats = net.encode(torch.from_numpy(bank.strips))
     batched, _ = relpose_loss(
-        net.pair_logits(feats[i], feats[j]), pair_targets(bank.poses[i], bank.poses[j], net.columns), net.max_distance
+        net.indexed_pair_logits(feats, torch.from_numpy(i), torch.from_numpy(j)),
+        pair_targets(bank.poses[i], bank.poses[j], net.columns),
+        net.max_distance,
     )
     one_by_one = []
     for p, q in zip(i, j, strict=True):
@@ -133,6 +135,26 @@ def test_the_all_pairs_batch_gives_the_loss_of_pairs_taken_one_by_one():
         loss, _ = relpose_loss(logits, pair_targets(bank.poses[[p]], bank.poses[[q]], net.columns), net.max_distance)
         one_by_one.append(loss)
     torch.testing.assert_close(batched, torch.stack(one_by_one).mean(), atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize("fusion", ["late", "mid", "correlation"])
+def test_strips_prepared_once_score_their_pairs_as_the_gathered_pairs_do(fusion):
+    """The all-pairs batch prepares each strip once (its unit columns, spectrum and projection) and gathers
+    them per pair: the logits and the encoder's gradients are those of features gathered per pair."""
+    torch.manual_seed(3)
+    net = RelPoseNet(fusion, image_size=16, dim=16, width=8, hidden=16)
+    strips = torch.randint(0, 256, (6, 16, 64, 3), dtype=torch.uint8)
+    i, j = torch.tensor([0, 1, 2, 3, 0, 5, 5]), torch.tensor([1, 2, 3, 4, 5, 0, 2])
+    grads = []
+    for indexed in (True, False):
+        net.zero_grad()
+        feats = net.encode(strips)
+        out = net.indexed_pair_logits(feats, i, j) if indexed else net.pair_logits(feats[i], feats[j])
+        (out.bearing.square().mean() + out.yaw.sin().mean() + out.distance.mean()).backward()
+        grads.append((out, [p.grad.clone() for p in net.encoder.parameters()]))
+    (a, ga), (b, gb) = grads
+    for x, y in ((a.bearing, b.bearing), (a.yaw, b.yaw), (a.distance, b.distance), *zip(ga, gb, strict=True)):
+        torch.testing.assert_close(x, y, atol=1e-5, rtol=1e-4)
 
 
 def test_band_pairs_keep_the_band_and_one_scene():

@@ -64,7 +64,7 @@ def test_memory_keeps_the_goal_through_a_bad_estimate_and_follows_the_agents_own
     # Dead reckoning: estimates that agree with the agent's own turns keep the fused goal where it was.
     c2 = PoseController(ControllerConfig(turn_threshold_deg=15, memory=0.9, turn_degrees=10))
     c2.act(math.radians(40), 2.0, False)  # turns left 10 degrees
-    first = c2.goal.copy()
+    first = c2.memory.goal.copy()
     c2.act(math.radians(30), 2.0, False)  # the same goal, 10 degrees less to the left
-    np.testing.assert_allclose(c2.goal, first, atol=1e-9)
+    np.testing.assert_allclose(c2.memory.goal, first, atol=1e-9)
     np.testing.assert_allclose(first, [2 * math.cos(math.radians(40)), 2 * math.sin(math.radians(40))])

@@ -53,9 +53,12 @@ class Checkpoint:
 
 
 def _agent_classes() -> dict[str, type]:
-    from pipeline.models import IceMazeAgent, ImageNavAgent, RelPoseNet
+    from pipeline.models import IceMazeAgent, ImageNavAgent, RelPoseAgent, RelPoseNet
 
-    return {"ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent, "RelPoseNet": RelPoseNet}
+    return {
+        "ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent, "RelPoseNet": RelPoseNet,
+        "RelPoseAgent": RelPoseAgent,
+    }  # fmt: skip
 
 
 def _write_bytes_synced(path: Path, data: bytes) -> None:

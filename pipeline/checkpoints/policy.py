@@ -133,6 +133,10 @@ def load_policy(path: Path, observation_space: gymnasium.Space, action_space: gy
         from pipeline.relpose.controller import RelPosePolicy
 
         return RelPosePolicy(agent, ckpt, Path(path), num_envs)
+    if ckpt.meta["agent"] == "RelPoseAgent":  # the learned policy over a frozen relative-pose network
+        from pipeline.relpose.agent import RelPoseAgentPolicy
+
+        return RelPoseAgentPolicy(agent, ckpt, Path(path), num_envs)
     cls = POLICIES.get(ckpt.meta["agent"])
     if cls is None:
         raise NavpipeError(f"{path}: no actor policy for agent {ckpt.meta['agent']!r}")

@@ -29,6 +29,7 @@ COMMANDS = (
     "export",
     "train",
     "relpose",
+    "relpose_agent",
     "eval",
     "probe",
     "report",

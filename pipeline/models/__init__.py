@@ -1,10 +1,11 @@
 """Learner-side models: visual encoders, the ImageNav and IceMaze agents, value heads, and the relative-pose
-network."""
+network and the policy over it."""
 
 from pipeline.models.encoders import ENCODERS, ResNet18Half, SmallCNN, build_encoder
 from pipeline.models.icemaze_agent import IceMazeAgent
 from pipeline.models.imagenav_agent import ImageNavAgent
 from pipeline.models.relpose import RelPoseNet
+from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.models.value_heads import HLGaussValueHead, ScalarValueHead, build_value_head
 
 __all__ = [
@@ -12,6 +13,7 @@ __all__ = [
     "HLGaussValueHead",
     "IceMazeAgent",
     "ImageNavAgent",
+    "RelPoseAgent",
     "RelPoseNet",
     "ResNet18Half",
     "ScalarValueHead",

@@ -24,6 +24,7 @@ prediction does not depend on the rest of the batch.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -41,6 +42,21 @@ class RelPoseLogits:
     bearing: torch.Tensor
     yaw: torch.Tensor
     distance: torch.Tensor
+
+
+@dataclass
+class Prepared:
+    """Encoded strips and what the fusion derives from each strip alone (:meth:`RelPoseNet.prepare`)."""
+
+    features: torch.Tensor  # (B, dim, N) column features
+    unit: torch.Tensor | None = None  # (B, dim, N) centred unit columns (correlation fusion)
+    spectrum: torch.Tensor | None = None  # (B, dim, N // 2 + 1) their FFT along the strip
+    projection: torch.Tensor | None = None  # (B, 8, N) their projection
+
+    def take(self, index: torch.Tensor) -> Prepared:
+        """The strips at ``index`` (repeats allowed): one row per pair."""
+        fields = (getattr(self, f.name) for f in dataclasses.fields(self))
+        return Prepared(*(None if t is None else t[index] for t in fields))
 
 
 class CircularConv2d(nn.Conv2d):
@@ -191,24 +207,46 @@ class RelPoseNet(nn.Module):
         """(B, H, 4H, 3) uint8 -> (B, dim, N)."""
         return self.encoder(strips)
 
+    def prepare(self, features: torch.Tensor) -> Prepared:
+        """What every pair a strip is in shares, computed once per strip: its column features and, for
+        correlation fusion, its centred unit columns, their spectrum along the strip, and their projection."""
+        if self.fusion != "correlation":
+            return Prepared(features)
+        unit = _unit_columns(features)
+        return Prepared(features, unit, torch.fft.rfft(unit, dim=-1), self.project(unit))
+
     def pair_logits(self, fa: torch.Tensor, fb: torch.Tensor) -> RelPoseLogits:
         """Logits for pairs (A, B) of encoded strips, (P, dim, N) each."""
+        return self.score(self.prepare(fa), self.prepare(fb))
+
+    def indexed_pair_logits(self, features: torch.Tensor, i: torch.Tensor, j: torch.Tensor) -> RelPoseLogits:
+        """Logits for the pairs (features[i], features[j]) of B encoded strips: each strip prepared once, however
+        many pairs it is in (the all-pairs batch scores up to B^2 pairs of B strips)."""
+        prepared = self.prepare(features)
+        return self.score(prepared.take(i), prepared.take(j))
+
+    def score(self, a: Prepared, b: Prepared) -> RelPoseLogits:
+        """Logits for pairs of prepared strips, one pair per row."""
         if self.fusion == "late":
-            h = self.mlp(torch.cat([_view_vectors(fa), _view_vectors(fb)], dim=1))
+            h = self.mlp(torch.cat([_view_vectors(a.features), _view_vectors(b.features)], dim=1))
             return RelPoseLogits(self.bearing_out(h), self.yaw_out(h), self.distance_out(h))
         if self.fusion == "mid":
-            h = self.trunk(torch.cat([fa, fb], dim=1))
+            h = self.trunk(torch.cat([a.features, b.features], dim=1))
             pooled = torch.cat([h.mean(-1), h.amax(-1)], dim=1)
             return RelPoseLogits(self.bearing_out(h).squeeze(1), self.yaw_out(pooled), self.distance_out(pooled))
-        ua, ub = _unit_columns(fa), _unit_columns(fb)
-        scores = circular_xcorr(ua, ub) / ua.shape[-1]  # (P, N): mean normalised correlation at each shift
+        n = a.unit.shape[-1]
+        # circular_xcorr(a.unit, b.unit) / n and circular_align(b, .), from the strips' own spectra
+        scores = torch.fft.irfft((a.spectrum.conj() * b.spectrum).sum(dim=-2), n=n, dim=-1) / n
         yaw = self.yaw_refine((scores * self.yaw_scale).unsqueeze(1)).squeeze(1)
-        aligned = circular_align(ub, torch.softmax(yaw, dim=-1))
+        turn = torch.fft.rfft(torch.softmax(yaw, dim=-1), dim=-1).conj().unsqueeze(-2)
+        aligned = torch.fft.irfft(turn * b.spectrum, n=n, dim=-1)
+        # The projection is per column and the turn's weights sum to 1, so turning B's projection is
+        # projecting the turned B: 8 channels turned instead of dim.
+        aligned_projection = torch.fft.irfft(turn * torch.fft.rfft(b.projection, dim=-1), n=n, dim=-1)
         local = [
-            (ua * torch.roll(aligned, -d, dims=-1)).sum(1) for d in range(-self.local_shifts, self.local_shifts + 1)
+            (a.unit * torch.roll(aligned, -d, dims=-1)).sum(1) for d in range(-self.local_shifts, self.local_shifts + 1)
         ]
-        x = torch.cat([torch.stack(local, dim=1), self.project(ua), self.project(aligned)], dim=1)
-        h = self.trunk(x)
+        h = self.trunk(torch.cat([torch.stack(local, dim=1), a.projection, aligned_projection], dim=1))
         pooled = torch.cat([h.mean(-1), h.amax(-1)], dim=1)
         return RelPoseLogits(self.bearing_out(h).squeeze(1), yaw, self.distance_out(pooled))
 

@@ -6,11 +6,8 @@ it: :class:`RelPosePolicy` takes it from the relative-pose network (the goal pan
 the current panorama every step); :class:`TruePosePolicy` reads the true one from ``info`` (privileged: the
 ceiling a perfect estimate would reach, never a deployable agent).
 
-Memory (``memory`` > 0): the controller keeps where it believes the goal is, in the frame of its own odometry
-(dead reckoning from the actions it took: a turn is ``turn_degrees``, an unblocked step ``forward_step``, as the
-env defines them), and fuses each new estimate into it as a running average that forgets at rate ``memory``. So a
-direction seen clearly from afar still steers when the goal is hidden behind a wall, and one bad estimate does not
-turn the agent around.
+Memory (``memory`` > 0): the controller steers by the goal fused over the episode in the frame of its own
+dead reckoning (:class:`pipeline.relpose.memory.GoalMemory`), and stops on each step's own distance estimate.
 
 Getting around walls: a blocked step starts an escape, which turns away by ``escape_turns`` turns (toward the
 goal's side first, and away from the side the previous escape took after a second collision) and then walks up to
@@ -25,14 +22,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from pipeline.envs.angles import wrap_angle
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.models.relpose import RelPoseNet
 from pipeline.policy import PolicyOutput
-from pipeline.relpose.geometry import column_to_angle, to_strip
-from pipeline.relpose.loss import circular_peak, expected_distance
+from pipeline.relpose.memory import GoalMemory
+from pipeline.relpose.readout import GoalReader
 
 
 @dataclass(frozen=True)
@@ -63,31 +58,8 @@ class PoseController:
         self.steps = 0
         self.last_side = 0  # +1 left, -1 right: the side the last escape turned to
         self.escapes = 0
-        self.pose = np.zeros(3)  # odometry (x, y, yaw) from the episode's start
-        self.goal: np.ndarray | None = None  # the fused goal position in the odometry frame
-        self.weight = 0.0
+        self.memory = GoalMemory(self.cfg.memory, self.cfg.turn_degrees, self.cfg.forward_step)
         self.last_action: int | None = None
-
-    def _dead_reckon(self, collided: bool) -> None:
-        """Move the odometry pose by the last action (a blocked step does not move: the env does not slide)."""
-        if self.last_action == MOVE_FORWARD and not collided:
-            self.pose[:2] += self.cfg.forward_step * np.array([math.cos(self.pose[2]), math.sin(self.pose[2])])
-        elif self.last_action in (TURN_LEFT, TURN_RIGHT):
-            turn = math.radians(self.cfg.turn_degrees)
-            self.pose[2] += turn if self.last_action == TURN_LEFT else -turn
-
-    def _fuse(self, bearing: float, distance: float) -> tuple[float, float]:
-        """The goal's bearing and distance from the fused estimate (just this one without memory). It steers;
-        the stop is decided on each step's own distance, since a fused point can sit where no goal is."""
-        if self.cfg.memory <= 0:
-            return bearing, distance
-        x, y, yaw = self.pose
-        seen = np.array([x + distance * math.cos(yaw + bearing), y + distance * math.sin(yaw + bearing)])
-        kept = self.cfg.memory * self.weight
-        self.goal = seen if self.goal is None else (kept * self.goal + seen) / (kept + 1.0)
-        self.weight = kept + 1.0
-        dx, dy = self.goal - self.pose[:2]
-        return wrap_angle(math.atan2(dy, dx) - yaw), math.hypot(dx, dy)
 
     def act(self, bearing: float, distance: float, collided: bool) -> int:
         """The next action from the goal's estimated bearing (radians, CCW) and distance, and whether the last
@@ -99,9 +71,9 @@ class PoseController:
     def _act(self, bearing: float, distance: float, collided: bool) -> int:
         cfg = self.cfg
         self.steps += 1
-        self._dead_reckon(collided)
+        self.memory.move(self.last_action, collided)
         self.near = self.near + 1 if distance < cfg.stop_distance else 0  # on this step's view: stopping is local
-        bearing, _ = self._fuse(bearing, distance)
+        bearing, _ = self.memory.fuse(bearing, distance)  # steer by the fused goal; stopping is local
         if self.near >= cfg.stop_patience and self.steps > cfg.min_steps:
             self.plan = []
             return STOP
@@ -123,7 +95,7 @@ class PoseController:
         return [turn] * self.cfg.escape_turns + [MOVE_FORWARD] * self.cfg.escape_steps
 
 
-def _collided(infos: list[dict[str, Any]], n: int) -> list[bool]:
+def blocked_steps(infos: list[dict[str, Any]], n: int) -> list[bool]:
     return [bool(infos[i].get("collided", False)) if i < len(infos) else False for i in range(n)]
 
 
@@ -141,7 +113,7 @@ class TruePosePolicy:
 
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
         n = len(self.controllers)
-        hit = _collided(infos, n)
+        hit = blocked_steps(infos, n)
         actions = np.array(
             [c.act(float(infos[i]["goal_bearing"]), float(infos[i]["goal_distance"]), hit[i])
              for i, c in enumerate(self.controllers)]
@@ -158,32 +130,18 @@ class RelPosePolicy:
         self.version = ckpt.version
         self.cfg = ControllerConfig(**ckpt.meta.get("config", {}).get("controller", {}))
         self.controllers = [PoseController(self.cfg) for _ in range(num_envs)]
-        self.goal: torch.Tensor | None = None
-        self.needs_goal = np.ones(num_envs, bool)
+        self.reader = GoalReader(net, num_envs)
 
     def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
         self.controllers[env_index].reset()
-        self.needs_goal[env_index] = True
-
-    @torch.no_grad()
-    def estimate(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """(bearing radians, distance metres) of each sub-env's goal; the goal encoded once per episode."""
-        current = self.net.encode(torch.from_numpy(to_strip(np.asarray(obs["rgb"]))))
-        if self.goal is None or self.goal.shape != current.shape:
-            self.goal, self.needs_goal[:] = torch.zeros_like(current), True
-        todo = np.flatnonzero(self.needs_goal)
-        if todo.size:
-            self.goal[todo] = self.net.encode(torch.from_numpy(to_strip(np.asarray(obs["goal"])[todo])))
-            self.needs_goal[todo] = False
-        logits = self.net.pair_logits(current, self.goal)
-        bearing = column_to_angle(circular_peak(logits.bearing).numpy(), self.net.columns)
-        return bearing, expected_distance(logits.distance, self.net.max_distance).numpy()
+        self.reader.reset(env_index)
 
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
         n = len(self.controllers)
-        bearing, distance = self.estimate(obs)
-        hit = _collided(infos, n)
+        estimate = self.reader.read(obs)[1]
+        hit = blocked_steps(infos, n)
         actions = np.array(
-            [c.act(float(bearing[i]), float(distance[i]), hit[i]) for i, c in enumerate(self.controllers)]
-        )
+            [c.act(float(estimate.bearing[i]), float(estimate.distance[i]), hit[i])
+             for i, c in enumerate(self.controllers)]
+        )  # fmt: skip
         return PolicyOutput(actions, np.zeros(n, np.float32), np.zeros(n, np.float32))

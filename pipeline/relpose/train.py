@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipeline.allocator import keep_freed_blocks
 from pipeline.checkpoints.files import load_checkpoint, save_checkpoint
 from pipeline.config import ConfigError, save_config, to_dict
 from pipeline.envs.angles import wrap_angle
@@ -211,7 +212,7 @@ def batch_loss(
         scale = torch.from_numpy(rng.uniform(1 - cfg.brightness, 1 + cfg.brightness, len(index)).astype(np.float32))
         strips = (strips.float() * scale[:, None, None, None]).clamp_(0, 255).to(torch.uint8)
     feats = net.encode(strips)
-    logits = net.pair_logits(feats[torch.from_numpy(i)], feats[torch.from_numpy(j)])
+    logits = net.indexed_pair_logits(feats, torch.from_numpy(i), torch.from_numpy(j))
     targets = pair_targets(poses[i], poses[j], net.columns)
     loss, parts = relpose_loss(logits, targets, net.max_distance, cfg.yaw_weight)
     return loss, len(i), parts
@@ -223,6 +224,7 @@ def train_relpose(cfg: RelPoseConfig, run: Path, show_progress: bool = True) -> 
     if (run / "logs.jsonl").exists():
         raise NavpipeError(f"{run} already holds a relpose run; pass another --run")
     torch.set_num_threads(cfg.threads)
+    keep_freed_blocks()  # each step's tensors are tens of MB: reuse them instead of mapping fresh pages
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     # Every input is read and checked before anything is written; the small held-out set first.

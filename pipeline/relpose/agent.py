@@ -1,0 +1,172 @@
+"""The learned ImageNav agent over the frozen relative-pose network: its inputs, its labelled steps, its policy.
+
+The agent (:class:`pipeline.models.relpose_agent.RelPoseAgent`) sees, each step, the frozen network's column
+features of the current panorama and a context vector (:func:`context_vector`): the network's bearing and
+distance distributions for the goal panorama, their point estimates, the goal fused over the episode by dead
+reckoning (:class:`pipeline.relpose.memory.GoalMemory`, the controller's memory), the previous action and
+whether it was blocked. It learns the oracle's action from them: behaviour cloning on stored oracle episodes,
+then DAgger (:mod:`pipeline.relpose.agent_train`).
+
+The network is frozen, so the inputs of every stored step can be computed once (:func:`labelled_steps`), and the
+same code computes them live (:class:`RelPoseAgentPolicy`): a stored episode replays the memory exactly as the
+policy ran it, since the stored action is the one executed and ``info.collided`` says whether it was blocked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.envs.imagenav.actions import NUM_ACTIONS
+from pipeline.models.relpose import RelPoseNet
+from pipeline.models.relpose_agent import RelPoseAgent
+from pipeline.policy import PolicyOutput
+from pipeline.relpose.controller import blocked_steps
+from pipeline.relpose.geometry import to_strip
+from pipeline.relpose.memory import GoalMemory
+from pipeline.relpose.pairs import GOAL_VIEWS, VIEWS
+from pipeline.relpose.readout import GoalReader, GoalReadout, read_out
+from pipeline.store import Episode
+
+LABEL = "info.oracle_action"  # the oracle's action at every stored step, whoever acted
+COLLIDED = "info.collided"  # whether the step before this one was blocked
+
+
+def context_dim(net: RelPoseNet) -> int:
+    """The context vector's length for ``net``'s bins."""
+    return net.columns + net.distance_bins + 6 + (NUM_ACTIONS + 1) + 1
+
+
+def context_vector(
+    net: RelPoseNet, readout: GoalReadout, fused: np.ndarray, prev_action: np.ndarray, collided: np.ndarray
+) -> np.ndarray:
+    """(P, context_dim) float32: the bearing and distance distributions, the estimate and the fused goal
+    (cos, sin of the bearing, distance over the network's range), the previous action one-hot (first slot: none,
+    at an episode's first step) and the blocked flag."""
+    scale = net.max_distance
+    estimate = [np.cos(readout.bearing), np.sin(readout.bearing), readout.distance / scale]
+    memory = [np.cos(fused[:, 0]), np.sin(fused[:, 0]), np.minimum(fused[:, 1], scale) / scale]
+    previous = np.eye(NUM_ACTIONS + 1, dtype=np.float32)[np.asarray(prev_action) + 1]
+    return np.concatenate(
+        [readout.bearing_probs, readout.distance_probs, np.stack(estimate + memory, axis=1), previous,
+         np.asarray(collided, np.float32)[:, None]], axis=1,
+    ).astype(np.float32)  # fmt: skip
+
+
+def replay_memory(
+    memory: GoalMemory, readout: GoalReadout, prev_action: np.ndarray, collided: np.ndarray
+) -> np.ndarray:
+    """(T, 2) fused (bearing, distance) over one episode's steps, from its start."""
+    memory.reset()
+    out = np.empty((len(prev_action), 2))
+    for t, (action, hit) in enumerate(zip(prev_action, collided, strict=True)):
+        memory.move(None if action < 0 else int(action), bool(hit))
+        out[t] = memory.fuse(float(readout.bearing[t]), float(readout.distance[t]))
+    return out
+
+
+@dataclass
+class LabelledSteps:
+    """The agent's inputs at stored steps and the oracle's action there: columns (F, dim, N) float16, context
+    (F, C) float32, labels (F,) int64, and each step's episode (F,)."""
+
+    columns: torch.Tensor
+    context: np.ndarray
+    labels: np.ndarray
+    episode: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    @staticmethod
+    def join(parts: list[LabelledSteps]) -> LabelledSteps:
+        return LabelledSteps(
+            torch.cat([p.columns for p in parts]), np.concatenate([p.context for p in parts]),
+            np.concatenate([p.labels for p in parts]), np.concatenate([p.episode for p in parts]),
+        )  # fmt: skip
+
+
+FIELDS = [*VIEWS, *GOAL_VIEWS, "action", LABEL, COLLIDED]
+
+
+@torch.no_grad()
+def labelled_steps(net: RelPoseNet, episodes: Iterable[Episode], memory: float, chunk: int = 16) -> LabelledSteps:
+    """The agent's inputs and labels at every step of ``episodes`` (read with ``FIELDS``), ``chunk`` episodes
+    encoded at a time."""
+    net.eval()
+    parts, batch, count = [], [], 0
+    gm = GoalMemory(memory)
+
+    def flush() -> None:
+        strips = np.concatenate([to_strip(np.stack([ep.data[v] for v in VIEWS], axis=1)) for ep in batch])
+        goals = to_strip(np.stack([np.stack([ep.data[v][0] for v in GOAL_VIEWS]) for ep in batch]))
+        lengths = [len(ep) for ep in batch]
+        columns = net.encode(torch.from_numpy(strips))
+        goal = net.encode(torch.from_numpy(goals)).repeat_interleave(torch.tensor(lengths), dim=0)
+        readout = read_out(net, net.pair_logits(columns, goal))
+        offset = 0
+        for k, ep in enumerate(batch):
+            rows = slice(offset, offset + lengths[k])
+            acted = ep.data["action"].reshape(-1).astype(np.int64)
+            prev = np.concatenate([[-1], acted[:-1]])
+            hit = ep.data[COLLIDED].reshape(-1).astype(bool)
+            one = GoalReadout(*(x[rows] for x in vars(readout).values()))
+            fused = replay_memory(gm, one, prev, hit)
+            parts.append(LabelledSteps(
+                columns[rows].half(), context_vector(net, one, fused, prev, hit),
+                ep.data[LABEL].reshape(-1).astype(np.int64), np.full(lengths[k], count + k),
+            ))  # fmt: skip
+            offset += lengths[k]
+        batch.clear()
+
+    for ep in episodes:
+        batch.append(ep)
+        if len(batch) == chunk:
+            flush()
+            count += chunk
+    if batch:
+        flush()
+    return LabelledSteps.join(parts)
+
+
+class RelPoseAgentPolicy:
+    """Plays a RelPoseAgent checkpoint: the frozen network's read-out, the goal memory, the agent's argmax."""
+
+    def __init__(self, agent: RelPoseAgent, ckpt, path: Path, num_envs: int, deterministic: bool = True):
+        self.agent = agent.eval()
+        self.name = str(path)
+        self.version = ckpt.version
+        memory = float(ckpt.meta.get("config", {}).get("memory", 0.9))
+        self.memories = [GoalMemory(memory) for _ in range(num_envs)]
+        self.reader = GoalReader(agent.relpose, num_envs)
+        self.prev = np.full(num_envs, -1, np.int64)
+
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
+        self.memories[env_index].reset()
+        self.reader.reset(env_index)
+        self.prev[env_index] = -1
+
+    def executed(self, actions: np.ndarray) -> None:
+        """The actions the envs took (DAgger's mixture may take the oracle's): the memory moves by those."""
+        self.prev = np.asarray(actions, np.int64).reshape(len(self.prev)).copy()
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
+        n = len(self.memories)
+        columns, readout = self.reader.read(obs)
+        hit = np.array(blocked_steps(infos, n))
+        fused = np.empty((n, 2))
+        for i, memory in enumerate(self.memories):
+            memory.move(None if self.prev[i] < 0 else int(self.prev[i]), bool(hit[i]))
+            fused[i] = memory.fuse(float(readout.bearing[i]), float(readout.distance[i]))
+        context = context_vector(self.agent.relpose, readout, fused, self.prev, hit)
+        logits = self.agent(columns.half(), torch.from_numpy(context))
+        actions = logits.argmax(-1).numpy().astype(np.int64)
+        log_probs = torch.log_softmax(logits, -1).gather(1, torch.from_numpy(actions)[:, None])[:, 0].numpy()
+        self.prev = actions.copy()
+        return PolicyOutput(actions, log_probs.astype(np.float32), np.zeros(n, np.float32))

@@ -1,0 +1,54 @@
+"""Where the goal is believed to be, kept across an episode: dead reckoning plus a running fusion of estimates.
+
+The agent keeps its own pose by dead reckoning from the actions it took (a turn is ``turn_degrees``, an
+unblocked step ``forward_step``, as the env defines them; a blocked step does not move, since the env does not
+slide) and keeps the goal's position in that odometry frame. Each new estimate of the goal's bearing and
+distance is placed in the frame and fused into the kept position as a running average that forgets at rate
+``memory``. So a direction seen clearly from afar still points the way when the goal is hidden behind a wall,
+and one bad estimate does not turn the agent around.
+
+The controller steers by it (:mod:`pipeline.relpose.controller`), and the learned agent reads it as an input
+(:mod:`pipeline.relpose.agent`); both replay it identically over stored episodes and live ones.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.envs.angles import wrap_angle
+from pipeline.envs.imagenav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+
+
+class GoalMemory:
+    """One episode's odometry pose and fused goal position."""
+
+    def __init__(self, memory: float, turn_degrees: float = 10.0, forward_step: float = 0.25):
+        self.memory, self.turn, self.forward_step = memory, math.radians(turn_degrees), forward_step
+        self.reset()
+
+    def reset(self) -> None:
+        self.pose = np.zeros(3)  # odometry (x, y, yaw) from the episode's start
+        self.goal: np.ndarray | None = None  # the fused goal position in the odometry frame
+        self.weight = 0.0
+
+    def move(self, action: int | None, collided: bool) -> None:
+        """Dead-reckon the action taken last (None at the episode's start), blocked or not."""
+        if action == MOVE_FORWARD and not collided:
+            self.pose[:2] += self.forward_step * np.array([math.cos(self.pose[2]), math.sin(self.pose[2])])
+        elif action in (TURN_LEFT, TURN_RIGHT):
+            self.pose[2] += self.turn if action == TURN_LEFT else -self.turn
+
+    def fuse(self, bearing: float, distance: float) -> tuple[float, float]:
+        """Fuse an estimate (bearing radians CCW from the heading, distance metres) and return the fused goal's
+        bearing and distance from the current pose (the estimate itself when ``memory`` <= 0)."""
+        if self.memory <= 0:
+            return bearing, distance
+        x, y, yaw = self.pose
+        seen = np.array([x + distance * math.cos(yaw + bearing), y + distance * math.sin(yaw + bearing)])
+        kept = self.memory * self.weight
+        self.goal = seen if self.goal is None else (kept * self.goal + seen) / (kept + 1.0)
+        self.weight = kept + 1.0
+        dx, dy = self.goal - self.pose[:2]
+        return wrap_angle(math.atan2(dy, dx) - yaw), math.hypot(dx, dy)

@@ -1,0 +1,63 @@
+"""What the relative-pose network says of each sub-env's goal, step by step: the shared front end of every policy
+that acts on it (the controller, :mod:`pipeline.relpose.controller`; the learned agent, :mod:`pipeline.relpose.agent`).
+
+The goal panorama is encoded once per episode and the current one every step; the pair's logits are read out as
+the bearing's and distance's distributions and their point estimates (the bearing's strongest mode, the
+distance's expectation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from pipeline.models.relpose import RelPoseLogits, RelPoseNet
+from pipeline.relpose.geometry import column_to_angle, to_strip
+from pipeline.relpose.loss import circular_peak, expected_distance
+
+
+@dataclass
+class GoalReadout:
+    """P pairs' read-out: distributions over the bearing's columns (P, N) and the distance's bins (P, K), and the
+    point estimates, bearing in radians (CCW from the heading) and distance in metres, (P,) each."""
+
+    bearing_probs: np.ndarray
+    distance_probs: np.ndarray
+    bearing: np.ndarray
+    distance: np.ndarray
+
+
+def read_out(net: RelPoseNet, logits: RelPoseLogits) -> GoalReadout:
+    return GoalReadout(
+        torch.softmax(logits.bearing, dim=-1).numpy(),
+        torch.softmax(logits.distance, dim=-1).numpy(),
+        column_to_angle(circular_peak(logits.bearing).numpy(), net.columns),
+        expected_distance(logits.distance, net.max_distance).numpy(),
+    )
+
+
+class GoalReader:
+    """Per sub-env: the goal panorama's features (encoded at the episode's first step), and each step's read-out
+    of the current panorama against them."""
+
+    def __init__(self, net: RelPoseNet, num_envs: int):
+        self.net = net.eval()
+        self.goal: torch.Tensor | None = None
+        self.needs_goal = np.ones(num_envs, bool)
+
+    def reset(self, env_index: int) -> None:
+        self.needs_goal[env_index] = True
+
+    @torch.no_grad()
+    def read(self, obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, GoalReadout]:
+        """The current panoramas' column features (N, dim, columns) and their goals' read-out."""
+        current = self.net.encode(torch.from_numpy(to_strip(np.asarray(obs["rgb"]))))
+        if self.goal is None or self.goal.shape != current.shape:
+            self.goal, self.needs_goal[:] = torch.zeros_like(current), True
+        todo = np.flatnonzero(self.needs_goal)
+        if todo.size:
+            self.goal[todo] = self.net.encode(torch.from_numpy(to_strip(np.asarray(obs["goal"])[todo])))
+            self.needs_goal[todo] = False
+        return current, read_out(self.net, self.net.pair_logits(current, self.goal))

@@ -1,0 +1,102 @@
+"""The learned agent over a frozen relative-pose network: the inputs it is trained on at stored steps are the ones
+it acts on live, its memory is the controller's, and its training stage clones and then runs DAgger."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.actors.collect import CollectConfig, collect
+from pipeline.checkpoints.files import load_agent, save_checkpoint
+from pipeline.errors import NavpipeError
+from pipeline.models.relpose import RelPoseNet
+from pipeline.models.relpose_agent import RelPoseAgent
+from pipeline.relpose.agent import FIELDS, context_dim, labelled_steps
+from pipeline.relpose.agent_train import AgentConfig, train_agent
+from pipeline.store import RolloutDataset
+
+TINY = {"resolution": 16, "difficulty": "easy", "max_steps": 12, "layout": {"min_rooms": 1, "max_rooms": 1}}
+NET = {"image_size": 16, "dim": 16, "width": 8, "hidden": 8, "distance_bins": 8}
+
+
+def _estimator(root) -> str:
+    torch.manual_seed(0)
+    return str(save_checkpoint(root, 0, RelPoseNet(**NET), config={}))
+
+
+def _collect(out, policy: str, episodes: int, seed: int = 0, oracle_mix: float = 0.0) -> RolloutDataset:
+    cfg = CollectConfig(env="imagenav", policy=policy, episodes=episodes, actors=1, in_process=True, out=str(out),
+                        formats=("mcap",), env_config=TINY, seed=seed, oracle_mix=oracle_mix)  # fmt: skip
+    collect(cfg, show_progress=False)
+    return RolloutDataset.open(out)
+
+
+def test_the_inputs_computed_at_stored_steps_are_the_ones_the_agent_acted_on_live(tmp_path):
+    torch.manual_seed(0)
+    net = RelPoseNet(**NET)
+    agent = RelPoseAgent(NET, context_dim(net), view_channels=4, hidden=16)
+    agent.relpose.load_state_dict(net.state_dict())
+    ckpt = save_checkpoint(tmp_path / "agent", 0, agent, config={"memory": 0.9})
+    # The agent plays (argmax) half its steps, the oracle the others: the memory must follow the executed action.
+    ds = _collect(tmp_path / "played", str(ckpt), episodes=3, oracle_mix=0.5)
+    episodes = list(ds.episodes(fields=[*FIELDS, "policy.log_prob"]))
+    steps = labelled_steps(agent.relpose, episodes, memory=0.9)
+    assert len(steps) == sum(len(ep) for ep in episodes) > 10
+    with torch.no_grad():
+        logits = agent(steps.columns, torch.from_numpy(steps.context))
+    log_probs = torch.log_softmax(logits, -1).numpy()
+    acted = np.concatenate([ep.data["action"].reshape(-1) for ep in episodes]).astype(np.int64)
+    stored = np.concatenate([ep.data["policy.log_prob"].reshape(-1) for ep in episodes])
+    mine = np.flatnonzero(stored != 0)  # steps the agent chose (the oracle's store log-prob 0)
+    assert mine.size > 0 and (mine.size < len(acted))
+    np.testing.assert_array_equal(logits.argmax(-1).numpy()[mine], acted[mine])
+    # fp16 columns: a panorama encoded alone or in a batch may round to a neighbouring half
+    np.testing.assert_allclose(log_probs[mine, acted[mine]], stored[mine], atol=1e-3)
+
+
+def test_the_context_holds_the_previous_action_and_the_blocked_flag_of_each_step(tmp_path):
+    ds = _collect(tmp_path / "oracle", "oracle", episodes=2)
+    episodes = list(ds.episodes(fields=FIELDS))
+    net = RelPoseNet(**NET)
+    steps = labelled_steps(net, episodes, memory=0.9)
+    k = net.columns + net.distance_bins + 6
+    previous = steps.context[:, k : k + 5].argmax(1) - 1
+    first = np.concatenate([[True], np.diff(steps.episode) != 0])
+    acted = np.concatenate([ep.data["action"].reshape(-1) for ep in episodes])
+    np.testing.assert_array_equal(previous[first], -1)
+    np.testing.assert_array_equal(previous[~first], np.concatenate([[-1], acted[:-1]])[~first])
+    hit = np.concatenate([ep.data["info.collided"].reshape(-1) for ep in episodes]).astype(np.float32)
+    np.testing.assert_array_equal(steps.context[:, -1], hit)
+    np.testing.assert_array_equal(steps.labels, np.concatenate([ep.data["info.oracle_action"].reshape(-1)
+                                                                for ep in episodes]))  # fmt: skip
+
+
+def test_training_clones_the_oracle_then_plays_dagger_into_the_runs_own_dataset(tmp_path):
+    _collect(tmp_path / "oracle", "oracle", episodes=6)
+    _collect(tmp_path / "held_out", "oracle", episodes=2, seed=5)
+    cfg = AgentConfig(estimator=_estimator(tmp_path / "estimator"), datasets=(str(tmp_path / "oracle"),),
+                      validation_dataset=str(tmp_path / "held_out"), epochs=30, batch_size=32, hidden=32,
+                      dagger_iterations=1, dagger_episodes=2, actors=1, threads=1, env_config=TINY)  # fmt: skip
+    last = train_agent(cfg, tmp_path / "run", show_progress=False)
+    lines = [json.loads(x) for x in (tmp_path / "run" / "logs.jsonl").read_text().splitlines()]
+    assert [line["version"] for line in lines] == [0, 1]
+    assert lines[0]["loss"] < 0.9 * np.log(4)  # 30 passes over the oracle's steps learn more than the prior
+    assert lines[1]["steps"] == lines[0]["steps"] + lines[1]["dagger/played_steps"]
+    assert 0.0 <= lines[1]["agent/val_accuracy"] <= 1.0
+    dagger = RolloutDataset.open(tmp_path / "run" / "dagger")
+    assert [r.policy_version for r in dagger.shards()] == [0]
+    assert sum(1 for _ in dagger.episodes()) == 2
+    agent, _ = load_agent(last)
+    assert type(agent) is RelPoseAgent
+    frozen = load_agent(cfg.estimator)[0].state_dict()
+    assert all(torch.equal(frozen[k], v) for k, v in agent.relpose.state_dict().items())  # the network stays frozen
+
+
+def test_an_estimator_that_is_not_a_relative_pose_network_is_refused_before_anything_is_written(tmp_path):
+    net = RelPoseNet(**NET)
+    agent = RelPoseAgent(NET, context_dim(net))
+    cfg = AgentConfig(estimator=str(save_checkpoint(tmp_path / "a", 0, agent)), datasets=("nowhere",))
+    with pytest.raises(NavpipeError, match="not a relative-pose network"):
+        train_agent(cfg, tmp_path / "run", show_progress=False)
+    assert not (tmp_path / "run").exists()
