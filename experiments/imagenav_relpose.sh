@@ -39,6 +39,13 @@ if step tune; then  # the controller's thresholds, on training scenes only
   .venv/bin/python experiments/relpose_controller.py --policy true --episodes 100
   .venv/bin/python experiments/relpose_controller.py --policy runs/relpose_correlation --episodes 100
 fi
+if step agent; then  # (b): the learned policy over the frozen network, behaviour cloning then 3 DAgger iterations
+  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent.yaml --run runs/relpose_agent
+  for seed in $SEEDS; do
+    "${NAVPIPE[@]}" eval --checkpoint runs/relpose_agent/checkpoints/ckpt_000003 --split test --episodes 100 \
+      --seed "$seed" --out "runs/eval_relpose_agent_test_s$seed"
+  done
+fi
 if step eval; then  # held-out EASY test episodes, two seeds; MEDIUM beside (not a target)
   for seed in $SEEDS; do
     "${NAVPIPE[@]}" eval --checkpoint models/imagenav --split test --episodes 100 --seed "$seed" \

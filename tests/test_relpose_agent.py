@@ -77,7 +77,8 @@ def test_training_clones_the_oracle_then_plays_dagger_into_the_runs_own_dataset(
     _collect(tmp_path / "held_out", "oracle", episodes=2, seed=5)
     cfg = AgentConfig(estimator=_estimator(tmp_path / "estimator"), datasets=(str(tmp_path / "oracle"),),
                       validation_dataset=str(tmp_path / "held_out"), epochs=30, batch_size=32, hidden=32,
-                      dagger_iterations=1, dagger_episodes=2, actors=1, threads=1, env_config=TINY)  # fmt: skip
+                      dagger_iterations=1, dagger_episodes=2, actors=1, threads=1, env_config=TINY,
+                      steps_cache=str(tmp_path / "cache"))  # fmt: skip
     last = train_agent(cfg, tmp_path / "run", show_progress=False)
     lines = [json.loads(x) for x in (tmp_path / "run" / "logs.jsonl").read_text().splitlines()]
     assert [line["version"] for line in lines] == [0, 1]
@@ -91,6 +92,28 @@ def test_training_clones_the_oracle_then_plays_dagger_into_the_runs_own_dataset(
     assert type(agent) is RelPoseAgent
     frozen = load_agent(cfg.estimator)[0].state_dict()
     assert all(torch.equal(frozen[k], v) for k, v in agent.relpose.state_dict().items())  # the network stays frozen
+
+
+def test_stored_steps_are_encoded_once_and_read_back_for_the_same_shards_and_network(tmp_path, monkeypatch):
+    import pipeline.relpose.agent_train as stage
+
+    ds = _collect(tmp_path / "oracle", "oracle", episodes=2)
+    net = RelPoseNet(**NET)
+    first = stage.dataset_steps(net, ds.root, 0.9, cache=tmp_path / "cache")
+    assert len(list((tmp_path / "cache").glob("*.safetensors"))) == 1
+
+    def no_encoding(*args, **kwargs):
+        raise AssertionError("encoded again")
+
+    monkeypatch.setattr(stage, "labelled_steps", no_encoding)
+    again = stage.dataset_steps(net, ds.root, 0.9, cache=tmp_path / "cache")
+    assert torch.equal(first.columns, again.columns)
+    for a, b in ((first.context, again.context), (first.labels, again.labels), (first.episode, again.episode)):
+        np.testing.assert_array_equal(a, b)
+    other = RelPoseNet(**NET)  # other weights, or another memory: the cache is not theirs
+    for args in ((other, ds.root, 0.9), (net, ds.root, 0.5)):
+        with pytest.raises(AssertionError, match="encoded again"):
+            stage.dataset_steps(*args, cache=tmp_path / "cache")
 
 
 def test_an_estimator_that_is_not_a_relative_pose_network_is_refused_before_anything_is_written(tmp_path):

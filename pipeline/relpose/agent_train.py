@@ -15,8 +15,11 @@ holds one line per checkpoint: steps learned from, the training loss, the held-o
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
+import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from pipeline.actors.collect import CollectConfig, collect
@@ -47,6 +51,9 @@ class AgentConfig:
     datasets: tuple[str, ...] = ("datasets/imagenav_oracle_v2",)  # oracle episodes in training scenes
     validation_dataset: str = "datasets/imagenav_oracle_test"  # oracle episodes in test scenes: label accuracy
     max_episodes: int = 0  # per dataset; 0: all
+    # The stored steps' inputs, once computed, are kept here (keyed by the shards, the network and the memory)
+    # and read back by later runs: encoding 185k stored steps takes ~13 minutes on 2 cores. None: not kept.
+    steps_cache: str | None = "cache/relpose_agent"
     memory: float = 0.9  # the goal memory's rate (GoalMemory), as the controller's
     view_channels: int = 8  # column features kept per column
     hidden: int = 256
@@ -92,18 +99,72 @@ def load_estimator(path: str | Path) -> tuple[RelPoseNet, dict[str, Any]]:
     return net.requires_grad_(False).eval(), dict(ckpt.meta["agent_kwargs"])
 
 
-def dataset_steps(net: RelPoseNet, root: str | Path, memory: float, max_episodes: int = 0, **filters) -> LabelledSteps:
+STEPS_FORMAT = "relpose-agent-steps-v1"  # raise when the inputs' layout (context_vector) changes
+
+
+def dataset_steps(
+    net: RelPoseNet,
+    root: str | Path,
+    memory: float,
+    max_episodes: int = 0,
+    show_progress: bool = False,
+    cache: str | Path | None = None,
+    **filters: Any,
+) -> LabelledSteps:
     """The labelled steps of a dataset's episodes (the first ``max_episodes`` in shard order; 0: all), streamed:
-    decoded panoramas are held a few episodes at a time."""
+    decoded panoramas are held a few episodes at a time. With ``cache``, read from there when the same steps were
+    computed before (the same shards, network and memory), else computed and written there."""
     ds = RolloutDataset.open(dataset_root(root))
     missing = [f for f in FIELDS if f not in ds.schema.names]
     if missing:
         raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
+    shards = ds.shards(**filters)
+    path = None
+    if cache is not None:
+        key = {
+            "format": STEPS_FORMAT, "network": _network_digest(net), "memory": memory, "max_episodes": max_episodes,
+            "shards": [(r.shard_id, r.format, dict(r.files)) for r in shards],
+        }  # fmt: skip
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+        path = Path(cache) / f"{Path(root).name}-{digest}.safetensors"
+        if path.exists():
+            return _load_steps(path)
     episodes = itertools.islice(ds.episodes(fields=FIELDS, **filters), max_episodes or None)
+    total = min(max_episodes or math.inf, sum(r.episodes for r in shards))
+    episodes = iter(
+        tqdm(episodes, total=total, desc=f"encoding {Path(root).name}", unit="ep", disable=not show_progress)
+    )
     first = next(episodes, None)
     if first is None:
         raise NavpipeError(f"dataset {root} holds no episodes for the agent to learn from; collect some first")
-    return labelled_steps(net, itertools.chain([first], episodes), memory)
+    steps = labelled_steps(net, itertools.chain([first], episodes), memory)
+    if path is not None:
+        _save_steps(steps, path)
+    return steps
+
+
+def _network_digest(net: RelPoseNet) -> str:
+    """A digest of the network's weights: cached inputs of another network are never read."""
+    h = hashlib.sha256()
+    for name, value in sorted(net.state_dict().items()):
+        h.update(name.encode())
+        h.update(value.detach().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _save_steps(steps: LabelledSteps, path: Path) -> None:
+    """Write atomically: a killed run leaves no half-written cache file to be read later."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tensors = {"columns": steps.columns, "context": torch.from_numpy(steps.context),
+               "labels": torch.from_numpy(steps.labels), "episode": torch.from_numpy(steps.episode)}  # fmt: skip
+    save_file({k: v.contiguous() for k, v in tensors.items()}, tmp)
+    os.replace(tmp, path)
+
+
+def _load_steps(path: Path) -> LabelledSteps:
+    t = load_file(path)
+    return LabelledSteps(t["columns"], t["context"].numpy(), t["labels"].numpy(), t["episode"].numpy())
 
 
 def _passes(
@@ -157,9 +218,17 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True) -> Path
     rng = np.random.default_rng(cfg.seed)
     start = time.monotonic()
     net, relpose_kwargs = load_estimator(cfg.estimator)  # read and check every input before writing
-    bar = tqdm(cfg.datasets, desc="encoding stored steps", disable=not show_progress)
-    data = LabelledSteps.join([dataset_steps(net, root, cfg.memory, cfg.max_episodes) for root in bar])
-    held_out = dataset_steps(net, cfg.validation_dataset, cfg.memory) if cfg.validation_dataset else None
+    data = LabelledSteps.join(
+        [
+            dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache)
+            for root in cfg.datasets
+        ]
+    )
+    held_out = (
+        dataset_steps(net, cfg.validation_dataset, cfg.memory, show_progress=show_progress, cache=cfg.steps_cache)
+        if cfg.validation_dataset
+        else None
+    )
     run.mkdir(parents=True, exist_ok=True)
     save_config(cfg, run / "config.yaml")
     agent = RelPoseAgent(relpose_kwargs, context_dim(net), cfg.view_channels, cfg.hidden)
