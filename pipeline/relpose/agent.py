@@ -135,9 +135,10 @@ def labelled_steps(net: RelPoseNet, episodes: Iterable[Episode], memory: float, 
 
 
 class RelPoseAgentPolicy:
-    """Plays a RelPoseAgent checkpoint: the frozen network's read-out, the goal memory, the agent's argmax."""
+    """Plays a RelPoseAgent checkpoint: the frozen network's read-out, the goal memory, and the action of highest
+    probability (deterministic: the same episode plays the same way)."""
 
-    def __init__(self, agent: RelPoseAgent, ckpt, path: Path, num_envs: int, deterministic: bool = True):
+    def __init__(self, agent: RelPoseAgent, ckpt, path: Path, num_envs: int):
         self.agent = agent.eval()
         self.name = str(path)
         self.version = ckpt.version
