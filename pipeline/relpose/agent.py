@@ -73,7 +73,8 @@ def replay_memory(
 @dataclass
 class LabelledSteps:
     """The agent's inputs at stored steps and the oracle's action there: columns (F, dim, N) float16, context
-    (F, C) float32, labels (F,) int64, and each step's episode (F,)."""
+    (F, C) float32, labels (F,) int64, and the position of each step's episode among those labelled together
+    (F,): steps of one episode are contiguous, in order."""
 
     columns: torch.Tensor
     context: np.ndarray
