@@ -240,3 +240,22 @@ def test_a_relpose_run_gets_its_own_table_and_curve(tmp_path):
     assert "## Relative pose from two panoramas" in report and "## Learning curves" not in report
     assert "| relpose_corr | correlation | 5,000 | 17 | 5 | 30.0 | 60.0 | 88.0 |" in report
     assert (tmp_path / "out" / "relpose_curves.png").stat().st_size > 1000
+
+
+def test_a_relpose_agent_run_gets_a_row_per_checkpoint_and_no_training_curves(tmp_path):
+    from pipeline.report import write_report
+
+    run = tmp_path / "agent"
+    run.mkdir()
+    (run / "config.yaml").write_text("env: imagenav\nestimator: models/imagenav\n")
+    lines = [
+        {"version": 0, "steps": 1000, "loss": 0.6, "agent/val_accuracy": 0.7, "agent/val_nll": 0.61,
+         "dagger/beta": 1.0, "wall_s": 120.0},
+        {"version": 1, "steps": 1200, "loss": 0.5, "agent/val_accuracy": 0.74, "agent/val_nll": 0.59,
+         "dagger/beta": 0.5, "dagger/played_steps": 200, "wall_s": 240.0},
+    ]  # fmt: skip
+    (run / "logs.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+    report = write_report([run], tmp_path / "out").read_text()
+    assert "## A policy over a frozen relative-pose network" in report and "## Learning curves" not in report
+    assert "| agent | BC | 1,000 | 1 | 0.700 | 0.610 | 2 |" in report
+    assert "| agent | DAgger 1 | 1,200 | 0.5 | 0.740 | 0.590 | 4 |" in report

@@ -14,7 +14,13 @@ from pipeline.report.curves import curve_source, plot_learning_curves
 from pipeline.report.episodes import load_episodes, pick_sample_episodes, plot_episode_figure6
 from pipeline.report.icemaze_paths import IceMazePath, plot_icemaze_paths, scripted_icemaze_paths, stored_icemaze_paths
 from pipeline.report.probe_results import ProbeResults, find_probe_results
-from pipeline.report.relpose import is_relpose_run, plot_relpose_curves, relpose_markdown
+from pipeline.report.relpose import (
+    agent_markdown,
+    is_agent_run,
+    is_relpose_run,
+    plot_relpose_curves,
+    relpose_markdown,
+)
 from pipeline.report.runs import ICEMAZE_GROUPS, RunData, load_runs, sample_episode_source
 from pipeline.report.tables import icemaze_markdown, runs_markdown, table1_rows, table2_markdown
 from pipeline.store import RolloutDataset
@@ -115,6 +121,18 @@ def _relpose_section(runs: list[RunData], out: Path) -> list[str]:
     ]
 
 
+def _agent_section(runs: list[RunData]) -> list[str]:
+    return [
+        "## A policy over a frozen relative-pose network",
+        "",
+        "Each checkpoint's accuracy at the oracle's action on held-out test-scene oracle episodes "
+        "(`validation_dataset`); the oracle's share is DAgger's rate in the episodes that checkpoint learned from. "
+        "Navigation figures come from `navpipe eval --checkpoint`.",
+        "",
+        agent_markdown(runs),
+    ]
+
+
 def _icemaze_section(runs: list[RunData], out: Path) -> list[str]:
     """IceMaze runs' curves and table, and the paths on both layouts: the runs' stored episodes (the latest
     evaluation's, else the newest training ones), or the scripted policies' when no IceMaze run is given."""
@@ -172,7 +190,8 @@ def write_report(
         "",
     ]
     relpose = [r for r in runs if is_relpose_run(r)]
-    imagenav = [r for r in runs if r.env != "icemaze" and r not in relpose]
+    agents = [r for r in runs if is_agent_run(r)]
+    imagenav = [r for r in runs if r.env != "icemaze" and r not in relpose and r not in agents]
     icemaze_runs = [r for r in runs if r.env == "icemaze" and r not in relpose]
     if imagenav:
         lines += _curves_section(imagenav, out)
@@ -182,6 +201,8 @@ def write_report(
     lines += _figure6_section(imagenav, out, episodes_per_run)
     if relpose:
         lines += _relpose_section(relpose, out)
+    if agents:
+        lines += _agent_section(agents)
     if icemaze or icemaze_runs:
         lines += _icemaze_section(icemaze_runs, out)
     report = out / "report.md"

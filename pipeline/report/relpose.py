@@ -1,5 +1,6 @@
 """Relative-pose runs (``navpipe relpose``): their held-out ``relpose/*`` figures as a table, and the bearing error
-against pairs seen beside the goal-shuffled control and the constant guess."""
+against pairs seen beside the goal-shuffled control and the constant guess. Runs of the learned agent over the
+frozen network (``navpipe relpose-agent``): a row per checkpoint, with its held-out label accuracy."""
 
 from __future__ import annotations
 
@@ -41,6 +42,25 @@ def relpose_markdown(runs: list[RunData]) -> str:
             *(fmt.format(last[key]) for key, _, fmt in COLUMNS),
         ]
         rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def is_agent_run(run: RunData) -> bool:
+    return any("agent/val_accuracy" in line for line in run.logs)
+
+
+def agent_markdown(runs: list[RunData]) -> str:
+    """One row per checkpoint: behaviour cloning (0), then each DAgger iteration."""
+    head = ["run", "checkpoint", "steps learned from", "oracle's share", "label accuracy", "label NLL", "minutes"]
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for run in runs:
+        for line in (x for x in run.logs if "agent/val_accuracy" in x):
+            what = "BC" if line["version"] == 0 else f"DAgger {line['version']}"
+            cells = [
+                run.name, what, f"{line['steps']:,}", f"{line.get('dagger/beta', 1.0):.3g}",
+                f"{line['agent/val_accuracy']:.3f}", f"{line['agent/val_nll']:.3f}", f"{line['wall_s'] / 60:.0f}",
+            ]  # fmt: skip
+            rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows) + "\n"
 
 
