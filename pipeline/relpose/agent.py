@@ -65,8 +65,7 @@ def replay_memory(
     memory.reset()
     out = np.empty((len(prev_action), 2))
     for t, (action, hit) in enumerate(zip(prev_action, collided, strict=True)):
-        memory.move(None if action < 0 else int(action), bool(hit))
-        out[t] = memory.fuse(float(readout.bearing[t]), float(readout.distance[t]))
+        out[t] = memory.step(int(action), hit, readout.bearing[t], readout.distance[t])
     return out
 
 
@@ -108,8 +107,9 @@ def labelled_steps(net: RelPoseNet, episodes: Iterable[Episode], memory: float, 
         goals = to_strip(np.stack([np.stack([ep.data[v][0] for v in GOAL_VIEWS]) for ep in batch]))
         lengths = [len(ep) for ep in batch]
         columns = net.encode(torch.from_numpy(strips))
-        goal = net.encode(torch.from_numpy(goals)).repeat_interleave(torch.tensor(lengths), dim=0)
-        readout = read_out(net, net.pair_logits(columns, goal))
+        goal_of = len(columns) + torch.repeat_interleave(torch.arange(len(batch)), torch.tensor(lengths))
+        frames = torch.cat([columns, net.encode(torch.from_numpy(goals))])  # each goal prepared once
+        readout = read_out(net, net.indexed_pair_logits(frames, torch.arange(len(columns)), goal_of))
         offset = 0
         for k, ep in enumerate(batch):
             rows = slice(offset, offset + lengths[k])
@@ -162,10 +162,10 @@ class RelPoseAgentPolicy:
         n = len(self.memories)
         columns, readout = self.reader.read(obs)
         hit = np.array(blocked_steps(infos, n))
-        fused = np.empty((n, 2))
-        for i, memory in enumerate(self.memories):
-            memory.move(None if self.prev[i] < 0 else int(self.prev[i]), bool(hit[i]))
-            fused[i] = memory.fuse(float(readout.bearing[i]), float(readout.distance[i]))
+        fused = np.array(
+            [m.step(int(self.prev[i]), hit[i], readout.bearing[i], readout.distance[i])
+             for i, m in enumerate(self.memories)]
+        ).reshape(n, 2)  # fmt: skip
         context = context_vector(self.agent.relpose, readout, fused, self.prev, hit)
         logits = self.agent(columns.half(), torch.from_numpy(context))
         actions = logits.argmax(-1).numpy().astype(np.int64)

@@ -71,9 +71,8 @@ class PoseController:
     def _act(self, bearing: float, distance: float, collided: bool) -> int:
         cfg = self.cfg
         self.steps += 1
-        self.memory.move(self.last_action, collided)
+        bearing, _ = self.memory.step(self.last_action, collided, bearing, distance)  # steer by the fused goal
         self.near = self.near + 1 if distance < cfg.stop_distance else 0  # on this step's view: stopping is local
-        bearing, _ = self.memory.fuse(bearing, distance)  # steer by the fused goal; stopping is local
         if self.near >= cfg.stop_patience and self.steps > cfg.min_steps:
             self.plan = []
             return STOP

@@ -52,3 +52,9 @@ class GoalMemory:
         self.weight = kept + 1.0
         dx, dy = self.goal - self.pose[:2]
         return wrap_angle(math.atan2(dy, dx) - yaw), math.hypot(dx, dy)
+
+    def step(self, action: int | None, collided: bool, bearing: float, distance: float) -> tuple[float, float]:
+        """One step: :meth:`move` by the action taken last (None, or a negative id as stored for an episode's
+        first step: none), then :meth:`fuse` this step's estimate."""
+        self.move(None if action is None or action < 0 else int(action), bool(collided))
+        return self.fuse(float(bearing), float(distance))

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from pipeline.models.relpose import RelPoseLogits, RelPoseNet
+from pipeline.models.relpose import Prepared, RelPoseLogits, RelPoseNet
 from pipeline.relpose.geometry import column_to_angle, to_strip
 from pipeline.relpose.loss import circular_peak, expected_distance
 
@@ -39,12 +39,13 @@ def read_out(net: RelPoseNet, logits: RelPoseLogits) -> GoalReadout:
 
 
 class GoalReader:
-    """Per sub-env: the goal panorama's features (encoded at the episode's first step), and each step's read-out
-    of the current panorama against them."""
+    """Per sub-env: the goal panorama's features (encoded and prepared at the episode's first step), and each
+    step's read-out of the current panorama against them."""
 
     def __init__(self, net: RelPoseNet, num_envs: int):
         self.net = net.eval()
         self.goal: torch.Tensor | None = None
+        self.prepared_goal: Prepared | None = None
         self.needs_goal = np.ones(num_envs, bool)
 
     def reset(self, env_index: int) -> None:
@@ -60,4 +61,5 @@ class GoalReader:
         if todo.size:
             self.goal[todo] = self.net.encode(torch.from_numpy(to_strip(np.asarray(obs["goal"])[todo])))
             self.needs_goal[todo] = False
-        return current, read_out(self.net, self.net.pair_logits(current, self.goal))
+            self.prepared_goal = self.net.prepare(self.goal)  # only when a goal changed: at episode starts
+        return current, read_out(self.net, self.net.score(self.net.prepare(current), self.prepared_goal))

@@ -131,9 +131,11 @@ def predict(
     frames; each frame is encoded once for all the lists."""
     net.eval()
     frames, inverse = np.unique(np.concatenate([x for ab in pairs for x in ab]), return_inverse=True)
-    feats = torch.cat(
-        [net.encode(torch.from_numpy(bank.strips[frames[i : i + chunk]])) for i in range(0, len(frames), chunk)]
-    )
+    prepared = net.prepare(
+        torch.cat(
+            [net.encode(torch.from_numpy(bank.strips[frames[i : i + chunk]])) for i in range(0, len(frames), chunk)]
+        )
+    )  # each frame prepared once, however many pairs it is in
     results, offset = [], 0
     for a, _ in pairs:
         ia = torch.from_numpy(inverse[offset : offset + len(a)])
@@ -141,7 +143,7 @@ def predict(
         offset += 2 * len(a)
         out: dict[str, list[np.ndarray]] = {"bearing": [], "yaw": [], "distance": []}
         for i in range(0, len(a), chunk):
-            logits = net.pair_logits(feats[ia[i : i + chunk]], feats[ib[i : i + chunk]])
+            logits = net.score(prepared.take(ia[i : i + chunk]), prepared.take(ib[i : i + chunk]))
             out["bearing"].append(column_to_angle(circular_peak(logits.bearing).numpy(), net.columns))
             out["yaw"].append(shift_to_yaw(circular_peak(logits.yaw).numpy(), net.columns))
             out["distance"].append(expected_distance(logits.distance, net.max_distance).numpy())
