@@ -7,6 +7,7 @@ only, so the report can format tables without importing the learner (torch, korn
 from __future__ import annotations
 
 from collections import defaultdict
+from typing import Any
 
 import numpy as np
 
@@ -32,9 +33,68 @@ def episode_summary(episodes: list) -> dict[str, float]:
     for name, rows in by.items():
         arr = np.asarray(rows)
         out[f"sr/{name}"], out[f"spl/{name}"] = float(arr[:, 0].mean()), float(arr[:, 1].mean())
+        out[f"episodes/{name}"] = float(len(arr))
+        out[f"sr_low/{name}"], out[f"sr_high/{name}"] = wilson_interval(int(arr[:, 0].sum()), len(arr))
+        out[f"spl_low/{name}"], out[f"spl_high/{name}"] = mean_interval(arr[:, 1])
     if episodes and "info.geodesic_distance" in episodes[0].data:
         out.update(imagenav_action_stats(episodes))
     return out
+
+
+Z95 = 1.959963984540054  # the standard normal's 97.5% quantile: two-sided 95% intervals
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a success rate: unlike the normal approximation it stays inside [0, 1] and
+    does not shrink to a point at SR 0 or 1, which small per-difficulty samples often reach."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def mean_interval(values: np.ndarray, z: float = Z95) -> tuple[float, float]:
+    """A normal-approximation interval of a mean in [0, 1] (SPL), clipped to that range."""
+    values = np.asarray(values, dtype=np.float64)
+    if len(values) < 2:
+        return 0.0, 1.0
+    half = z * values.std(ddof=1) / np.sqrt(len(values))
+    return float(max(0.0, values.mean() - half)), float(min(1.0, values.mean() + half))
+
+
+OUTCOMES = ("success", "stopped_too_far", "timed_out")
+
+
+def episode_outcome(ep: Any) -> str:
+    """How an episode ended: ``success``, ``stopped_too_far`` (it ended itself, away from the goal: ImageNav's
+    STOP beyond the success distance, IceMaze's fall or other end) or ``timed_out`` (the step limit)."""
+    if ep.meta.get("success", ep.meta.get("termination") == "goal"):
+        return "success"
+    return "timed_out" if ep.meta.get("truncated") else "stopped_too_far"
+
+
+def episode_row(ep: Any) -> dict[str, Any]:
+    """One row of an evaluation's per-episode table: which episode, how it ended, and how it moved."""
+    row: dict[str, Any] = {
+        "seed_index": ep.meta.get("seed_index"),
+        "episode_id": ep.meta.get("episode_id"),
+        "scene_id": ep.meta.get("scene_id"),
+        "difficulty": ep.meta.get("difficulty", ep.meta.get("icy_hallway")),
+        "success": episode_outcome(ep) == "success",
+        "spl": float(ep.meta.get("spl", 0.0)),
+        "steps": len(ep),
+        "outcome": episode_outcome(ep),
+    }
+    if "info.collided" in ep.data:
+        row["blocked_share"] = float(ep.next_info("collided").astype(bool).mean())
+    if "info.geodesic_distance" in ep.data:
+        row["start_distance"] = float(
+            ep.meta.get("geodesic_start_distance", ep.data["info.geodesic_distance"].reshape(-1)[0])
+        )
+        row["final_distance"] = float(ep.next_info("geodesic_distance").reshape(-1)[-1])
+    return row
 
 
 def imagenav_action_stats(episodes: list) -> dict[str, float]:
@@ -62,17 +122,25 @@ def result_groups(rows: dict[str, dict[str, float]]) -> tuple[str, ...]:
     return (*sorted(found - {"overall"}), "overall")
 
 
+def _cell(summary: dict[str, float], metric: str, group: str) -> str:
+    """``0.81 (0.72-0.88)``: the value and its 95% interval where the summary has one; ``-`` where it has none."""
+    value = summary.get(f"{metric}/{group}")
+    if value is None:
+        return "-"
+    low, high = summary.get(f"{metric}_low/{group}"), summary.get(f"{metric}_high/{group}")
+    return f"{value:.2f}" if low is None or high is None else f"{value:.2f} ({low:.2f}-{high:.2f})"
+
+
 def table1_markdown(rows: dict[str, dict[str, float]]) -> str:
     """Rows of {"sr/easy": .., "spl/easy": ..} as the paper's Table 1: SR and SPL per difficulty, then overall
-    (IceMaze summaries get a column pair per icy hallway instead)."""
+    (IceMaze summaries get a column pair per icy hallway instead), each with its 95% interval where the summary
+    holds one (``sr_low/easy``, ``sr_high/easy``: :func:`episode_summary`)."""
     groups = result_groups(rows)
     header = "| run | " + " | ".join(f"{d.upper()} SR | {d.upper()} SPL" for d in groups) + " |"
     lines = [header, "|---|" + "---|---|" * len(groups)]
     for name, s in rows.items():
         cells = []
         for d in groups:
-            sr, spl = s.get(f"sr/{d}"), s.get(f"spl/{d}")
-            cells.append("-" if sr is None else f"{sr:.2f}")
-            cells.append("-" if spl is None else f"{spl:.2f}")
+            cells += [_cell(s, "sr", d), _cell(s, "spl", d)]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -66,7 +66,7 @@ def test_collect_takes_env_fields_bare_or_under_env_config(monkeypatch):
 def test_eval_takes_its_own_fields_and_env_fields_either_way(monkeypatch, tmp_path):
     import pipeline.training.evaluate as evaluate
 
-    monkeypatch.setattr(evaluate, "evaluate_checkpoint", _record)
+    monkeypatch.setattr(evaluate, "evaluate_policy", _record)
     base = ["eval", "--checkpoint", str(ICEMAZE_MODEL), "--out", str(tmp_path / "e")]
     for item in ("max_steps=5", "env_config.max_steps=5"):
         _, kwargs = _handed([*base, item, "episodes=3"])

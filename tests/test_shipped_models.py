@@ -95,14 +95,15 @@ def test_the_v0_imitation_agent_still_loads_and_acts():
 
 
 def test_navpipe_eval_plays_the_shipped_imagenav_model_on_other_episodes(tmp_path):
-    """`navpipe eval --checkpoint models/imagenav ... difficulty=medium`: trailing env fields change the
-    evaluation's env (here an EASY-trained agent on MEDIUM episodes), and the result names them."""
+    """`navpipe eval --checkpoint models/imagenav protocol=training ... difficulty=medium`: under the training
+    protocol trailing env fields change the evaluation's env (here an EASY-trained agent on MEDIUM episodes), and
+    the result names them."""
     from pipeline.cli import main
     from pipeline.store import RolloutDataset
 
     out = tmp_path / "medium"
     code = main(["eval", "--checkpoint", str(IMAGENAV), "--episodes", "2", "--actors", "1", "--seed", "3",
-                 "--out", str(out), "difficulty=medium", "max_steps=5"])  # fmt: skip
+                 "--out", str(out), "protocol=training", "difficulty=medium", "max_steps=5"])  # fmt: skip
     assert code == 0
     ds = RolloutDataset.open(out / "dataset")
     assert ds.manifest.env_config["difficulty"] == "medium" and ds.manifest.env_config["max_steps"] == 5

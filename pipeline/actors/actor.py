@@ -249,6 +249,38 @@ class _EpisodeDealer:
             sub.recorder.meta.update(info)
 
 
+def _episode_indices(subs: list[_SubEnv]) -> list[int]:
+    """Each sub-env's seed index, the episode it plays of a fixed episode set (0 for an idle one: it plays
+    unrecorded)."""
+    return [0 if sub.index is None else sub.index for sub in subs]
+
+
+def reset_worlds(
+    envs: Any, seeds: list[int], mask: np.ndarray | None, episode_indices: list[int] | None
+) -> tuple[Any, list[dict[str, Any]]]:
+    """Reset the worlds of ``mask`` (all if None) with their seeds; the observations and each world's info.
+
+    With ``episode_indices`` (an env playing a fixed episode set), world i plays the set's episode
+    ``episode_indices[i]``, so seed index j is episode j whichever actor and world plays it. Gymnasium's vector
+    reset hands every world the same options, so each world then gets a reset of its own.
+    """
+    n = envs.num_envs
+    if episode_indices is None:
+        options = None if mask is None else {"reset_mask": mask}
+        obs, batched = envs.reset(seed=seeds, options=options)
+        return obs, unbatch_info(batched, n)
+    worlds = [int(i) for i in (range(n) if mask is None else np.flatnonzero(mask))]
+    infos: list[dict[str, Any]] = [{} for _ in range(n)]
+    obs = None
+    for k, i in enumerate(worlds):
+        options: dict[str, Any] = {"episode_index": int(episode_indices[i])}
+        if k or mask is not None:  # a first reset starts every world (here on world i's episode), then each anew
+            options["reset_mask"] = np.arange(n) == i
+        obs, batched = envs.reset(seed=seeds, options=options)
+        infos[i] = unbatch_info(batched, n)[i]
+    return obs, infos
+
+
 def play(task: ActorTask, progress: Any = None, on_played: Callable[[float], None] | None = None) -> int:
     """Play and store the actor's episodes; returns the number of frames played (= stored, with formats).
 
@@ -275,8 +307,9 @@ def play(task: ActorTask, progress: Any = None, on_played: Callable[[float], Non
     frames = 0
     started = time.perf_counter()
     try:
-        obs, batched = envs.reset(seed=[dealer.deal(i, sub) for i, sub in enumerate(subs)])
-        infos = unbatch_info(batched, n)
+        fixed = entry.plays_episode_set(task.env_config)
+        seeds = [dealer.deal(i, sub) for i, sub in enumerate(subs)]
+        obs, infos = reset_worlds(envs, seeds, None, _episode_indices(subs) if fixed else None)
         for sub, info in zip(subs, infos, strict=True):
             dealer.began(sub, info)
         while any(sub.playing for sub in subs):
@@ -309,8 +342,7 @@ def play(task: ActorTask, progress: Any = None, on_played: Callable[[float], Non
                         progress.put(("episode", task.actor, sub.steps))
             if done.any():
                 seeds = [dealer.deal(i, sub) if done[i] else 0 for i, sub in enumerate(subs)]
-                next_obs, reset_batched = envs.reset(seed=seeds, options={"reset_mask": done})
-                reset_infos = unbatch_info(reset_batched, n)
+                next_obs, reset_infos = reset_worlds(envs, seeds, done, _episode_indices(subs) if fixed else None)
                 for i in np.flatnonzero(done):
                     next_infos[i] = reset_infos[i]
                     dealer.began(subs[i], reset_infos[i])

@@ -54,6 +54,12 @@ class EnvEntry:
     # Named policies of this env beyond random and oracle: name -> a function that imports and returns a factory
     # ``(num_envs) -> Policy`` (ImageNav's pose-controller: the relative-pose controller on the true goal pose).
     named_policies: tuple[tuple[str, Callable[[], Callable[[int], Policy]]], ...] = ()
+    # The env-config key naming a fixed episode set (ImageNav's episode_set): with one, seed index j plays the
+    # set's episode j, through reset's options["episode_index"], whichever actor and world plays it.
+    episode_set_key: str | None = None
+    # Imports and returns the env's standard evaluation protocol (a module with task_fields(),
+    # standard_env_config(), episode_count() and DESCRIPTION); None: the env has no fixed test set.
+    benchmark: Callable[[], Any] | None = None
 
     @property
     def train_split(self) -> str | None:
@@ -62,6 +68,14 @@ class EnvEntry:
     @property
     def eval_split(self) -> str | None:
         return "test" if self.has_split else None
+
+    def plays_episode_set(self, env_config: dict[str, Any]) -> bool:
+        """Whether ``env_config`` plays a fixed episode set (its episodes are then picked by seed index)."""
+        return self.episode_set_key is not None and bool(env_config.get(self.episode_set_key))
+
+    def load_benchmark(self) -> Any:
+        """The env's standard evaluation protocol module, imported now (None where the env has none)."""
+        return None if self.benchmark is None else _load(self.benchmark, f"the benchmark of env {self.name}")
 
     def rewards(self) -> tuple[str, ...]:
         """The reward names a run on this env may learn from (its env module's own list)."""
@@ -113,6 +127,12 @@ def _imagenav_pose_controller() -> Callable[[int], Policy]:
     from pipeline.relpose.controller import TruePosePolicy
 
     return TruePosePolicy
+
+
+def _imagenav_benchmark() -> Any:
+    from pipeline.envs.imagenav import benchmark
+
+    return benchmark
 
 
 def _imagenav_oracle() -> OracleFactory:
@@ -167,6 +187,8 @@ ENVS = {
         reward_names=_imagenav_rewards,
         agent="ImageNavAgent",
         named_policies=(("pose-controller", _imagenav_pose_controller),),
+        episode_set_key="episode_set",
+        benchmark=_imagenav_benchmark,
     ),
     "icemaze": EnvEntry(
         "icemaze", ICEMAZE_ID, _icemaze_config, _icemaze_oracle, reward_names=_icemaze_rewards, agent="IceMazeAgent"

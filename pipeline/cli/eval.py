@@ -1,10 +1,17 @@
-"""Evaluate a checkpoint on held-out test episodes: writes an eval dataset and a Table 1 style table of SR and
-SPL by difficulty (table.md and results.json).
+"""Evaluate a checkpoint or a named policy on held-out episodes: writes an eval dataset, a Table 1 style table of
+SR and SPL by difficulty with 95% intervals (table.md), and one row per episode (results.json).
 
-Example: navpipe eval --checkpoint runs/dense --split test --episodes 60 --out runs/dense/eval-final
+By default it plays the standard protocol: ImageNav's shipped test set test-v1 (420 episodes) under the task's own
+rules (500 steps, success within 1 m, 3-8 room apartments), whatever the checkpoint trained on.
+protocol=training plays the checkpoint's own training config instead (episodes drawn from the held-out scenes).
+
+Examples:
+  navpipe eval --checkpoint models/imagenav
+  navpipe eval --policy oracle --env imagenav
+  navpipe eval --checkpoint runs/dense protocol=training --episodes 60 difficulty=medium
 Trailing key=value overrides set fields of the eval config (below); env_config.<field>, or the bare field, changes
-the env config the checkpoint was trained with, for this evaluation only (e.g. ``difficulty=medium`` plays an
-EASY-trained agent on MEDIUM episodes).
+the env config played, for this evaluation only. Under the standard protocol the task's fields (max_steps, layout,
+difficulty, episode_set, ...) are fixed; change them with protocol=training.
 """
 
 from __future__ import annotations
@@ -16,38 +23,48 @@ from typing import Any, Literal
 from pipeline.config import ConfigError
 
 NAME = "eval"
-HELP = "evaluate a checkpoint: SR and SPL by difficulty on held-out episodes"
+HELP = "evaluate a checkpoint: SR and SPL by difficulty on held-out episodes (the standard protocol by default)"
 
-FLAGS = ("split", "episodes", "actors", "seed", "out")
+FLAGS = ("split", "episodes", "actors", "seed", "out", "protocol")
 
 
 @dataclass
 class EvalConfig:
-    """What ``navpipe eval`` plays; the checkpoint's run config gives the env and its env config."""
+    """What ``navpipe eval`` plays; the checkpoint's run config gives the env and the config its policy sees."""
 
+    # "standard": the env's benchmark (ImageNav: test-v1 under the task's rules); "training": the checkpoint's
+    # own env config.
+    protocol: Literal["standard", "training"] = "standard"
     split: Literal["train", "test"] = "test"  # the scenes played, for an env with a split (ImageNav)
-    episodes: int = 60
+    episodes: int | None = None  # None: every episode of a fixed episode set (test-v1: 420), else 60
     actors: int = 2  # actor processes playing the episodes
     seed: int = 0  # the same seed plays the same episodes
-    out: str | None = None  # output folder; None: <checkpoint>/eval-<split>
-    # The env config played: the checkpoint's run's, with the fields given here changed.
+    out: str | None = None  # output folder; None: runs/eval/<policy>-<protocol>-seed<seed>
+    # The env config played: the protocol's, with the fields given here changed.
     env_config: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.episodes < 1:
+        if self.protocol not in ("standard", "training"):
+            raise ConfigError(f"protocol={self.protocol!r} is not one of ['standard', 'training']")
+        if self.episodes is not None and self.episodes < 1:
             raise ConfigError(f"--episodes={self.episodes} must be at least 1")
         if self.actors < 1:
             raise ConfigError(f"--actors={self.actors} must be at least 1 (actor processes playing the episodes)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--checkpoint", required=True, help="checkpoint folder, or a run folder (its latest)")
+    who = parser.add_mutually_exclusive_group(required=True)
+    who.add_argument("--checkpoint", help="checkpoint folder, or a run folder (its latest)")
+    who.add_argument("--policy", help="a named policy instead of a checkpoint: random, oracle, pose-controller")
+    parser.add_argument("--env", help="the env a named --policy plays (default imagenav); a checkpoint names its own")
+    parser.add_argument("--protocol", choices=["standard", "training"], help="default standard")
     parser.add_argument("--split", choices=["train", "test"], help="default test")
-    parser.add_argument("--episodes", type=int, help="default 60")
+    parser.add_argument("--episodes", type=int, help="default: the whole test set (test-v1: 420), else 60")
     parser.add_argument("--actors", type=int, help="default 2")
     parser.add_argument("--seed", type=int, help="default 0")
-    parser.add_argument("--out", help="output folder (default <checkpoint>/eval-<split>)")
-    parser.add_argument("overrides", nargs="*", help="key=value config fields, e.g. difficulty=medium (see below)")
+    parser.add_argument("--out", help="output folder (default runs/eval/<policy>-<protocol>-seed<seed>)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("overrides", nargs="*", help="key=value config fields, e.g. geom_detail=low (see below)")
 
 
 def config_sections() -> list[tuple[str, str, type]]:
@@ -58,44 +75,86 @@ def config_sections() -> list[tuple[str, str, type]]:
     return [("Eval config fields (EvalConfig)", "", EvalConfig), *env_sections(tuple(ENVS))]
 
 
-def load_eval_config(args: argparse.Namespace, env: str, run_env_config: dict[str, Any]) -> EvalConfig:
-    """The flags, then the trailing key=value pairs (fields of ``env``'s config bare or under env_config.), with
-    the env fields given set within the run's env config, nested ones included."""
+def load_eval_config(args: argparse.Namespace, env: str) -> EvalConfig:
+    """The flags, then the trailing key=value pairs (fields of ``env``'s config bare or under env_config.)."""
     from pipeline.cli import env_config_class
-    from pipeline.config import load_config, merge, route_overrides
+    from pipeline.config import load_config, route_overrides
 
     flags = [f"{name}={getattr(args, name)}" for name in FLAGS if getattr(args, name) is not None]
-    cfg = load_config(EvalConfig, overrides=flags + route_overrides(args.overrides, EvalConfig, env_config_class(env)))
-    cfg.env_config = merge(run_env_config, cfg.env_config)
-    return cfg
+    return load_config(EvalConfig, overrides=flags + route_overrides(args.overrides, EvalConfig, env_config_class(env)))
+
+
+def played_env_config(entry: Any, cfg: EvalConfig, run_env_config: dict[str, Any]) -> dict[str, Any]:
+    """The protocol's env config with the user's env fields set; under the standard protocol a task field is
+    refused, since the figures would no longer be the benchmark's."""
+    from pipeline.config import merge
+    from pipeline.training.evaluate import protocol_env_config
+
+    benchmark = entry.load_benchmark()
+    if cfg.protocol == "standard" and benchmark is not None:
+        if cfg.split != "test":
+            raise ConfigError(f"--split {cfg.split}: the standard protocol plays the test set; pass protocol=training")
+        fixed = sorted(set(cfg.env_config) & set(benchmark.TASK_FIELDS))
+        if fixed:
+            raise ConfigError(
+                f"{fixed[0]} is fixed by the standard protocol ({benchmark.DESCRIPTION}); pass protocol=training "
+                "to play the checkpoint's own task with it changed"
+            )
+    return merge(protocol_env_config(entry, cfg.protocol, run_env_config), cfg.env_config)
+
+
+def default_out(policy: str, cfg: EvalConfig) -> str:
+    """``runs/eval/<name>-<protocol>-seed<seed>``: outside ``models/``, so evaluating a shipped model leaves its
+    folder as shipped. A checkpoint of a run is named ``<run>-<checkpoint>``."""
+    from pathlib import Path
+
+    path = Path(policy)
+    name = f"{path.parent.parent.name}-{path.name}" if path.parent.name == "checkpoints" else path.name
+    return f"runs/eval/{name}-{cfg.protocol}-seed{cfg.seed}"
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pipeline.actors.envs import env_entry
-    from pipeline.checkpoints.files import load_checkpoint, resolve_checkpoint
+    from pipeline.actors.envs import env_entry, is_named_policy
     from pipeline.errors import NavpipeError
-    from pipeline.training.evaluate import evaluate_checkpoint
 
-    checkpoint = resolve_checkpoint(args.checkpoint)
-    run_config = load_checkpoint(checkpoint).meta.get("config", {})
-    entry = env_entry(run_config.get("env", "imagenav"))
-    cfg = load_eval_config(args, entry.name, dict(run_config.get("env_config", {})))
-    out = Path(cfg.out) if cfg.out else checkpoint / f"eval-{cfg.split}"
-    if (out / "dataset").exists():
-        raise NavpipeError(f"{out} already holds an evaluation; pass another --out")
-    result = evaluate_checkpoint(
-        checkpoint,
+    if args.checkpoint is not None:
+        if args.env is not None:
+            raise NavpipeError("--env is for a named --policy; a checkpoint plays the env its run trained on")
+        from pipeline.checkpoints.files import load_checkpoint, resolve_checkpoint
+
+        policy = resolve_checkpoint(args.checkpoint)
+        run_config = load_checkpoint(policy).meta.get("config", {})
+        entry = env_entry(run_config.get("env", "imagenav"))
+        run_env_config = dict(run_config.get("env_config", {}))
+    else:
+        if not is_named_policy(args.policy):
+            raise NavpipeError(f"--policy {args.policy!r} is not a named policy; pass a checkpoint with --checkpoint")
+        policy, entry, run_env_config = args.policy, env_entry(args.env or "imagenav"), {}
+    cfg = load_eval_config(args, entry.name)
+    env_config = played_env_config(entry, cfg, run_env_config)
+    out = Path(cfg.out or default_out(str(policy), cfg))
+    from pipeline.training.evaluate import check_eval_target, evaluate_policy
+
+    check_eval_target(out)
+    result = evaluate_policy(
+        policy,
         out,
+        entry=entry,
+        env_config=env_config,
         episodes=cfg.episodes,
-        env=entry.name,
+        protocol=cfg.protocol,
         actors=cfg.actors,
-        env_config=cfg.env_config,
         seed=cfg.seed,
         split=cfg.split if entry.has_split else None,
-        show_progress=True,
+        name=Path(str(policy)).name if args.checkpoint else str(policy),
+        show_progress=not args.quiet,
     )
     print((out / "table.md").read_text())
-    print(f"{result['episodes']} episodes; results in {out}/results.json and {out}/table.md")
+    outcomes = ", ".join(f"{k} {v}" for k, v in result["outcomes"].items())
+    print(
+        f"{result['episodes']} episodes in {result['wall_s']:.0f} s ({outcomes}); per-episode rows in "
+        f"{out}/results.json"
+    )
     return 0

@@ -253,6 +253,16 @@ def is_dataset(root: Path) -> bool:
     return manifest_path(root).is_file()
 
 
+def enclosing_dataset(path: Path) -> Path | None:
+    """The dataset folder ``path`` lies in (itself included), if any: a stage writing its own outputs there
+    would put files in folders the store owns (a later collect removes what its manifest does not list)."""
+    path = Path(path).resolve()
+    for folder in (path, *path.parents):
+        if is_dataset(folder):
+            return folder
+    return None
+
+
 def load_manifest(root: Path) -> Manifest:
     """Read a dataset's manifest, or explain what is wrong with the folder."""
     root = Path(root)

@@ -1,16 +1,146 @@
-"""``navpipe eval``: play a checkpoint on held-out test episodes into an eval dataset and tabulate SR and SPL
-by difficulty in the paper's Table 1 layout (markdown and JSON)."""
+"""``navpipe eval``: play a policy on held-out episodes into an eval dataset; tabulate SR and SPL by difficulty in
+the paper's Table 1 layout with 95% intervals (table.md), and keep one row per episode (results.json).
+
+Two protocols decide what is played:
+
+- ``standard`` (the default): the env's benchmark (ImageNav: the shipped ``test-v1`` set, 420 episodes, under the
+  task's own rules; :mod:`pipeline.envs.imagenav.benchmark`), whatever the checkpoint trained on. Figures measured
+  this way are comparable across checkpoints and with the paper's. An env without a fixed test set (IceMaze) plays
+  its run's own config on held-out seeds.
+- ``training``: the checkpoint's own training config (its episodes drawn from the test scenes), an explicit choice
+  for following a run on the task it learns.
+"""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pipeline.actors.collect import CollectConfig, collect
-from pipeline.checkpoints.files import resolve_checkpoint
-from pipeline.metrics import episode_summary, table1_markdown
+from pipeline.actors.envs import EnvEntry
+from pipeline.errors import NavpipeError
+from pipeline.metrics import OUTCOMES, episode_row, episode_summary, table1_markdown
 from pipeline.store import RolloutDataset
+from pipeline.store.manifest import enclosing_dataset
+
+PROTOCOLS = ("standard", "training")
+Protocol = Literal["standard", "training"]
+
+
+def protocol_env_config(entry: EnvEntry, protocol: str, run_env_config: dict[str, Any]) -> dict[str, Any]:
+    """The env config a protocol plays: the run's with the benchmark's task fields (``standard``), or the run's
+    own (``training``, or an env without a benchmark)."""
+    if protocol not in PROTOCOLS:
+        raise NavpipeError(f"protocol={protocol!r} is not one of {list(PROTOCOLS)}")
+    benchmark = entry.load_benchmark()
+    if protocol == "training" or benchmark is None:
+        return dict(run_env_config)
+    return benchmark.standard_env_config(run_env_config)
+
+
+def protocol_description(entry: EnvEntry, protocol: str) -> str:
+    """One line naming what was played, for the table's caption and results.json."""
+    benchmark = entry.load_benchmark()
+    if protocol == "standard" and benchmark is not None:
+        return f"standard protocol ({benchmark.DESCRIPTION})"
+    if benchmark is None:
+        return f"{entry.name}'s run config on held-out seeds ({entry.name} has no fixed test set)"
+    return "training protocol (the checkpoint's own env config, episodes drawn from the held-out scenes)"
+
+
+def check_eval_target(out: Path) -> None:
+    """Refuse, before anything is played, an output folder that holds an evaluation or lies in a dataset or a
+    shipped model's folder (results would mix with files others own)."""
+    if (out / "dataset").exists() or (out / "results.json").exists():
+        raise NavpipeError(f"{out} already holds an evaluation; pass another --out")
+    inside = enclosing_dataset(out)
+    if inside is not None:
+        raise NavpipeError(
+            f"--out {out} lies inside the dataset {inside}, whose folders the store owns; pass --out "
+            "outside any dataset (e.g. runs/eval-<name>)"
+        )
+
+
+def fixed_episode_count(entry: EnvEntry, env_config: dict[str, Any]) -> int | None:
+    """How many episodes the env config's fixed episode set holds (None: episodes are drawn)."""
+    if not entry.plays_episode_set(env_config):
+        return None
+    from pipeline.envs.imagenav.benchmark import episode_count
+
+    return episode_count(env_config[entry.episode_set_key])
+
+
+def evaluate_policy(
+    policy: str | Path,
+    out: str | Path,
+    *,
+    entry: EnvEntry,
+    env_config: dict[str, Any],
+    episodes: int | None = None,
+    protocol: str = "standard",
+    actors: int = 2,
+    seed: int = 0,
+    split: str | None = "test",
+    name: str | None = None,
+    show_progress: bool = False,
+) -> dict[str, Any]:
+    """Play ``policy`` (a checkpoint folder or a named policy) on ``episodes`` episodes of ``env_config``: every
+    episode of a fixed episode set by default (seed index j plays its episode j), else that many drawn ones. The
+    same seed gives the same episodes. Writes ``out/dataset``, ``out/results.json`` and ``out/table.md``."""
+    out = Path(out)
+    available = fixed_episode_count(entry, env_config)
+    if episodes is None:
+        episodes = available or 60
+    if available is not None and episodes > available:
+        raise NavpipeError(
+            f"--episodes={episodes} is more than the {available} episodes of "
+            f"{env_config[entry.episode_set_key]!r}; pass at most {available}"
+        )
+    check_eval_target(out)
+    started = time.perf_counter()
+    collect(
+        CollectConfig(
+            env=entry.name,
+            policy=str(policy),
+            episodes=episodes,
+            actors=max(1, min(actors, episodes)),
+            envs_per_actor=1,
+            formats=("mcap",),
+            out=str(out / "dataset"),
+            split=split,
+            seed=seed,
+            first_index=0,
+            episodes_per_shard=max(1, episodes),
+            env_config=dict(env_config),
+        ),
+        show_progress=show_progress,
+    )
+    wall = time.perf_counter() - started
+    read = ["action", "info.collided", "info.geodesic_distance"] if entry.has_split else ["action"]
+    played = sorted(RolloutDataset.open(out / "dataset").episodes(fields=read), key=lambda e: e.meta["seed_index"])
+    summary = episode_summary(played)
+    rows = [episode_row(ep) for ep in played]
+    label = name or str(policy)
+    result = {
+        "policy": str(policy),
+        "protocol": protocol,
+        "played": protocol_description(entry, protocol),
+        "env": entry.name,
+        "env_config": env_config,
+        "split": split,
+        "seed": seed,
+        "episodes": len(played),
+        "wall_s": round(wall, 1),
+        "summary": summary,
+        "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES},
+        "per_episode": rows,
+    }
+    (out / "results.json").write_text(json.dumps(result, indent=1))
+    caption = f"{result['played']}; {len(played)} episodes, seed {seed}; 95% intervals in parentheses\n\n"
+    (out / "table.md").write_text(caption + table1_markdown({label: summary}))
+    return result
 
 
 def evaluate_checkpoint(
@@ -25,29 +155,22 @@ def evaluate_checkpoint(
     split: str | None = "test",
     show_progress: bool = False,
 ) -> dict[str, Any]:
-    """Play ``episodes`` episodes of ``split`` with the checkpoint; the same seed gives the same episodes."""
+    """A checkpoint on ``episodes`` drawn episodes of its run's own env config (the training protocol): what a
+    training run's held-out evaluation follows, on the task it learns."""
+    from pipeline.actors.envs import env_entry
+    from pipeline.checkpoints.files import resolve_checkpoint
+
     checkpoint = resolve_checkpoint(checkpoint)
-    out = Path(out)
-    dataset = out / "dataset"
-    collect(
-        CollectConfig(
-            env=env,
-            policy=str(checkpoint),
-            episodes=episodes,
-            actors=max(1, min(actors, episodes)),
-            envs_per_actor=1,
-            formats=("mcap",),
-            out=str(dataset),
-            split=split,
-            seed=seed,
-            episodes_per_shard=max(1, episodes),
-            env_config=dict(env_config or {}),
-        ),
+    return evaluate_policy(
+        checkpoint,
+        out,
+        entry=env_entry(env),
+        env_config=dict(env_config or {}),
+        episodes=episodes,
+        protocol="training",
+        actors=actors,
+        seed=seed,
+        split=split,
+        name=checkpoint.parent.parent.name or str(checkpoint),
         show_progress=show_progress,
     )
-    played = list(RolloutDataset.open(dataset).episodes(fields=["action"]))
-    summary = episode_summary(played)
-    result = {"checkpoint": str(checkpoint), "split": split, "episodes": len(played), "summary": summary}
-    (out / "results.json").write_text(json.dumps(result, indent=2))
-    (out / "table.md").write_text(table1_markdown({checkpoint.parent.parent.name or str(checkpoint): summary}))
-    return result
