@@ -15,6 +15,7 @@ earlier, killed collector still holds it, so no seed index can be played and sto
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import fcntl
@@ -255,12 +256,22 @@ def check_no_live_actors(root: Path) -> None:
         fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
+def _actor_process(tasks: list[ActorTask], progress: Any) -> None:
+    """``actor_main``, with the env's modules imported first. A module that keeps an exception of its import
+    (PyOpenGL keeps its accelerator's ImportError) keeps every frame above it alive; imported inside ``play``,
+    that is play's, whose shards then outlive the failure to the interpreter's teardown, where a full disk's
+    unflushed LeRobot metadata makes pyarrow abort with a C++ check on the collect's stderr."""
+    with contextlib.suppress(Exception):  # play reports an env that cannot be imported
+        env_entry(tasks[0].env).config_class()
+    actor_main(tasks, progress)
+
+
 def _run_actors(plans: list[list[ActorTask]], total: int, show_progress: bool) -> tuple[int, int, dict[int, str]]:
     """Start one actor process (spawn) per plan, follow their progress, collect their errors."""
     ctx = mp.get_context("spawn")
     progress = ctx.Queue()
     procs = {
-        ts[0].actor: ctx.Process(target=actor_main, args=(ts, progress), name=f"navpipe-actor-{ts[0].actor}")
+        ts[0].actor: ctx.Process(target=_actor_process, args=(ts, progress), name=f"navpipe-actor-{ts[0].actor}")
         for ts in plans
     }
     for p in procs.values():
@@ -315,23 +326,26 @@ def _run_ray(
         return run_ray_actors(ds, tasks, cfg.episodes, show_progress, cfg.ray_gpus, cfg.ray_replacements)
 
 
-# The last line of an actor's traceback for a full disk: "OSError: [Errno 28] No space left on device: '<path>'".
-_DISK_FULL = re.compile(rf"^OSError: \[Errno {errno.ENOSPC}\] [^:\n]*: '([^'\n]*)'", re.MULTILINE)
+# A line of an actor's traceback for a full disk: Python's "OSError: [Errno 28] No space left on device: '<path>'",
+# or pyarrow's "OSError: [Errno 28] Error writing bytes to file. Detail: [errno 28] ...", which names no path.
+_DISK_FULL = re.compile(rf"^OSError: \[Errno {errno.ENOSPC}\] [^\n]*?(?:: '([^'\n]*)')?$", re.MULTILINE)
 
 
-def disk_full(path: str) -> NavpipeError:
+def disk_full(path: str | os.PathLike[str]) -> NavpipeError:
     """The one-line failure of a collect that ran out of disk: the fix is space, then the same command."""
     return NavpipeError(
         f"the disk is full writing {path}; free space, then run the same collect again (it fills the missing episodes)"
     )
 
 
-def _disk_full_path(failures: dict[int, str]) -> str | None:
-    """The path a failed actor could not write for lack of space, if that is why one failed."""
-    return next((m.group(1) for msg in failures.values() if (m := _DISK_FULL.search(msg))), None)
+def _disk_full_path(failures: dict[int, str], shards: Path) -> str | None:
+    """The path a failed actor could not write for lack of space (``shards``, the folder it wrote in, where its
+    error named none), if that is why one failed."""
+    found = (m for msg in failures.values() if (m := _DISK_FULL.search(msg)))
+    return next((m.group(1) or str(shards) for m in found), None)
 
 
-def _play_in_process(tasks: list[ActorTask]) -> int:
+def _play_in_process(tasks: list[ActorTask], shards: Path) -> int:
     """The tasks in this process; errors propagate (play() aborts its pending shards first), a full disk as one
     line."""
     try:
@@ -339,7 +353,7 @@ def _play_in_process(tasks: list[ActorTask]) -> int:
     except OSError as exc:
         if exc.errno != errno.ENOSPC:
             raise
-        raise disk_full(str(exc.filename)) from None
+        raise disk_full(exc.filename or shards) from None
 
 
 def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
@@ -382,14 +396,14 @@ def collect(cfg: CollectConfig, show_progress: bool = True) -> CollectResult:
         tasks = [t for ts in plans for t in ts]
         start = time.perf_counter()
         if cfg.in_process:
-            frames = _play_in_process(tasks)
+            frames = _play_in_process(tasks, root / "shards")
             episodes, failures = len(indices), {}
         elif cfg.ray is not None:
             episodes, frames, failures = _run_ray(cfg, ds, tasks, show_progress)
         else:
             episodes, frames, failures = _run_actors(plans, cfg.episodes, show_progress)
         seconds = time.perf_counter() - start
-    if failures and (path := _disk_full_path(failures)) is not None:
+    if failures and (path := _disk_full_path(failures, root / "shards")) is not None:
         raise disk_full(path)
     if failures:
         lines = "\n".join(f"  actor {k}: {msg.strip()}" for k, msg in sorted(failures.items()))
