@@ -165,8 +165,8 @@ def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
 
 
 def test_a_refused_trainer_names_the_pid_that_holds_the_run(tmp_path):
+    from pipeline.checkpoints.run_folder import run_lock
     from pipeline.errors import NavpipeError
-    from pipeline.training.loop import run_lock
 
     refused = pytest.raises(NavpipeError, match=rf"another navpipe train \(pid {os.getpid()}\) is running")
     with run_lock(tmp_path), refused, run_lock(tmp_path):  # the second start, in this same process

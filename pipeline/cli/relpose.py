@@ -4,7 +4,8 @@ Any two stored frames of one scene are a labelled pair (their stored poses say w
 ImageNav dataset trains it, whatever policy played it. Examples:
   navpipe relpose --config configs/relpose/correlation.yaml --run runs/relpose_correlation
   navpipe relpose --config configs/relpose/correlation.yaml --run runs/relpose_late fusion=late minutes=20
-  navpipe relpose --package runs/relpose_correlation --out models/imagenav controller.stop_distance=0.6
+  navpipe relpose --resume runs/relpose_correlation      # after a kill: goes on exactly from the last checkpoint
+  navpipe relpose --package runs/relpose_correlation --out models/imagenav_new controller.stop_distance=0.6
 
 A relpose checkpoint plays as the controller over its estimate (``navpipe eval --checkpoint``); ``--package``
 copies one with the controller settings given (``controller.*``, tuned on training scenes).
@@ -21,7 +22,8 @@ HELP = "train the relative-pose network (where panorama B was taken, from A) on 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="YAML file under configs/relpose/ (defaults: correlation fusion, 30 min)")
     parser.add_argument("--run", help="run folder to create (default runs/relpose_<config name>)")
-    parser.add_argument("--quiet", action="store_true", help="no per-evaluation summary lines")
+    parser.add_argument("--resume", metavar="RUN", help="continue the run in this folder from its last checkpoint")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar or per-evaluation summary lines")
     parser.add_argument("--package", metavar="CHECKPOINT", help="copy this checkpoint (or run's latest) to --out")
     parser.add_argument("--out", help="with --package: the folder to write (e.g. models/imagenav)")
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. fusion=late minutes=10")
@@ -39,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pipeline.config import load_config, route_overrides
     from pipeline.errors import NavpipeError
-    from pipeline.relpose.train import RelPoseConfig, package_controller, train_relpose
+    from pipeline.relpose.train import RelPoseConfig, load_run_config, package_controller, train_relpose
 
     if args.package:
         if not args.out or args.config or args.run:
@@ -50,6 +52,13 @@ def run(args: argparse.Namespace) -> int:
         controller = load_config(RelPoseConfig, None, args.overrides).controller
         out = package_controller(args.package, args.out, controller)
         print(f"packaged {args.package} as {out} (controller {controller})")
+        return 0
+    if args.resume:
+        if args.config or args.run or args.overrides:
+            raise NavpipeError("--resume continues a run with its saved config; drop --config, --run and overrides")
+        root = Path(args.resume)
+        last = train_relpose(load_run_config(root), root, show_progress=not args.quiet, resume=True)
+        print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")
         return 0
     cfg = load_config(RelPoseConfig, args.config, route_overrides(args.overrides, RelPoseConfig, None))
     root = Path(args.run or f"runs/relpose_{Path(args.config).stem if args.config else 'default'}")

@@ -23,7 +23,7 @@ from pipeline.envs.angles import wrap_angle
 from pipeline.errors import NavpipeError
 from pipeline.relpose.geometry import angle_to_column, relative_pose, to_strip, yaw_to_shift
 from pipeline.relpose.loss import PairTargets
-from pipeline.store import RolloutDataset
+from pipeline.store import RolloutDataset, dataset_root
 
 VIEWS = tuple(f"observation.images.rgb_{k}" for k in range(4))
 GOAL_VIEWS = tuple(f"observation.images.goal_{k}" for k in range(4))
@@ -49,6 +49,22 @@ class FrameBank:
         return len(self.poses)
 
 
+def check_frame_datasets(roots: Sequence[str], image_size: int) -> None:
+    """Refuse, from the manifests alone and before anything is written, a dataset that is missing, holds no
+    ImageNav panoramas and poses, or was rendered at another resolution than the network reads."""
+    for root in roots:
+        ds = RolloutDataset.open(dataset_root(root))
+        missing = [f for f in (*VIEWS, *GOAL_VIEWS, POSE) if f not in ds.schema.names]
+        if missing:
+            raise NavpipeError(f"dataset {root} stores no {missing}: relative pose needs ImageNav panoramas and poses")
+        stored = int(ds.manifest.env_config.get("resolution", image_size))
+        if stored != image_size:
+            raise NavpipeError(
+                f"dataset {root} holds {stored} px views but image_size={image_size}; pass image_size={stored} "
+                "or a dataset rendered at that size"
+            )
+
+
 def load_frames(
     roots: Sequence[str], frame_stride: int = 1, max_episodes: int = 0, env_id: str | None = None
 ) -> FrameBank:
@@ -58,7 +74,7 @@ def load_frames(
     A scene is (dataset config, split, scene id): frames of one apartment pair up across episodes and datasets."""
     strips, poses, scenes, goal_of, keys, total = [], [], [], [], {}, 0
     for root in roots:
-        ds = RolloutDataset.open(root)
+        ds = RolloutDataset.open(dataset_root(root))
         if env_id is not None and ds.manifest.env_id != env_id:
             raise NavpipeError(f"dataset {root} holds {ds.manifest.env_id} episodes, not {env_id}; pass another")
         missing = [f for f in (*VIEWS, *GOAL_VIEWS, POSE) if f not in ds.schema.names]

@@ -28,19 +28,37 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from pipeline.allocator import keep_freed_blocks
-from pipeline.checkpoints.files import load_checkpoint, save_checkpoint
-from pipeline.config import ConfigError, save_config, to_dict
+from pipeline.checkpoints.files import (
+    latest_checkpoint,
+    load_agent,
+    load_checkpoint,
+    load_trainer_state,
+    read_meta,
+    save_checkpoint,
+)
+from pipeline.checkpoints.run_folder import (
+    append_log,
+    check_new_run,
+    check_resumable,
+    held_run,
+    tensorboard,
+    unlogged_record,
+)
+from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_config, to_dict
 from pipeline.envs.angles import wrap_angle
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import FUSIONS, RelPoseNet
+from pipeline.store.manifest import enclosing_dataset
 from pipeline.relpose.controller import ControllerConfig
 from pipeline.relpose.geometry import column_to_angle, relative_pose, shift_to_yaw
 from pipeline.relpose.loss import circular_peak, expected_distance, relpose_loss
 from pipeline.relpose.pairs import (
     FrameBank,
     band_pairs,
+    check_frame_datasets,
     goal_pairs,
     load_frames,
     pair_targets,
@@ -107,6 +125,25 @@ class RelPoseConfig:
             (self.frame_stride >= 1, f"frame_stride={self.frame_stride} must be at least 1"),
             (self.image_size % 8 == 0, f"image_size={self.image_size} must be a multiple of 8 (the encoder stride)"),
             (self.eval_every >= 1, f"eval_every={self.eval_every} must be at least 1"),
+            (self.eval_pairs >= 3, f"eval_pairs={self.eval_pairs} must be at least 3 (a third are near pairs)"),
+            (self.distance_bins >= 2, f"distance_bins={self.distance_bins} must be at least 2"),
+            (self.max_distance > 0, f"max_distance={self.max_distance} must be positive metres (default 5.0)"),
+            (self.threads >= 1, f"threads={self.threads} must be at least 1"),
+            (self.local_shifts >= 0, f"local_shifts={self.local_shifts} must be >= 0 (0: no local shifts)"),
+            (
+                self.dim >= 1 and self.width >= 1 and self.hidden >= 1,
+                f"dim={self.dim}, width={self.width} and hidden={self.hidden} must each be at least 1",
+            ),
+            (self.learning_rate > 0, f"learning_rate={self.learning_rate} must be positive (default 1e-3)"),
+            (self.weight_decay >= 0, f"weight_decay={self.weight_decay} must be >= 0"),
+            (self.yaw_weight >= 0, f"yaw_weight={self.yaw_weight} must be >= 0"),
+            (0 <= self.brightness < 1, f"brightness={self.brightness} must lie in [0, 1)"),
+            (
+                self.max_episodes >= 0 and self.eval_max_episodes >= 0,
+                f"max_episodes={self.max_episodes}, eval_max_episodes={self.eval_max_episodes}: use >= 0 (0: all)",
+            ),
+            (self.eval_frame_stride >= 1, f"eval_frame_stride={self.eval_frame_stride} must be at least 1"),
+            (self.minutes >= 0 and self.max_steps >= 0, "minutes and max_steps must be >= 0 (0: no such limit)"),
         ]
         for ok, message in checks:
             if not ok:
@@ -220,38 +257,119 @@ def batch_loss(
     return loss, len(i), parts
 
 
-def train_relpose(cfg: RelPoseConfig, run: Path, show_progress: bool = True) -> Path:
-    """Train until the budget is spent; returns the last checkpoint's folder."""
+STAGE = "relpose"
+
+
+@dataclass
+class TrainState:
+    """Where a run stands after a checkpoint: what ``--resume`` restores to go on exactly as if never killed."""
+
+    step: int = 0
+    pairs_seen: int = 0
+    train_seconds: float = 0.0  # gradient-step time only (pairs/s)
+    wall_s: float = 0.0  # the run's wall time so far, across resumes: the ``minutes`` budget counts it
+
+    def trainer_state(self, opt: torch.optim.Optimizer, rng: np.random.Generator) -> dict[str, Any]:
+        return {
+            "optimizer": opt.state_dict(),
+            "numpy_rng": rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "progress": dataclasses.asdict(self),
+        }
+
+
+def finished(cfg: RelPoseConfig, meta: dict[str, Any]) -> bool:
+    """Whether a checkpoint ends its run: written as the last, or its run's ``minutes`` were spent by then."""
+    wall = float(meta.get("log", {}).get("wall_s", 0.0))
+    return bool(meta.get("finished")) or (cfg.minutes > 0 and not cfg.max_steps and wall >= cfg.minutes * 60)
+
+
+def load_run_config(run: Path) -> RelPoseConfig:
+    """The config a run was started with (``--resume`` goes on with it)."""
+    check_resumable(run, STAGE)
+    return from_dict(RelPoseConfig, read_yaml_mapping(Path(run) / "config.yaml"))
+
+
+def check_inputs(cfg: RelPoseConfig) -> None:
+    """Every input that can be checked from the manifests, before anything is written."""
+    check_frame_datasets([*cfg.datasets, cfg.eval_dataset], cfg.image_size)
+
+
+def train_relpose(cfg: RelPoseConfig, run: Path, show_progress: bool = True, resume: bool = False) -> Path:
+    """Train until the budget is spent; returns the last checkpoint's folder. With ``resume``, go on from the
+    run's latest checkpoint: the same checkpoints, logs and result as a run never killed (with a ``minutes``
+    budget, the wall time spent before the kill counts against it)."""
     run = Path(run)
-    if (run / "logs.jsonl").exists():
-        raise NavpipeError(f"{run} already holds a relpose run; pass another --run")
-    torch.set_num_threads(cfg.threads)
-    keep_freed_blocks()  # each step's tensors are tens of MB: reuse them instead of mapping fresh pages
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    # Every input is read and checked before anything is written; the small held-out set first.
-    evaluation = load_frames([cfg.eval_dataset], cfg.eval_frame_stride, cfg.eval_max_episodes)
-    train = load_frames(cfg.datasets, cfg.frame_stride, cfg.max_episodes)
-    h = held_out(cfg, evaluation, train)
+    (check_resumable if resume else check_new_run)(run, STAGE)
+    check_inputs(cfg)
     run.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, run / "config.yaml")
+    with held_run(run, STAGE):
+        (check_resumable if resume else check_new_run)(run, STAGE)  # again, now that no one else can write
+        last = latest_checkpoint(run)
+        if last is not None and finished(cfg, read_meta(last)):
+            print(f"{run} is complete (checkpoint {last.name}); nothing to do")
+            return last
+        torch.set_num_threads(cfg.threads)
+        keep_freed_blocks()  # each step's tensors are tens of MB: reuse them instead of mapping fresh pages
+        # The frames are read and the held-out pairs drawn (which fails early on too few) before the config is.
+        evaluation = load_frames([cfg.eval_dataset], cfg.eval_frame_stride, cfg.eval_max_episodes)
+        train = load_frames(cfg.datasets, cfg.frame_stride, cfg.max_episodes)
+        h = held_out(cfg, evaluation, train)
+        if not resume:
+            save_config(cfg, run / "config.yaml")
+        return _train(cfg, run, train, h, show_progress)
+
+
+def _start(cfg: RelPoseConfig, run: Path) -> tuple[RelPoseNet, torch.optim.Optimizer, np.random.Generator, TrainState]:
+    """A new network, optimizer and generator, or those of the run's latest checkpoint."""
+    torch.manual_seed(cfg.seed)
     net = cfg.network()
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
-    start, pairs_seen, step, last = time.monotonic(), 0, 0, None
+    rng = np.random.default_rng(cfg.seed)
+    last = latest_checkpoint(run)
+    if last is None:
+        return net, opt, rng, TrainState()
+    loaded, _ = load_agent(last)
+    net.load_state_dict(loaded.state_dict())
+    saved = load_trainer_state(last)
+    if saved is None:
+        raise NavpipeError(f"{last} holds no trainer state (trainer.pt), so the run cannot resume exactly")
+    opt.load_state_dict(saved["optimizer"])
+    rng.bit_generator.state = saved["numpy_rng"]
+    torch.set_rng_state(saved["torch_rng"])
+    return net, opt, rng, TrainState(**saved["progress"])
+
+
+def _train(cfg: RelPoseConfig, run: Path, train: FrameBank, h: HeldOut, show_progress: bool) -> Path:
+    """The training loop proper, from a fresh start or the latest checkpoint. A checkpoint carries its log line
+    and is written before it (pipeline/checkpoints/run_folder.py); a line a kill left unwritten is written first."""
+    net, opt, rng, state = _start(cfg, run)
+    writer = tensorboard(run)
+    recorded = unlogged_record(run, key="step")
+    if recorded is not None:
+        append_log(run, recorded, writer, step_key="step")
     budget = cfg.minutes * 60 if cfg.minutes > 0 else math.inf
-    log = (run / "logs.jsonl").open("a")
-    train_seconds = 0.0
+    started = time.monotonic() - state.wall_s
+    bar = tqdm(total=cfg.max_steps or None, initial=state.step, desc="relpose", unit="step", disable=not show_progress)
+    last = latest_checkpoint(run)
+    fresh = last is None  # checkpoint `state.step` still to write (a resume starts from a written one)
     while True:
-        done = (cfg.max_steps and step >= cfg.max_steps) or time.monotonic() - start >= budget
-        if step % cfg.eval_every == 0 or done:
-            line = _log_line(net, h, step, pairs_seen, time.monotonic() - start, train_seconds, len(train))
-            log.write(json.dumps(line) + "\n")
-            log.flush()
-            last = save_checkpoint(run, step, net, config=to_dict(cfg), frames=pairs_seen, extra={"metrics": line})
+        state.wall_s = time.monotonic() - started
+        done = bool(cfg.max_steps and state.step >= cfg.max_steps) or state.wall_s >= budget
+        if fresh and (state.step % cfg.eval_every == 0 or done):
+            line = _log_line(net, h, state, len(train))
+            last = save_checkpoint(run, state.step, net, config=to_dict(cfg), frames=state.pairs_seen,
+                                   trainer_state=state.trainer_state(opt, rng),
+                                   extra={"metrics": line, "log": line, "finished": done})  # fmt: skip
+            append_log(run, line, writer, step_key="step")
+            bar.set_postfix(
+                bearing=f"{line['relpose/bearing_median_deg']:.1f}deg", pairs_s=f"{line['pairs_per_s']:.0f}"
+            )
             if show_progress:
-                print(_summary(line), flush=True)
+                tqdm.write(_summary(line))
         if done:
             break
+        fresh = True
         t0 = time.monotonic()
         net.train()
         index = scene_batch(train, cfg.scenes_per_batch, cfg.frames_per_scene, rng)
@@ -259,19 +377,22 @@ def train_relpose(cfg: RelPoseConfig, run: Path, show_progress: bool = True) -> 
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        train_seconds += time.monotonic() - t0
-        pairs_seen += pairs
-        step += 1
-    log.close()
+        state.train_seconds += time.monotonic() - t0
+        state.pairs_seen += pairs
+        state.step += 1
+        bar.update(1)
+    bar.close()
+    if writer is not None:
+        writer.close()
     return last
 
 
-def _log_line(net, h, step, pairs_seen, wall, train_seconds, frames) -> dict[str, Any]:
+def _log_line(net: RelPoseNet, h: HeldOut, state: TrainState, frames: int) -> dict[str, Any]:
     return {
-        "step": step,
-        "pairs_seen": pairs_seen,
-        "wall_s": round(wall, 1),
-        "pairs_per_s": round(pairs_seen / train_seconds, 1) if train_seconds else 0.0,
+        "step": state.step,
+        "pairs_seen": state.pairs_seen,
+        "wall_s": round(state.wall_s, 1),
+        "pairs_per_s": round(state.pairs_seen / state.train_seconds, 1) if state.train_seconds else 0.0,
         "train_frames": frames,
         **evaluate(net, h),
     }
@@ -290,12 +411,22 @@ def _summary(line: dict[str, Any]) -> str:
 
 def package_controller(checkpoint: str | Path, out: str | Path, controller: ControllerConfig) -> Path:
     """Copy a relpose checkpoint to ``out`` (e.g. ``models/imagenav``) as a policy that plays ``controller``:
-    the weights unchanged (their recorded sha256 still holds), the meta's ``config.controller`` replaced. Files
-    already in ``out`` other than these two (a card, results) stay."""
+    the weights unchanged (their recorded sha256 still holds), the meta's ``config.controller`` replaced. ``out``
+    must be new: packaging over another run's checkpoint or a shipped model would break what reads it."""
     ckpt = load_checkpoint(checkpoint)  # verifies the weights against their sha256
     if ckpt.meta.get("agent") != "RelPoseNet":
         raise NavpipeError(f"{ckpt.path} holds a {ckpt.meta.get('agent')}, not a relative-pose network")
     out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise NavpipeError(
+            f"--out {out} already exists; package into a new folder (an existing model or checkpoint stays as it is)"
+        )
+    inside = enclosing_dataset(out)
+    if inside is not None:
+        raise NavpipeError(
+            f"--out {out} lies inside the dataset {inside}, whose folders the store owns; pass a "
+            "folder outside any dataset"
+        )
     out.mkdir(parents=True, exist_ok=True)
     meta = {**ckpt.meta, "config": {**ckpt.meta.get("config", {}), "controller": dataclasses.asdict(controller)}}
     shutil.copyfile(ckpt.path / "model.safetensors", out / "model.safetensors")

@@ -25,11 +25,12 @@ import torch
 
 from pipeline.actors.ray_actors import ray_cluster
 from pipeline.checkpoints.files import remove_checkpoint_temps
+from pipeline.checkpoints.run_folder import run_lock
 from pipeline.config import ConfigError, from_dict, read_yaml_mapping, to_dict
 from pipeline.store import RolloutDataset
 from pipeline.store.manifest import is_dataset
 from pipeline.training.ddp import DistributedLearner
-from pipeline.training.loop import Run, TrainConfig, run_lock
+from pipeline.training.loop import Run, TrainConfig
 from pipeline.training.rank_episodes import global_episodes, read_share
 from pipeline.training.ranks import Ranks, torchrun_ranks, torchrun_world_size
 

@@ -19,14 +19,11 @@ under it, a start clears the temporaries of killed checkpoint writes.
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import json
-import os
 import shutil
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -58,10 +55,9 @@ from pipeline.checkpoints.files import (
     latest_checkpoint,
     load_agent,
     load_trainer_state,
-    read_meta,
-    remove_checkpoint_temps,
     save_checkpoint,
 )
+from pipeline.checkpoints.run_folder import append_log, held_run, tensorboard, unlogged_record
 from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_config, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.metrics import episode_summary
@@ -279,32 +275,6 @@ def check_init_agent(agent: torch.nn.Module, source: str, env: str, image_size: 
         raise NavpipeError(
             f"init_from {source} holds non-finite weights ({bad} has NaN or inf): init from an earlier checkpoint"
         )
-
-
-@contextlib.contextmanager
-def run_lock(root: Path) -> Iterator[None]:
-    """Hold ``root/train.lock``: one trainer per run folder (the kernel releases it if the trainer is killed).
-
-    The holder writes its pid into the file, so a refused start can name the process to wait for or stop.
-    """
-    with open(root / "train.lock", "a") as f:
-        try:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise NavpipeError(
-                f"another navpipe train ({_lock_holder(root / 'train.lock')}) is running on {root}; wait for it "
-                "to finish or stop it (one trainer per run folder)"
-            ) from None
-        f.truncate(0)
-        f.write(f"{os.getpid()}\n")
-        f.flush()
-        yield
-
-
-def _lock_holder(lock: Path) -> str:
-    """``pid N`` as the holder of ``lock`` wrote it, for the refusal message (an older holder wrote nothing)."""
-    pid = lock.read_text().strip()
-    return f"pid {pid}" if pid.isdigit() else "pid unknown"
 
 
 class Run:
@@ -534,20 +504,11 @@ class Run:
         return {f"eval/{k}": v for k, v in result["summary"].items()}
 
     def log(self, record: dict[str, Any], writer) -> None:
-        with open(self.root / "logs.jsonl", "a") as f:
-            f.write(json.dumps(record) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        if writer is not None:
-            for key, value in record.items():
-                if isinstance(value, int | float) and key not in ("iteration", "version"):
-                    writer.add_scalar(key, value, record["frames_total"])
+        append_log(self.root, record, writer, step_key="frames_total", counters=("iteration", "version"))
 
-    # ---------------------------------------------------------------------------------------------- loop
     def train(self, show_progress: bool = True) -> Path:
         """Run (or go on with) the iterations up to ``cfg.iterations``; returns the latest checkpoint."""
-        with run_lock(self.root):
-            remove_checkpoint_temps(self.root)
+        with held_run(self.root, "train"):
             return self._train(show_progress)
 
     def _train(self, show_progress: bool) -> Path:
@@ -675,30 +636,15 @@ class Run:
         out = {k: float(np.mean([s[k] for s in steps])) for k in steps[0] if k != "frames"}
         return {**out, "frames": sum(s["frames"] for s in steps)}
 
-    def _logged_versions(self) -> set[int]:
-        """Versions logs.jsonl records; a line a kill cut short is dropped, so the next one starts clean."""
-        path = self.root / "logs.jsonl"
-        if not path.is_file():
-            return set()
-        text = path.read_text()
-        if text and not text.endswith("\n"):
-            text = text[: text.rfind("\n") + 1]
-            path.write_text(text)
-        return {int(json.loads(line)["version"]) for line in text.splitlines() if line.strip()}
-
     def _recover_log(self, checkpoint: Path, writer) -> None:
         """Log the latest checkpoint's record if a kill came between writing it and logging it, redoing the
         evaluation it was due (a kill during an evaluation would otherwise lose it for good)."""
-        record = read_meta(checkpoint).get("log")
-        if not isinstance(record, dict) or int(record["version"]) in self._logged_versions():
+        record = unlogged_record(self.root)
+        if record is None:
             return
         if self.eval_due(int(record["version"])):
             record = {**record, **self.evaluate(checkpoint, int(record["version"]))}
         self.log(record, writer)
 
     def _tensorboard(self):
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-        except ImportError:  # tensorboard is a dependency, but logs.jsonl is the record either way
-            return None
-        return SummaryWriter(str(self.root / "tb"))
+        return tensorboard(self.root)

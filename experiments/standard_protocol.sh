@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# The standard-protocol table: every reference row on the same 420 test-v1 episodes (500 steps, 1 m, 3-8 rooms).
+# Usage: bash experiments/standard_protocol.sh [ROW ...]   (rows: shipped pose-controller oracle random; default all)
+# Each row evaluates into runs/protocol/<row>/ (skipped when its results.json exists), then the table is printed by
+# experiments/standard_table.py. Rendering does not change what random, the oracle or the true-pose controller do,
+# so they render with geom_detail=low; a checkpoint sees what it trained on.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+rows=("$@")
+[ ${#rows[@]} -eq 0 ] && rows=(shipped pose-controller oracle random)
+for row in "${rows[@]}"; do
+  out=runs/protocol/$row
+  [ -f "$out/results.json" ] && continue
+  rm -rf "$out"
+  case $row in
+    shipped) $PY -m pipeline.cli eval --checkpoint models/imagenav --out "$out" --quiet ;;
+    pose-controller|oracle|random) $PY -m pipeline.cli eval --policy "$row" --out "$out" --quiet geom_detail=low ;;
+    *) $PY -m pipeline.cli eval --checkpoint "$row" --out "runs/protocol/$(basename "$row")" --quiet ;;
+  esac
+done
+$PY experiments/standard_table.py runs/protocol
