@@ -13,6 +13,10 @@ lerobot's documented way to hand over a pre-built episode:
   same file. The parquet column then holds one distinct value per episode, which parquet's dictionary encoding
   stores once, while every frame still carries the goal for a plain lerobot user.
 
+With ``video=True`` (``navpipe export --video``, never on the hot path) camera fields are lerobot's video
+features instead: the PNG frames go where lerobot's own encoder looks for them (``images/<key>/episode-.../``)
+and ``save_episode`` encodes each stream with lerobot's default codec, which is lossy but far smaller.
+
 Per-episode metadata lerobot has no column for (scene, difficulty, poses, seeds, outcome) goes to
 ``meta/navpipe_episodes.jsonl`` in the shard, one line per episode, next to lerobot's own files.
 """
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -94,7 +99,7 @@ class LeRobotShardWriter:
 
     format = "lerobot"
 
-    def __init__(self, root: Path, schema: Schema, repo_id: str) -> None:
+    def __init__(self, root: Path, schema: Schema, repo_id: str, video: bool = False) -> None:
         # Imported here: lerobot pulls in torch and datasets (~6 s of CPU), which readers and MCAP never need.
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -107,13 +112,16 @@ class LeRobotShardWriter:
         self._dataset = LeRobotDataset.create(
             repo_id=repo_id,
             fps=schema.fps,
-            features=schema.lerobot_features(),
+            features=schema.lerobot_features(video=video),
             root=self.root,
             robot_type=schema.env_id,
-            use_videos=False,
-            video_backend="pyav",  # no video here; skips probing torchcodec, which needs FFmpeg's libraries
+            use_videos=video,
+            video_backend="pyav",  # skips probing torchcodec, which needs FFmpeg's shared libraries
         )
-        self._staging = self.root / ".staging"
+        self.video = video
+        # lerobot's encoder reads a video's frames from its own images/ folder (and removes each when encoded)
+        self._staging = self.root / ("images" if video else ".staging")
+        self._frame_name = "frame-{:06d}.png" if video else "frame_{:06d}.png"  # video: the name lerobot globs
         self._episodes_meta: list[dict] = []
         self.episodes = 0
         self.frames = 0
@@ -123,14 +131,27 @@ class LeRobotShardWriter:
         steps = len(episode)
         paths: dict[str, list[str]] = {}
         for feature in self.schema.of_kind("image"):
-            folder = self._staging / f"episode_{index:06d}" / feature.name
+            folder = self._frame_folder(feature.name, index)
             folder.mkdir(parents=True, exist_ok=True)
-            frames = episode.data[feature.name]
-            if feature.constant:
-                paths[feature.name] = [write_png(folder / "frame_000000.png", frames[0])] * steps
+            frames, files = episode.data[feature.name], [folder / self._frame_name.format(t) for t in range(steps)]
+            if not feature.constant:
+                paths[feature.name] = [write_png(files[t], frames[t]) for t in range(steps)]
+            elif self.video:  # the encoder wants a file per frame: hard links to the one PNG
+                first = write_png(files[0], frames[0])
+                for file in files[1:]:
+                    os.link(first, file)
+                paths[feature.name] = [str(file) for file in files]
             else:
-                paths[feature.name] = [write_png(folder / f"frame_{t:06d}.png", frames[t]) for t in range(steps)]
+                paths[feature.name] = [write_png(files[0], frames[0])] * steps
         return paths
+
+    def _frame_folder(self, key: str, index: int) -> Path:
+        """Where an episode's PNGs of one field go: lerobot's own frame folder when it encodes them to video."""
+        if self.video:
+            from lerobot.datasets.utils import DEFAULT_IMAGE_PATH
+
+            return (self.root / DEFAULT_IMAGE_PATH.format(image_key=key, episode_index=index, frame_index=0)).parent
+        return self._staging / f"episode_{index:06d}" / key
 
     def add_episode(self, episode: Episode) -> None:
         """Hand one finished episode to ``LeRobotDataset.save_episode`` as a pre-built episode buffer."""
@@ -150,8 +171,9 @@ class LeRobotShardWriter:
             if feature.kind != "image":
                 buffer[feature.name] = np.ascontiguousarray(episode.data[feature.name])
         with batched_image_embedding():
-            self._dataset.save_episode(episode_data=buffer)
-        shutil.rmtree(self._staging)
+            # One camera at a time: lerobot's parallel encoding forks a process per camera, too many for 2 cores.
+            self._dataset.save_episode(episode_data=buffer, parallel_encoding=False)
+        shutil.rmtree(self._staging, ignore_errors=True)
         self._episodes_meta.append({"episode_index": index, **episode.meta})
         self.episodes += 1
         self.frames += steps

@@ -16,6 +16,7 @@ import gymnasium
 import numpy as np
 
 from pipeline.envs import ICEMAZE_ID, IMAGENAV_ID, IMAGENAV_V0_ID
+from pipeline.envs.imagenav.actions import ACTION_NAMES
 from pipeline.errors import NavpipeError
 
 
@@ -32,6 +33,9 @@ class EnvLayout:
     constant_obs: tuple[str, ...] = ()  # constant within an episode: stored once where the format allows
     state_info: str = "pose"  # info key stored as ``observation.state`` (privileged, analysis only)
     difficulty_key: str | None = None  # episode metadata key that validate groups SR/SPL by
+    # LeRobot's per-dimension ``names`` of ``action`` and ``observation.state`` (viewers label plots with them)
+    action_names: tuple[str, ...] = ()
+    state_names: tuple[str, ...] = ("x", "y", "yaw")  # info["pose"] of both envs: metres, metres, radians
 
 
 IMAGENAV_LAYOUT = EnvLayout(
@@ -61,6 +65,8 @@ IMAGENAV_LAYOUT = EnvLayout(
     outcome_info=("success", "spl", "path_length", "geodesic_distance"),
     constant_obs=("goal",),
     difficulty_key="difficulty",
+    # One dimension, the discrete action's id; its name lists what each id means.
+    action_names=("discrete action: " + ", ".join(f"{i} {n}" for i, n in enumerate(ACTION_NAMES)),),
 )
 
 ICEMAZE_LAYOUT = EnvLayout(
@@ -70,6 +76,7 @@ ICEMAZE_LAYOUT = EnvLayout(
     step_info=("distance_to_goal", "on_ice", "moved", "fell"),
     episode_info=("icy_hallway", "episode_seed"),
     outcome_info=("distance_to_goal", "fell", "termination"),
+    action_names=("vx", "vy", "yaw_rate"),  # the velocity command in the robot frame (envs/icemaze/env.py)
 )
 
 # The package's envs; an env defined elsewhere adds its own with register_layout.
@@ -174,15 +181,25 @@ class Schema:
             difficulty_key=data.get("difficulty_key"),
         )
 
-    def lerobot_features(self) -> dict[str, dict[str, Any]]:
-        """The ``features`` argument of ``LeRobotDataset.create``: images as PNG image features (lossless)."""
+    def lerobot_features(self, video: bool = False) -> dict[str, dict[str, Any]]:
+        """The ``features`` argument of ``LeRobotDataset.create``: images as PNG image features (lossless), or
+        with ``video`` as lerobot's video features (its own default codec, lossy, for sharing)."""
         out: dict[str, dict[str, Any]] = {}
         for f in self.features:
             if f.kind == "image":
-                out[f.name] = {"dtype": "image", "shape": list(f.shape), "names": ["height", "width", "channels"]}
+                dtype = "video" if video else "image"
+                out[f.name] = {"dtype": dtype, "shape": list(f.shape), "names": ["height", "width", "channels"]}
             else:
-                out[f.name] = {"dtype": f.dtype, "shape": list(f.shape), "names": None}
+                out[f.name] = {"dtype": f.dtype, "shape": list(f.shape), "names": self.dimension_names(f.name)}
         return out
+
+    def dimension_names(self, name: str) -> list[str] | None:
+        """LeRobot's per-dimension ``names`` of a field: the layout's for ``action`` and ``observation.state``
+        when they fit its shape, else None (what lerobot writes when nobody names the dimensions)."""
+        layout = LAYOUTS.get(self.env_id)
+        names = {"action": layout.action_names, "observation.state": layout.state_names}.get(name) if layout else None
+        shape = self[name].shape
+        return list(names) if names and len(shape) == 1 and len(names) == shape[0] else None
 
 
 def _obs_features(key: str, space: gymnasium.Space, layout: EnvLayout) -> list[Feature]:
