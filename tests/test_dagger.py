@@ -13,6 +13,7 @@ import torch
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.policies import MixturePolicy, PolicyOutput
 from pipeline.algos.imitation import (
+    DaggerConfig,
     EpisodeCache,
     ImitationConfig,
     imitation_batches,
@@ -27,7 +28,7 @@ from pipeline.config import ConfigError, load_config
 from pipeline.envs.imagenav.oracle import goal_in_agent_frame
 from pipeline.models import ImageNavAgent
 from pipeline.store import RolloutDataset
-from pipeline.training.loop import DaggerConfig, Run, TrainConfig, build_agent
+from pipeline.training.loop import Run, TrainConfig, build_agent
 
 ENV = {"max_steps": 10, "difficulty": "easy", "layout": {"max_rooms": 3}}
 

@@ -47,7 +47,7 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     # The learned agent's training stage plays its checkpoints into the store for DAgger: above the actors.
     "relpose.agent_train": (
         ("pipeline.relpose.agent_train",),
-        ("leaves", "envs", "store", "models", "relpose", "checkpoints", "relpose.train", "actors"),
+        ("leaves", "envs", "store", "models", "algos", "relpose", "checkpoints", "relpose.train", "actors"),
     ),
     "metrics": (("pipeline.metrics",), ("leaves", "envs", "store")),
     "training": (

@@ -1,7 +1,9 @@
 """The learned agent over a frozen relative-pose network: the inputs it is trained on at stored steps are the ones
 it acts on live, its memory is the controller's, and its training stage clones and then runs DAgger."""
 
+import dataclasses
 import json
+import os
 
 import numpy as np
 import pytest
@@ -123,3 +125,109 @@ def test_an_estimator_that_is_not_a_relative_pose_network_is_refused_before_anyt
     with pytest.raises(NavpipeError, match="not a relative-pose network"):
         train_agent(cfg, tmp_path / "run", show_progress=False)
     assert not (tmp_path / "run").exists()
+
+
+# ------------------------------------------------------------------------------- the run folder's promises
+def _agent_cfg(tmp_path, **fields) -> AgentConfig:
+    if not (tmp_path / "oracle").exists():
+        _collect(tmp_path / "oracle", "oracle", episodes=4)
+        _collect(tmp_path / "held_out", "oracle", episodes=2, seed=5)
+    base = dict(estimator=_estimator(tmp_path / "estimator"), datasets=(str(tmp_path / "oracle"),),
+                validation_dataset=str(tmp_path / "held_out"), epochs=3, batch_size=16, hidden=16,
+                dagger_iterations=2, dagger_episodes=2, actors=1, threads=1, env_config=TINY,
+                steps_cache=str(tmp_path / "cache"))  # fmt: skip
+    return AgentConfig(**{**base, **fields})
+
+
+def _weights(run) -> dict[str, bytes]:
+    return {p.name: (p / "model.safetensors").read_bytes() for p in sorted((run / "checkpoints").glob("ckpt_*"))}
+
+
+def test_an_agent_run_killed_during_dagger_resumes_to_the_unkilled_runs_checkpoints(tmp_path, monkeypatch):
+    import pipeline.relpose.agent_train as stage
+    from pipeline.cli import main
+
+    cfg = _agent_cfg(tmp_path)
+    train_agent(cfg, tmp_path / "unkilled", show_progress=False)
+    real = stage.collect
+
+    def one_episode_then_kill(c, show_progress=False):  # iteration 2 stores one of its two episodes, then dies
+        if c.first_index == 2:
+            real(dataclasses.replace(c, episodes=1, episodes_per_shard=1), show_progress)
+            raise KeyboardInterrupt
+        real(c, show_progress)
+
+    monkeypatch.setattr(stage, "collect", one_episode_then_kill)
+    with pytest.raises(KeyboardInterrupt):
+        train_agent(cfg, tmp_path / "killed", show_progress=False)
+    monkeypatch.undo()
+    assert sorted(_weights(tmp_path / "killed")) == ["ckpt_000000", "ckpt_000001"]
+    assert main(["relpose-agent", "--resume", str(tmp_path / "killed"), "--quiet"]) == 0
+    assert _weights(tmp_path / "killed") == _weights(tmp_path / "unkilled")
+    dagger = RolloutDataset.open(tmp_path / "killed" / "dagger")
+    indices = sorted(i for r in dagger.shards() for i in range(r.seed_index_start, r.seed_index_end))
+    assert indices == [0, 1, 2, 3], "the refill played other seed indices"
+    strip = ("wall_s",)
+    lines = [{k: v for k, v in json.loads(x).items() if k not in strip}
+             for x in (tmp_path / "killed" / "logs.jsonl").read_text().splitlines()]  # fmt: skip
+    want = [{k: v for k, v in json.loads(x).items() if k not in strip}
+            for x in (tmp_path / "unkilled" / "logs.jsonl").read_text().splitlines()]  # fmt: skip
+    assert lines == want
+    assert (tmp_path / "killed" / "tb").is_dir()
+
+
+def test_two_agent_runs_in_one_folder_the_second_is_refused_naming_the_holder(tmp_path):
+    from pipeline.checkpoints.run_folder import run_lock
+
+    cfg = _agent_cfg(tmp_path, dagger_iterations=0)
+    (tmp_path / "run").mkdir()
+    held = pytest.raises(NavpipeError, match=f"another navpipe relpose-agent \\(pid {os.getpid()}\\)")
+    with run_lock(tmp_path / "run", "relpose-agent"), held:
+        train_agent(cfg, tmp_path / "run", show_progress=False)
+    assert not (tmp_path / "run" / "config.yaml").exists()
+
+
+@pytest.mark.parametrize(
+    "item", ["view_channels=0", "learning_rate=-1", "max_episodes=-1", "hidden=0", "actors=0", "env_config.bogus=1",
+             "resolution=32"],
+)  # fmt: skip
+def test_bad_agent_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, item):
+    from pipeline.cli import main
+
+    cfg = _agent_cfg(tmp_path)
+    argv = ["relpose-agent", "--run", str(tmp_path / "run"), "--quiet", f"estimator={cfg.estimator}",
+            f"datasets=[{cfg.datasets[0]}]", f"validation_dataset={cfg.validation_dataset}", "dagger_iterations=1",
+            "env_config.resolution=16", item]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "swap"])
+def test_a_damaged_or_misplaced_steps_cache_is_recomputed_and_said(tmp_path, capsys, damage):
+    import pipeline.relpose.agent_train as stage
+
+    one = _collect(tmp_path / "one", "oracle", episodes=2)
+    two = _collect(tmp_path / "two", "oracle", episodes=2, seed=9)
+    net = RelPoseNet(**NET)
+    clean = stage.dataset_steps(net, one.root, 0.9, cache=tmp_path / "cache")
+    (path,) = (tmp_path / "cache").glob("one-*.safetensors")
+    data = bytearray(path.read_bytes())
+    if damage == "truncate":
+        path.write_bytes(bytes(data[: len(data) // 2]))
+    elif damage == "flip":
+        data[-10] ^= 0xFF
+        data[-200] ^= 0xFF
+        path.write_bytes(bytes(data))
+    else:  # another dataset's cache file under this one's name
+        stage.dataset_steps(net, two.root, 0.9, cache=tmp_path / "other")
+        (other,) = (tmp_path / "other").glob("two-*.safetensors")
+        path.write_bytes(other.read_bytes())
+    capsys.readouterr()
+    again = stage.dataset_steps(net, one.root, 0.9, cache=tmp_path / "cache")
+    assert "computing the steps again" in capsys.readouterr().out
+    assert torch.equal(clean.columns, again.columns)
+    np.testing.assert_array_equal(clean.labels, again.labels)
+    third = stage.dataset_steps(net, one.root, 0.9, cache=tmp_path / "cache")  # rewritten: read back quietly
+    assert "computing" not in capsys.readouterr().out and torch.equal(third.columns, clean.columns)

@@ -11,7 +11,6 @@ learning_rate: 1.0e-3
 dagger_iterations: 3
 dagger_episodes: 200
 dagger_epochs: 2
-beta0: 0.5
-decay: 0.5
+dagger: {beta0: 0.5, decay: 0.5}  # the oracle's share in checkpoint k's episodes: 0.5 * 0.5**k
 actors: 2
 threads: 2

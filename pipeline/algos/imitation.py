@@ -362,3 +362,23 @@ def shard_batches(
         if cfg.frames_per_episode:
             episodes = subsample_frames(episodes, cfg.frames_per_episode, rng)
         yield ImitationBatch(episodes, pairs)
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    """DAgger's schedule (Ross et al. 2011), the one every DAgger loop uses: episodes played by checkpoint k let
+    the oracle act with probability ``beta_k = max(beta_min, beta0 * decay**k)`` at each step, else checkpoint k."""
+
+    beta0: float = 1.0
+    decay: float = 0.5
+    beta_min: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.beta_min <= 1.0 and 0.0 <= self.beta0 <= 1.0 and 0.0 <= self.decay <= 1.0):
+            raise ConfigError(
+                f"dagger.beta0={self.beta0}, decay={self.decay} and beta_min={self.beta_min} must lie in [0, 1]"
+            )
+
+    def beta(self, player: int) -> float:
+        """The oracle's share of actions in the episodes checkpoint ``player`` plays (0, 1, ...)."""
+        return max(self.beta_min, self.beta0 * self.decay**player)

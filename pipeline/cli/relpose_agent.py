@@ -3,6 +3,7 @@ episodes, then DAgger.
 
   navpipe relpose-agent --config configs/relpose/agent.yaml --run runs/relpose_agent
   navpipe relpose-agent --config configs/relpose/agent.yaml --run runs/relpose_agent_bc dagger_iterations=0
+  navpipe relpose-agent --resume runs/relpose_agent     # after a kill: goes on exactly from the last checkpoint
 
 Each checkpoint (0: behaviour cloning; k: after DAgger iteration k) plays as a policy:
 ``navpipe eval --checkpoint runs/relpose_agent/checkpoints/ckpt_000003 --split test``.
@@ -19,23 +20,36 @@ HELP = "train a policy over a frozen relative-pose network (behaviour cloning, t
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="YAML file under configs/relpose/ (default: AgentConfig's defaults)")
     parser.add_argument("--run", help="run folder to create (default runs/relpose_agent)")
+    parser.add_argument("--resume", metavar="RUN", help="continue the run in this folder from its last checkpoint")
     parser.add_argument("--quiet", action="store_true", help="no progress bars or per-checkpoint lines")
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. epochs=4 dagger_iterations=0")
 
 
 def config_sections() -> list[tuple[str, str, type]]:
+    """The agent's run config, then the env config its DAgger episodes play (env_config.*), for --help."""
+    from pipeline.cli import env_sections
     from pipeline.relpose.agent_train import AgentConfig
 
-    return [("Agent config fields (AgentConfig)", "", AgentConfig)]
+    return [("Agent config fields (AgentConfig)", "", AgentConfig), *env_sections(("imagenav",))]
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from pipeline.cli import env_config_class
     from pipeline.config import load_config, route_overrides
-    from pipeline.relpose.agent_train import AgentConfig, train_agent
+    from pipeline.errors import NavpipeError
+    from pipeline.relpose.agent_train import AgentConfig, load_run_config, train_agent
 
-    cfg = load_config(AgentConfig, args.config, route_overrides(args.overrides, AgentConfig, None))
+    if args.resume:
+        if args.config or args.run or args.overrides:
+            raise NavpipeError("--resume continues a run with its saved config; drop --config, --run and overrides")
+        root = Path(args.resume)
+        last = train_agent(load_run_config(root), root, show_progress=not args.quiet, resume=True)
+        print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")
+        return 0
+    routed = route_overrides(args.overrides, AgentConfig, env_config_class("imagenav"))
+    cfg = load_config(AgentConfig, args.config, routed)
     root = Path(args.run or "runs/relpose_agent")
     last = train_agent(cfg, root, show_progress=not args.quiet)
     print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")

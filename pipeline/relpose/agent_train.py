@@ -3,9 +3,15 @@ then DAgger, over the frozen relative-pose network.
 
 Checkpoint 0 is the behaviour-cloned agent: ``epochs`` passes over every step of ``datasets`` (their
 ``info.oracle_action`` labels). DAgger iteration k (Ross et al. 2011) plays ``dagger_episodes`` training-scene
-episodes with checkpoint k-1, the oracle acting instead with probability ``beta0 * decay^(k-1)``, into the run's
-own dataset (``<run>/dagger``, with the oracle's action stored at every step); the agent then takes
-``dagger_epochs`` passes over everything so far, the oracle's episodes and the run's own, and is checkpoint k.
+episodes with checkpoint k-1, the oracle acting instead with probability ``dagger.beta(k-1)`` (the schedule
+``navpipe train algo=dagger`` uses: :class:`pipeline.algos.imitation.DaggerConfig`), into the run's own dataset
+(``<run>/dagger``, with the oracle's action stored at every step); the agent then takes ``dagger_epochs`` passes over
+everything so far, the oracle's episodes and the run's own in seed order, and is checkpoint k.
+
+The run folder keeps train's promises (pipeline/checkpoints/run_folder.py): ``relpose-agent.lock``, every input
+checked before anything is written, each checkpoint written before its log line, and ``--resume`` going on from the
+latest checkpoint exactly (its optimizer and generators in ``trainer.pt``; a DAgger iteration a kill interrupted
+plays only the seed indices no shard holds).
 
 The network is frozen (:mod:`pipeline.relpose.agent` says why), so every stored step's inputs are computed once,
 and a pass over 185k steps takes seconds: the cost is the encoding and the DAgger episodes. ``logs.jsonl``
@@ -28,19 +34,39 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
+from pipeline.actors.actor import contiguous_runs
 from pipeline.actors.collect import CollectConfig, collect
+from pipeline.algos.imitation import DaggerConfig
 from pipeline.allocator import keep_freed_blocks
-from pipeline.checkpoints.files import checkpoint_dir, load_agent, save_checkpoint
+from pipeline.checkpoints.files import (
+    checkpoint_dir,
+    latest_checkpoint,
+    load_agent,
+    load_trainer_state,
+    read_meta,
+    save_checkpoint,
+)
+from pipeline.checkpoints.run_folder import (
+    append_log,
+    check_new_run,
+    check_resumable,
+    held_run,
+    tensorboard,
+    unlogged_record,
+)
 from pipeline.config import ConfigError, save_config, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.agent import FIELDS, LabelledSteps, context_dim, labelled_steps
 from pipeline.relpose.train import CPU_TASK
-from pipeline.store import RolloutDataset, dataset_root
+from pipeline.store import RolloutDataset, covered_seed_indices, dataset_root
+from pipeline.store.manifest import is_dataset
+from pipeline.store.readers import read_record
 
 
 @dataclass(frozen=True)
@@ -64,8 +90,8 @@ class AgentConfig:
     dagger_iterations: int = 3
     dagger_episodes: int = 200  # episodes each DAgger iteration plays
     dagger_epochs: int = 2  # passes over the aggregate after each DAgger iteration
-    beta0: float = 0.5  # DAgger: the oracle's share of actions at iteration 1
-    decay: float = 0.5
+    # The oracle's share of actions in the episodes checkpoint k plays: max(beta_min, beta0 * decay**k).
+    dagger: DaggerConfig = field(default_factory=lambda: DaggerConfig(beta0=0.5, decay=0.5))
     actors: int = 2
     seed: int = 0
     threads: int = 2
@@ -79,16 +105,19 @@ class AgentConfig:
             (self.batch_size >= 1, f"batch_size={self.batch_size} must be at least 1"),
             (self.dagger_iterations >= 0, f"dagger_iterations={self.dagger_iterations} must be >= 0"),
             (self.dagger_episodes >= 1, f"dagger_episodes={self.dagger_episodes} must be at least 1"),
-            (0.0 <= self.beta0 <= 1.0 and 0.0 <= self.decay <= 1.0, "beta0 and decay must lie in [0, 1]"),
             (0.0 <= self.memory < 1.0, f"memory={self.memory} must lie in [0, 1)"),
+            (self.view_channels >= 1, f"view_channels={self.view_channels} must be at least 1"),
+            (self.hidden >= 1, f"hidden={self.hidden} must be at least 1"),
+            (self.learning_rate > 0, f"learning_rate={self.learning_rate} must be positive (default 1e-3)"),
+            (self.weight_decay >= 0, f"weight_decay={self.weight_decay} must be >= 0"),
+            (self.max_episodes >= 0, f"max_episodes={self.max_episodes} must be >= 0 (0: all)"),
+            (self.dagger_epochs >= 1, f"dagger_epochs={self.dagger_epochs} must be at least 1"),
+            (self.threads >= 1, f"threads={self.threads} must be at least 1"),
+            (self.actors >= 1, f"actors={self.actors} must be at least 1 (DAgger's actor processes)"),
         ]
         for ok, message in checks:
             if not ok:
                 raise ConfigError(message)
-
-    def beta(self, iteration: int) -> float:
-        """The oracle's share of actions in DAgger iteration ``iteration`` (1, 2, ...)."""
-        return self.beta0 * self.decay ** (iteration - 1)
 
 
 def load_estimator(path: str | Path) -> tuple[RelPoseNet, dict[str, Any]]:
@@ -99,7 +128,7 @@ def load_estimator(path: str | Path) -> tuple[RelPoseNet, dict[str, Any]]:
     return net.requires_grad_(False).eval(), dict(ckpt.meta["agent_kwargs"])
 
 
-STEPS_FORMAT = "relpose-agent-steps-v1"  # raise when the inputs' layout (context_vector) changes
+STEPS_FORMAT = "relpose-agent-steps-v2"  # raise when the inputs' layout (context_vector) changes
 
 
 def dataset_steps(
@@ -118,8 +147,10 @@ def dataset_steps(
     missing = [f for f in FIELDS if f not in ds.schema.names]
     if missing:
         raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
-    shards = ds.shards(**filters)
-    path = None
+    # In seed order: a DAgger iteration a kill interrupted is refilled into other shards, and the passes' order
+    # must not depend on how its block was split (one actor writes its seed indices in order).
+    shards = sorted(ds.shards(**filters), key=lambda r: (r.seed, r.seed_index_start))
+    path, key = None, None
     if cache is not None:
         key = {
             "format": STEPS_FORMAT, "network": _network_digest(net), "memory": memory, "max_episodes": max_episodes,
@@ -127,9 +158,11 @@ def dataset_steps(
         }  # fmt: skip
         digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
         path = Path(cache) / f"{Path(root).name}-{digest}.safetensors"
-        if path.exists():
-            return _load_steps(path)
-    episodes = itertools.islice(ds.episodes(fields=FIELDS, **filters), max_episodes or None)
+        cached = _load_steps(path, key) if path.exists() else None
+        if cached is not None:
+            return cached
+    episodes = (ep for record in shards for ep in read_record(ds.root, record, ds.schema, FIELDS))
+    episodes = itertools.islice(episodes, max_episodes or None)
     total = min(max_episodes or math.inf, sum(r.episodes for r in shards))
     episodes = iter(
         tqdm(episodes, total=total, desc=f"encoding {Path(root).name}", unit="ep", disable=not show_progress)
@@ -139,7 +172,7 @@ def dataset_steps(
         raise NavpipeError(f"dataset {root} holds no episodes for the agent to learn from; collect some first")
     steps = labelled_steps(net, itertools.chain([first], episodes), memory)
     if path is not None:
-        _save_steps(steps, path)
+        _save_steps(steps, path, key)
     return steps
 
 
@@ -152,18 +185,48 @@ def _network_digest(net: RelPoseNet) -> str:
     return h.hexdigest()
 
 
-def _save_steps(steps: LabelledSteps, path: Path) -> None:
-    """Write atomically: a killed run leaves no half-written cache file to be read later."""
+def _tensor_digest(tensors: dict[str, torch.Tensor]) -> str:
+    """sha256 over every tensor's name, dtype, shape and bytes, in name order."""
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].contiguous()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+def _save_steps(steps: LabelledSteps, path: Path, key: dict[str, Any]) -> None:
+    """Write atomically, with the key the file answers and a checksum of its tensors in its metadata, so a
+    reader can tell a damaged or misplaced file from the right one. A killed run leaves no half-written file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tensors = {"columns": steps.columns, "context": torch.from_numpy(steps.context),
                "labels": torch.from_numpy(steps.labels), "episode": torch.from_numpy(steps.episode)}  # fmt: skip
-    save_file({k: v.contiguous() for k, v in tensors.items()}, tmp)
+    tensors = {k: v.contiguous() for k, v in tensors.items()}
+    metadata = {"key": json.dumps(key, sort_keys=True), "sha256": _tensor_digest(tensors)}
+    save_file(tensors, tmp, metadata=metadata)
     os.replace(tmp, path)
 
 
-def _load_steps(path: Path) -> LabelledSteps:
-    t = load_file(path)
+def _load_steps(path: Path, key: dict[str, Any]) -> LabelledSteps | None:
+    """The cached steps, if the file holds what it claims: it reads whole, its key is this one and its tensors
+    match their checksum. Otherwise None, after one line saying why (the caller recomputes and rewrites it)."""
+    try:
+        with safe_open(path, "pt") as f:
+            metadata = f.metadata() or {}
+        t = load_file(path)
+        problem = None
+        if metadata.get("key") != json.dumps(key, sort_keys=True):
+            problem = "it was computed for other shards, another network or other settings"
+        elif metadata.get("sha256") != _tensor_digest(t):
+            problem = "its tensors do not match their checksum"
+        elif set(t) != {"columns", "context", "labels", "episode"}:
+            problem = f"it holds {sorted(t)}"
+    except (OSError, SafetensorError, ValueError, RuntimeError) as exc:
+        problem = f"it cannot be read ({exc})"
+    if problem is not None:
+        print(f"relpose-agent: the steps cache {path} is not usable ({problem}); computing the steps again")
+        return None
     return LabelledSteps(t["columns"], t["context"].numpy(), t["labels"].numpy(), t["episode"].numpy())
 
 
@@ -207,59 +270,167 @@ def label_metrics(agent: RelPoseAgent, steps: LabelledSteps | None) -> dict[str,
     }
 
 
-def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True) -> Path:
-    """Behaviour cloning, then ``dagger_iterations`` of DAgger; returns the last checkpoint's folder."""
+STAGE = "relpose-agent"
+DAGGER_SEED_OFFSET = 1000  # DAgger's episodes are seeded cfg.seed + this: never the oracle datasets' seeds
+
+
+def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
+    """The frozen network, after every input that can be checked without computing anything: the datasets
+    exist, hold ImageNav steps with oracle labels at the network's view size, and DAgger's env config is one the
+    env accepts. Nothing is written before this passes."""
+    from pipeline.actors.envs import env_entry, resolve_env_config
+
+    net, relpose_kwargs = load_estimator(cfg.estimator)
+    size = int(relpose_kwargs.get("image_size", 64))
+    for root in [*cfg.datasets, *([cfg.validation_dataset] if cfg.validation_dataset else [])]:
+        ds = RolloutDataset.open(dataset_root(root))
+        missing = [f for f in FIELDS if f not in ds.schema.names]
+        if missing:
+            raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
+        stored = int(ds.manifest.env_config.get("resolution", size))
+        if stored != size:
+            raise NavpipeError(f"dataset {root} holds {stored} px views but the estimator reads {size} px ones; "
+                               "pass datasets rendered at the estimator's size")  # fmt: skip
+    if cfg.dagger_iterations:
+        env_config = resolve_env_config(env_entry(cfg.env), cfg.env_config, "train")
+        if int(env_config.get("resolution", size)) != size:
+            raise NavpipeError(f"env_config.resolution={env_config.get('resolution')} but the estimator reads "
+                               f"{size} px views; set env_config.resolution={size}")  # fmt: skip
+    return net, relpose_kwargs
+
+
+def load_run_config(run: Path) -> AgentConfig:
+    """The config a run was started with (``--resume`` goes on with it)."""
+    from pipeline.config import from_dict, read_yaml_mapping
+
+    check_resumable(run, STAGE)
+    return from_dict(AgentConfig, read_yaml_mapping(Path(run) / "config.yaml"))
+
+
+def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume: bool = False) -> Path:
+    """Behaviour cloning, then ``dagger_iterations`` of DAgger; returns the last checkpoint's folder. With
+    ``resume``, go on from the run's latest checkpoint exactly as a run never killed."""
     run = Path(run)
-    if (run / "logs.jsonl").exists():
-        raise NavpipeError(f"{run} already holds an agent run; pass another --run")
-    torch.set_num_threads(cfg.threads)
-    keep_freed_blocks()  # encoding chunks of a few hundred panoramas: reuse the blocks, do not remap them
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    start = time.monotonic()
-    net, relpose_kwargs = load_estimator(cfg.estimator)  # read and check every input before writing
-    data = LabelledSteps.join(
-        [
-            dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache)
-            for root in cfg.datasets
-        ]
-    )
-    held_out = (
-        dataset_steps(net, cfg.validation_dataset, cfg.memory, show_progress=show_progress, cache=cfg.steps_cache)
-        if cfg.validation_dataset
-        else None
-    )
+    (check_resumable if resume else check_new_run)(run, STAGE)
+    net, relpose_kwargs = check_inputs(cfg)
     run.mkdir(parents=True, exist_ok=True)
-    save_config(cfg, run / "config.yaml")
+    with held_run(run, STAGE):
+        (check_resumable if resume else check_new_run)(run, STAGE)  # again, now that no one else can write
+        last = latest_checkpoint(run)
+        if last is not None and read_meta(last).get("version") == cfg.dagger_iterations:
+            print(f"{run} is complete (checkpoint {last.name}); nothing to do")
+            return last
+        torch.set_num_threads(cfg.threads)
+        keep_freed_blocks()  # encoding chunks of a few hundred panoramas: reuse the blocks, do not remap them
+        oracle = LabelledSteps.join(
+            [dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache)
+             for root in cfg.datasets]
+        )  # fmt: skip
+        held_out = (
+            dataset_steps(net, cfg.validation_dataset, cfg.memory, show_progress=show_progress, cache=cfg.steps_cache)
+            if cfg.validation_dataset
+            else None
+        )
+        if not resume:
+            save_config(cfg, run / "config.yaml")
+        return _train(cfg, run, net, relpose_kwargs, oracle, held_out, show_progress)
+
+
+def _start(
+    cfg: AgentConfig, run: Path, net: RelPoseNet, relpose_kwargs: dict[str, Any]
+) -> tuple[RelPoseAgent, torch.optim.Optimizer, np.random.Generator, int, float]:
+    """A new agent, optimizer and generator, or those of the latest checkpoint; its version (-1: none yet) and
+    the run's wall time so far."""
+    torch.manual_seed(cfg.seed)
     agent = RelPoseAgent(relpose_kwargs, context_dim(net), cfg.view_channels, cfg.hidden)
     agent.relpose.load_state_dict(net.state_dict())
     opt = torch.optim.AdamW([p for p in agent.parameters() if p.requires_grad], lr=cfg.learning_rate,
                             weight_decay=cfg.weight_decay)  # fmt: skip
-    log = (run / "logs.jsonl").open("a")
+    rng = np.random.default_rng(cfg.seed)
+    last = latest_checkpoint(run)
+    if last is None:
+        return agent, opt, rng, -1, 0.0
+    agent.load_state_dict(load_agent(last)[0].state_dict())
+    saved = load_trainer_state(last)
+    if saved is None:
+        raise NavpipeError(f"{last} holds no trainer state (trainer.pt), so the run cannot resume exactly")
+    opt.load_state_dict(saved["optimizer"])
+    rng.bit_generator.state = saved["numpy_rng"]
+    torch.set_rng_state(saved["torch_rng"])
+    return agent, opt, rng, int(read_meta(last)["version"]), float(saved["wall_s"])
 
-    def checkpoint(version: int, loss: float, extra: dict[str, Any]) -> Path:
-        line = {"version": version, "steps": len(data), "loss": round(loss, 4), **label_metrics(agent, held_out),
-                **extra, "wall_s": round(time.monotonic() - start, 1)}  # fmt: skip
-        log.write(json.dumps(line) + "\n")
-        log.flush()
-        if show_progress:
-            print(json.dumps(line), flush=True)
-        return save_checkpoint(run, version, agent, config=to_dict(cfg), frames=len(data), extra={"metrics": line})
 
-    last = checkpoint(0, _passes(agent, opt, data, cfg.epochs, cfg, rng), {"dagger/beta": 1.0})
-    for k in range(1, cfg.dagger_iterations + 1):
+def _dagger_block(cfg: AgentConfig, k: int) -> range:
+    """The seed indices DAgger iteration ``k`` (1, 2, ...) plays, whatever was killed and resumed before."""
+    return range((k - 1) * cfg.dagger_episodes, k * cfg.dagger_episodes)
+
+
+def _play_dagger(cfg: AgentConfig, run: Path, k: int, show_progress: bool) -> None:
+    """Iteration ``k``'s episodes, played by checkpoint k-1 with the oracle's share ``dagger.beta(k-1)``: its
+    whole block, or after a kill exactly the seed indices no shard holds."""
+    root, seed = run / "dagger", cfg.seed + DAGGER_SEED_OFFSET
+    covered = covered_seed_indices(RolloutDataset.open(root), seed) if is_dataset(root) else set()
+    missing = [i for i in _dagger_block(cfg, k) if i not in covered]
+    for first, count in contiguous_runs(missing):
         collect(
             CollectConfig(
-                env=cfg.env, policy=str(checkpoint_dir(run, k - 1)), episodes=cfg.dagger_episodes,
-                first_index=(k - 1) * cfg.dagger_episodes, actors=min(cfg.actors, cfg.dagger_episodes),
-                formats=("mcap",), out=str(run / "dagger"), split="train", seed=cfg.seed + 1000,
-                episodes_per_shard=cfg.dagger_episodes, env_config=dict(cfg.env_config), oracle_mix=cfg.beta(k),
+                env=cfg.env, policy=str(checkpoint_dir(run, k - 1)), episodes=count, first_index=first,
+                actors=min(cfg.actors, count), formats=("mcap",), out=str(root), split="train", seed=seed,
+                episodes_per_shard=cfg.dagger_episodes, env_config=dict(cfg.env_config),
+                oracle_mix=cfg.dagger.beta(k - 1),
             ),
             show_progress=show_progress,
         )  # fmt: skip
-        played = dataset_steps(net, run / "dagger", cfg.memory, policy_version=[k - 1])
+
+
+def _train(
+    cfg: AgentConfig,
+    run: Path,
+    net: RelPoseNet,
+    relpose_kwargs: dict[str, Any],
+    oracle: LabelledSteps,
+    held_out: LabelledSteps | None,
+    show_progress: bool,
+) -> Path:
+    """BC (checkpoint 0), then the DAgger iterations, from a fresh start or the latest checkpoint."""
+    agent, opt, rng, version, wall_before = _start(cfg, run, net, relpose_kwargs)
+    started = time.monotonic() - wall_before
+    writer = tensorboard(run)
+    recorded = unlogged_record(run)
+    if recorded is not None:
+        append_log(run, recorded, writer)
+    # What the passes after checkpoint `version` learn from: the oracle's steps, then each iteration's so far.
+    data = LabelledSteps.join([oracle, *(_played(net, run, cfg, v) for v in range(1, version + 1))])
+    bar = tqdm(total=cfg.dagger_iterations + 1, initial=version + 1, desc=STAGE, unit="ckpt", disable=not show_progress)
+
+    def checkpoint(k: int, loss: float, extra: dict[str, Any]) -> Path:
+        line = {"version": k, "steps": len(data), "loss": round(loss, 4), **label_metrics(agent, held_out),
+                **extra, "wall_s": round(time.monotonic() - started, 1)}  # fmt: skip
+        state = {"optimizer": opt.state_dict(), "numpy_rng": rng.bit_generator.state,
+                 "torch_rng": torch.get_rng_state(), "wall_s": line["wall_s"]}  # fmt: skip
+        path = save_checkpoint(run, k, agent, config=to_dict(cfg), frames=len(data), trainer_state=state,
+                               extra={"metrics": line, "log": line})  # fmt: skip
+        append_log(run, line, writer)
+        bar.update(1)
+        if show_progress:
+            tqdm.write(json.dumps(line))
+        return path
+
+    last = latest_checkpoint(run)
+    if version < 0:
+        last = checkpoint(0, _passes(agent, opt, data, cfg.epochs, cfg, rng), {"dagger/beta": 1.0})
+    for k in range(max(version, 0) + 1, cfg.dagger_iterations + 1):
+        _play_dagger(cfg, run, k, show_progress)
+        played = _played(net, run, cfg, k)
         data = LabelledSteps.join([data, played])
         loss = _passes(agent, opt, data, cfg.dagger_epochs, cfg, rng)
-        last = checkpoint(k, loss, {"dagger/beta": cfg.beta(k), "dagger/played_steps": len(played)})
-    log.close()
+        last = checkpoint(k, loss, {"dagger/beta": cfg.dagger.beta(k - 1), "dagger/played_steps": len(played)})
+    bar.close()
+    if writer is not None:
+        writer.close()
     return last
+
+
+def _played(net: RelPoseNet, run: Path, cfg: AgentConfig, k: int) -> LabelledSteps:
+    """The labelled steps DAgger iteration ``k`` played (checkpoint k-1's episodes), in seed order."""
+    return dataset_steps(net, run / "dagger", cfg.memory, policy_version=[k - 1])

@@ -51,7 +51,6 @@ from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_conf
 from pipeline.envs.angles import wrap_angle
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import FUSIONS, RelPoseNet
-from pipeline.store.manifest import enclosing_dataset
 from pipeline.relpose.controller import ControllerConfig
 from pipeline.relpose.geometry import column_to_angle, relative_pose, shift_to_yaw
 from pipeline.relpose.loss import circular_peak, expected_distance, relpose_loss
@@ -67,6 +66,7 @@ from pipeline.relpose.pairs import (
     shuffled_partners,
     turned_bank,
 )
+from pipeline.store.manifest import enclosing_dataset
 
 # The CPU-scale ImageNav task (configs/train/imagenav_cpu_bc.yaml's): 2-3 rooms, EASY, 100 steps, 64 px.
 CPU_TASK = {

@@ -37,6 +37,7 @@ from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.algos.imitation import (
     FROZEN_SHARDS,
+    DaggerConfig,
     EpisodeCache,
     ImitationConfig,
     LabelShard,
@@ -77,25 +78,6 @@ class CurriculumPhase:
     start: int = 0
     env: dict[str, Any] = field(default_factory=dict)
     name: str = ""  # a label for readers of the config; the logs record the phase number (curriculum/phase)
-
-
-@dataclass(frozen=True)
-class DaggerConfig:
-    """DAgger's schedule (Ross et al. 2011): iteration k's actors let the oracle act with probability
-    ``beta_k = max(beta_min, beta0 * decay**k)`` at each step, else the policy of checkpoint k."""
-
-    beta0: float = 1.0
-    decay: float = 0.5
-    beta_min: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (0.0 <= self.beta_min <= 1.0 and 0.0 <= self.beta0 <= 1.0 and 0.0 <= self.decay <= 1.0):
-            raise ConfigError(
-                f"dagger.beta0={self.beta0}, decay={self.decay} and beta_min={self.beta_min} must lie in [0, 1]"
-            )
-
-    def beta(self, iteration: int) -> float:
-        return max(self.beta_min, self.beta0 * self.decay**iteration)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# ImageNav's full task (3-8 room apartments, every difficulty, 500-step episodes, 64 px, ImageNav-v1's views):
+# the data, the relative-pose error by band, the learned agent over the frozen network (BC then DAgger) on that
+# task, and its standard-protocol evaluation. Datasets and run folders are git-ignored.
+#
+#   bash experiments/imagenav_full_task.sh             # all steps
+#   STEP=agent bash experiments/imagenav_full_task.sh  # one step (collect, bands, agent, eval)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
+NAVPIPE=(.venv/bin/python -m pipeline.cli)
+TASK=(resolution=64 difficulty=any max_steps=500 scene_split=v2)
+STEP=${STEP:-all}
+TRAIN_EPISODES=${TRAIN_EPISODES:-1500}
+
+step() { [[ $STEP == all || $STEP == "$1" ]]; }
+
+if step collect; then
+  # Oracle episodes in training apartments (labels and frames), and in the test scenes for held-out figures
+  # (drawn episodes, never test-v1's).
+  [ -f datasets/imagenav_oracle_full/manifest.json ] || "${NAVPIPE[@]}" collect --env imagenav --policy oracle \
+    --episodes "$TRAIN_EPISODES" --actors 2 --format mcap --out datasets/imagenav_oracle_full --seed 11 \
+    --episodes-per-shard 50 --no-progress "${TASK[@]}"
+  [ -f datasets/imagenav_oracle_full_test/manifest.json ] || "${NAVPIPE[@]}" collect --env imagenav \
+    --policy oracle --episodes 150 --actors 2 --format mcap --out datasets/imagenav_oracle_full_test --split test \
+    --seed 12 --episodes-per-shard 50 --no-progress "${TASK[@]}"
+fi
+if step bands; then  # the shipped network's error by true distance band and same room, with shuffled controls
+  .venv/bin/python experiments/relpose_bands.py --checkpoint models/imagenav \
+    --dataset datasets/imagenav_oracle_full_test | tee runs/relpose_bands.md
+fi
+if step agent; then  # BC on the oracle's labels, then DAgger, over the frozen network, on the full task
+  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full.yaml --run runs/agent_full --quiet \
+    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full --quiet
+fi
+if step eval; then
+  bash experiments/standard_protocol.sh runs/agent_full
+fi
