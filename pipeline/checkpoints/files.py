@@ -226,8 +226,13 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     return meta
 
 
+# Set to 1 to load a checkpoint whose meta.json records no weights checksum (one written by hand, say).
+ACCEPT_UNVERIFIED = "NAVPIPE_ACCEPT_UNVERIFIED_WEIGHTS"
+
+
 def load_checkpoint(path: str | Path) -> Checkpoint:
-    """A checkpoint's meta and weights, the weights verified against the sha256 its meta.json records."""
+    """A checkpoint's meta and weights, the weights verified against the sha256 its meta.json records; one that
+    records none is refused unless :data:`ACCEPT_UNVERIFIED` is set, since its weights could be anything."""
     path = resolve_checkpoint(path)
     meta = read_meta(path)
     file = path / WEIGHTS_FILE
@@ -236,6 +241,11 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     except OSError as exc:
         raise _damaged_by(file, exc) from None
     expected = meta.get("weights_sha256")
+    if expected is None and os.environ.get(ACCEPT_UNVERIFIED) != "1":
+        raise NavpipeError(
+            f"{path / 'meta.json'} records no weights_sha256, so {WEIGHTS_FILE} cannot be verified (navpipe writes one "
+            f"in every checkpoint); to load it anyway, knowing its weights may be altered, set {ACCEPT_UNVERIFIED}=1"
+        )
     if expected is not None and hashlib.sha256(data).hexdigest() != expected:
         raise _damaged(file, "its sha256 differs from the weights_sha256 in meta.json: the bytes were altered")
     try:
