@@ -180,4 +180,22 @@ def run_probes(
     baseline = pick_baseline(rows, cfg.baseline)
     extra = {"seconds": time.perf_counter() - start, "dataset": str(data.root)}
     paths = write_probe_report(out, rows, baseline, data.meta, extra)
+    log_tensorboard(out, rows)
     return rows, paths, table_markdown(rows, baseline, data.meta)
+
+
+def log_tensorboard(out: Path, rows: list[ProbeRow]) -> None:
+    """Each row's training curve as TensorBoard events under ``out/tb/<row>``, keyed by epoch (the probe's own
+    clock, the same for every row), beside train's and relpose's events; report.json keeps the same numbers."""
+    from pipeline.checkpoints.run_folder import tensorboard
+    from pipeline.filenames import slug
+
+    for row in rows:
+        writer = tensorboard(out, f"tb/{slug(row.name)}")
+        if writer is None:
+            return
+        for record in row.result.history:
+            for key, value in record.items():
+                if key != "epoch":
+                    writer.add_scalar(f"probe/{key}", value, int(record["epoch"]))
+        writer.close()

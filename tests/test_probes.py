@@ -297,6 +297,11 @@ def test_cli_probes_a_checkpoint_row(tmp_path, small_cfg, small_set, capsys):
     assert [r["name"] for r in record["rows"]] == ["randomly initialised", "agent"]
     assert record["baseline"] == "agent"  # the first trained agent, like the paper's Row 4
     assert "| agent | small_cnn |" in capsys.readouterr().out
+    # TensorBoard events per row, keyed by epoch, as train and relpose write theirs
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(out / "tb" / "agent")).Reload()
+    assert [e.step for e in events.Scalars("probe/val_top1")] == [0]
 
 
 def test_cli_clear_errors(tmp_path, small_cfg, small_set, capsys):

@@ -102,13 +102,13 @@ def unlogged_record(root: Path, key: str = "version") -> dict[str, Any] | None:
     return None
 
 
-def tensorboard(root: Path) -> Any:
-    """A TensorBoard writer under ``root/tb`` (None where tensorboard is missing: logs.jsonl is the record)."""
+def tensorboard(root: Path, folder: str = "tb") -> Any:
+    """A TensorBoard writer under ``root/<folder>`` (None where tensorboard is missing: the logs are the record)."""
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
         return None
-    return SummaryWriter(str(Path(root) / "tb"))
+    return SummaryWriter(str(Path(root) / folder))
 
 
 def check_new_run(root: Path, stage: str) -> None:
