@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import difflib
 import inspect
 import io
 import json
@@ -217,7 +218,9 @@ def route_overrides(items: list[str], cls: type, env_cls: type | None) -> list[s
             out.append(f"env_config.{item}")
         else:
             where = cls.__name__ + (f" nor of {env_cls.__name__}" if embeds and env_cls is not None else "")
-            raise ConfigError(f"override {item!r}: {head} is not a field of {where}; --help lists the fields")
+            close = difflib.get_close_matches(head, sorted(own | env), n=1, cutoff=0.6)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise ConfigError(f"override {item!r}: {head} is not a field of {where}{hint}; --help lists the fields")
     return out
 
 

@@ -180,3 +180,36 @@ def test_collect_and_relpose_help_list_their_fields(capsys):
 def test_commands_without_a_config_say_so_in_their_help(capsys):
     for command in ("validate", "export", "report", "demo"):
         assert "Overrides: none" in _help(capsys, command)
+
+
+# ----------------------------------------------------------------------------- unknown flags and keys
+@pytest.mark.parametrize(
+    "argv,says",
+    [
+        (["eval", "--checkpoint", "models/icemaze", "--epsiodes", "3"], "navpipe eval: error: unknown argument "
+         "'--epsiodes' (did you mean --episodes?)"),
+        (["collect", "--env", "synthetic", "--polcy", "random"], "navpipe collect: error: unknown argument '--polcy' "
+         "(did you mean --policy?)"),
+        (["relpose", "--reusme", "x"], "navpipe relpose: error: unknown argument '--reusme' (did you mean --resume?)"),
+    ],
+)  # fmt: skip
+def test_an_unknown_flag_is_named_with_its_subcommand_and_nearest_flag(capsys, argv, says):
+    err = _one_error(capsys, argv)
+    assert err.startswith(says), err
+
+
+def test_a_misspelled_key_gets_the_nearest_field(capsys, tmp_path):
+    err = _one_error(capsys, ["collect", "--env", "synthetic", "--out", str(tmp_path / "d"), "episodse=3"])
+    assert "(did you mean episodes?)" in err
+    err = _one_error(capsys, ["eval", "--checkpoint", str(ICEMAZE_MODEL), "max_step=3"])
+    assert "(did you mean max_steps?)" in err
+
+
+@pytest.mark.parametrize("command", ["collect", "probe"])
+def test_quiet_is_the_one_quiet_flag(command):
+    from pipeline.cli import build_parser
+
+    parser = build_parser()
+    base = ["--env", "synthetic"] if command == "collect" else []
+    assert parser.parse_args([command, *base, "--quiet"]).quiet
+    assert parser.parse_args([command, *base, "--no-progress"]).quiet  # the older spelling, the same flag

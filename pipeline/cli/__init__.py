@@ -164,6 +164,19 @@ def os_error_line(exc: OSError) -> str:
     return f"{exc.strerror or exc}{where}; {fix}"
 
 
+def refuse_unknown_flags(parser: argparse.ArgumentParser, command: str, unknown: list[str]) -> int:
+    """One line naming the subcommand, the first unknown flag and its nearest known one; exit 2 as argparse."""
+    import difflib
+
+    sub = next(a for a in parser._subparsers._group_actions if isinstance(a, argparse._SubParsersAction))
+    known = {o.lstrip("-"): o for action in sub.choices[command]._actions for o in action.option_strings}
+    close = difflib.get_close_matches(unknown[0].split("=", 1)[0].lstrip("-"), list(known), n=1, cutoff=0.6)
+    hint = f" (did you mean {known[close[0]]}?)" if close else ""
+    print(f"navpipe {command}: error: unknown argument {unknown[0]!r}{hint}; navpipe {command} --help lists them",
+          file=sys.stderr)  # fmt: skip
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     # MUJOCO_GL is set by pipeline/__init__.py, which ran before this module. Idle OpenMP threads must sleep,
     # not spin: on 2 cores shared with other jobs, 2 threads under OpenMP's default (spinning) wait made a small
@@ -172,7 +185,10 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from pipeline.errors import NavpipeError
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:
+        return refuse_unknown_flags(parser, args.command, unknown)
     try:
         return int(args._run(args) or 0)
     except NavpipeError as exc:

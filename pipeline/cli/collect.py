@@ -68,7 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "running one, HOST:PORT is its head node; the --out folder must be on storage every node sees",
     )
     parser.add_argument("--config", help="YAML file with collect settings, e.g. configs/collect/imagenav.yaml")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--quiet", "--no-progress", dest="quiet", action="store_true", help="no progress bar (--no-progress: the same)"
+    )
     parser.add_argument(
         "overrides", nargs="*", help="key=value config fields, e.g. episodes_per_shard=4 resolution=32 (see below)"
     )
@@ -99,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.config import load_config
 
     cfg = load_config(CollectConfig, args.config, _overrides(args))
-    result = collect(cfg, show_progress=not args.no_progress)
+    result = collect(cfg, show_progress=not args.quiet)
     print(
         f"collected {result.episodes} episodes, {result.frames} frames in {result.seconds:.1f} s "
         f"({result.episodes / result.seconds:.2f} episodes/s, {result.frames_per_s:.0f} frames/s) "

@@ -37,7 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--encoder", help="architecture every row must have (default: the checkpoints' own)")
     parser.add_argument("--baseline", help="row (name, or random-init / supervised) the top-1 gain is against")
     parser.add_argument("--config", help="YAML probe job config, e.g. configs/probe/default.yaml")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--quiet", "--no-progress", dest="quiet", action="store_true", help="no progress bars (--no-progress: the same)"
+    )
     parser.add_argument("overrides", nargs="*", help="key=value settings, e.g. probe.patience=5 data.val_images=500")
 
 
@@ -86,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     if args.supervised:
         requests.append(RowRequest("supervised"))
     rows, paths, table = run_probes(
-        cfg, requests, data_must_match=_asks_for_data_settings(args), progress=not args.no_progress
+        cfg, requests, data_must_match=_asks_for_data_settings(args), progress=not args.quiet
     )
     print(table, end="")
     for row in rows:
