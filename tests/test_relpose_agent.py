@@ -14,8 +14,9 @@ from pipeline.checkpoints.files import load_agent, save_checkpoint
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
-from pipeline.relpose.agent import FIELDS, context_dim, labelled_steps
+from pipeline.relpose.agent import FIELDS, context_dim, fields_for, labelled_steps
 from pipeline.relpose.agent_train import AgentConfig, train_agent
+from pipeline.relpose.geometry import angle_to_column
 from pipeline.store import RolloutDataset
 
 TINY = {"resolution": 16, "difficulty": "easy", "max_steps": 12, "layout": {"min_rooms": 1, "max_rooms": 1}}
@@ -34,16 +35,21 @@ def _collect(out, policy: str, episodes: int, seed: int = 0, oracle_mix: float =
     return RolloutDataset.open(out)
 
 
-def test_the_inputs_computed_at_stored_steps_are_the_ones_the_agent_acted_on_live(tmp_path):
+@pytest.mark.parametrize("goal", ["estimate", "true"])
+def test_the_inputs_computed_at_stored_steps_are_the_ones_the_agent_acted_on_live(tmp_path, goal):
     torch.manual_seed(0)
     net = RelPoseNet(**NET)
     agent = RelPoseAgent(NET, context_dim(net), view_channels=4, hidden=16)
     agent.relpose.load_state_dict(net.state_dict())
-    ckpt = save_checkpoint(tmp_path / "agent", 0, agent, config={"memory": 0.9})
+    ckpt = save_checkpoint(tmp_path / "agent", 0, agent, config={"memory": 0.9, "goal": goal})
     # The agent plays (argmax) half its steps, the oracle the others: the memory must follow the executed action.
     ds = _collect(tmp_path / "played", str(ckpt), episodes=3, oracle_mix=0.5)
-    episodes = list(ds.episodes(fields=[*FIELDS, "policy.log_prob"]))
-    steps = labelled_steps(agent.relpose, episodes, memory=0.9)
+    episodes = list(ds.episodes(fields=[*fields_for(goal), "policy.log_prob"]))
+    steps = labelled_steps(agent.relpose, episodes, memory=0.9, goal=goal)
+    if goal == "true":  # the privileged read-out is one-hot at the stored true bearing's column
+        bearing = np.concatenate([ep.data["info.goal_bearing"].reshape(-1) for ep in episodes])
+        column = np.floor(angle_to_column(bearing, net.columns) + 0.5).astype(int) % net.columns
+        np.testing.assert_array_equal(steps.context[:, : net.columns].argmax(1), column)
     assert len(steps) == sum(len(ep) for ep in episodes) > 10
     with torch.no_grad():
         logits = agent(steps.columns, torch.from_numpy(steps.context))

@@ -30,7 +30,7 @@ from pipeline.relpose.controller import blocked_steps
 from pipeline.relpose.geometry import to_strip
 from pipeline.relpose.memory import GoalMemory
 from pipeline.relpose.pairs import GOAL_VIEWS, VIEWS
-from pipeline.relpose.readout import GoalReader, GoalReadout, read_out
+from pipeline.relpose.readout import GoalReader, GoalReadout, read_out, true_readout
 from pipeline.store import Episode
 
 LABEL = "info.oracle_action"  # the oracle's action at every stored step, whoever acted
@@ -92,12 +92,22 @@ class LabelledSteps:
 
 
 FIELDS = [*VIEWS, *GOAL_VIEWS, "action", LABEL, COLLIDED]
+# The privileged agent's goal, read from the env's info instead of estimated (GOALS: which the agent reads).
+TRUE_GOAL = ("info.goal_bearing", "info.goal_distance")
+GOALS = ("estimate", "true")
+
+
+def fields_for(goal: str) -> list[str]:
+    """The stored fields the agent's inputs need, for its goal source."""
+    return [*FIELDS, *TRUE_GOAL] if goal == "true" else list(FIELDS)
 
 
 @torch.no_grad()
-def labelled_steps(net: RelPoseNet, episodes: Iterable[Episode], memory: float, chunk: int = 16) -> LabelledSteps:
-    """The agent's inputs and labels at every step of ``episodes`` (read with ``FIELDS``), ``chunk`` episodes
-    encoded at a time."""
+def labelled_steps(
+    net: RelPoseNet, episodes: Iterable[Episode], memory: float, chunk: int = 16, goal: str = "estimate"
+) -> LabelledSteps:
+    """The agent's inputs and labels at every step of ``episodes`` (read with ``fields_for(goal)``), ``chunk``
+    episodes encoded at a time. ``goal="true"``: the goal's read-out is the true one (:func:`true_readout`)."""
     net.eval()
     parts, batch, count = [], [], 0
     gm = GoalMemory(memory)
@@ -117,6 +127,8 @@ def labelled_steps(net: RelPoseNet, episodes: Iterable[Episode], memory: float, 
             prev = np.concatenate([[-1], acted[:-1]])
             hit = ep.data[COLLIDED].reshape(-1).astype(bool)
             one = GoalReadout(*(x[rows] for x in vars(readout).values()))
+            if goal == "true":
+                one = true_readout(net, ep.data[TRUE_GOAL[0]], ep.data[TRUE_GOAL[1]])
             fused = replay_memory(gm, one, prev, hit)
             parts.append(LabelledSteps(
                 columns[rows].half(), context_vector(net, one, fused, prev, hit),
@@ -144,6 +156,7 @@ class RelPoseAgentPolicy:
         self.name = str(path)
         self.version = ckpt.version
         memory = float(ckpt.meta.get("config", {}).get("memory", 0.9))
+        self.goal = str(ckpt.meta.get("config", {}).get("goal", "estimate"))  # "true": the privileged agent
         self.memories = [GoalMemory(memory) for _ in range(num_envs)]
         self.reader = GoalReader(agent.relpose, num_envs)
         self.prev = np.full(num_envs, -1, np.int64)
@@ -161,6 +174,11 @@ class RelPoseAgentPolicy:
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
         n = len(self.memories)
         columns, readout = self.reader.read(obs)
+        if self.goal == "true":
+            bearing = [float(info["goal_bearing"]) for info in infos]
+            readout = true_readout(
+                self.agent.relpose, np.array(bearing), np.array([info["goal_distance"] for info in infos])
+            )
         hit = np.array(blocked_steps(infos, n))
         fused = np.array(
             [m.step(int(self.prev[i]), hit[i], readout.bearing[i], readout.distance[i])

@@ -62,7 +62,7 @@ from pipeline.config import ConfigError, save_config, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
-from pipeline.relpose.agent import FIELDS, LabelledSteps, context_dim, labelled_steps
+from pipeline.relpose.agent import GOALS, LabelledSteps, context_dim, fields_for, labelled_steps
 from pipeline.relpose.train import CPU_TASK
 from pipeline.store import RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.manifest import is_dataset
@@ -81,6 +81,9 @@ class AgentConfig:
     # and read back by later runs: encoding 185k stored steps takes ~13 minutes on 2 cores. None: not kept.
     steps_cache: str | None = "cache/relpose_agent"
     memory: float = 0.9  # the goal memory's rate (GoalMemory), as the controller's
+    # Where the agent's goal comes from: "estimate", the frozen network's read-out; "true", the env's true
+    # bearing and distance (privileged, like PointNav's GPS and compass: separates estimation from navigation).
+    goal: str = "estimate"
     view_channels: int = 8  # column features kept per column
     hidden: int = 256
     epochs: int = 6  # behaviour cloning: passes over the oracle's steps
@@ -106,6 +109,7 @@ class AgentConfig:
             (self.dagger_iterations >= 0, f"dagger_iterations={self.dagger_iterations} must be >= 0"),
             (self.dagger_episodes >= 1, f"dagger_episodes={self.dagger_episodes} must be at least 1"),
             (0.0 <= self.memory < 1.0, f"memory={self.memory} must lie in [0, 1)"),
+            (self.goal in GOALS, f"goal={self.goal!r} is not one of {list(GOALS)}"),
             (self.view_channels >= 1, f"view_channels={self.view_channels} must be at least 1"),
             (self.hidden >= 1, f"hidden={self.hidden} must be at least 1"),
             (self.learning_rate > 0, f"learning_rate={self.learning_rate} must be positive (default 1e-3)"),
@@ -138,13 +142,15 @@ def dataset_steps(
     max_episodes: int = 0,
     show_progress: bool = False,
     cache: str | Path | None = None,
+    goal: str = "estimate",
     **filters: Any,
 ) -> LabelledSteps:
-    """The labelled steps of a dataset's episodes (the first ``max_episodes`` in shard order; 0: all), streamed:
+    """The labelled steps of a dataset's episodes (the first ``max_episodes`` in seed order; 0: all), streamed:
     decoded panoramas are held a few episodes at a time. With ``cache``, read from there when the same steps were
-    computed before (the same shards, network and memory), else computed and written there."""
+    computed before (the same shards, network, memory and goal source), else computed and written there."""
     ds = RolloutDataset.open(dataset_root(root))
-    missing = [f for f in FIELDS if f not in ds.schema.names]
+    fields = fields_for(goal)
+    missing = [f for f in fields if f not in ds.schema.names]
     if missing:
         raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
     # In seed order: a DAgger iteration a kill interrupted is refilled into other shards, and the passes' order
@@ -154,14 +160,14 @@ def dataset_steps(
     if cache is not None:
         key = {
             "format": STEPS_FORMAT, "network": _network_digest(net), "memory": memory, "max_episodes": max_episodes,
-            "shards": [(r.shard_id, r.format, dict(r.files)) for r in shards],
+            "goal": goal, "shards": [(r.shard_id, r.format, dict(r.files)) for r in shards],
         }  # fmt: skip
         digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
         path = Path(cache) / f"{Path(root).name}-{digest}.safetensors"
         cached = _load_steps(path, key) if path.exists() else None
         if cached is not None:
             return cached
-    episodes = (ep for record in shards for ep in read_record(ds.root, record, ds.schema, FIELDS))
+    episodes = (ep for record in shards for ep in read_record(ds.root, record, ds.schema, fields))
     episodes = itertools.islice(episodes, max_episodes or None)
     total = min(max_episodes or math.inf, sum(r.episodes for r in shards))
     episodes = iter(
@@ -170,7 +176,7 @@ def dataset_steps(
     first = next(episodes, None)
     if first is None:
         raise NavpipeError(f"dataset {root} holds no episodes for the agent to learn from; collect some first")
-    steps = labelled_steps(net, itertools.chain([first], episodes), memory)
+    steps = labelled_steps(net, itertools.chain([first], episodes), memory, goal=goal)
     if path is not None:
         _save_steps(steps, path, key)
     return steps
@@ -284,7 +290,7 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
     size = int(relpose_kwargs.get("image_size", 64))
     for root in [*cfg.datasets, *([cfg.validation_dataset] if cfg.validation_dataset else [])]:
         ds = RolloutDataset.open(dataset_root(root))
-        missing = [f for f in FIELDS if f not in ds.schema.names]
+        missing = [f for f in fields_for(cfg.goal) if f not in ds.schema.names]
         if missing:
             raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
         stored = int(ds.manifest.env_config.get("resolution", size))
@@ -323,11 +329,18 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
         torch.set_num_threads(cfg.threads)
         keep_freed_blocks()  # encoding chunks of a few hundred panoramas: reuse the blocks, do not remap them
         oracle = LabelledSteps.join(
-            [dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache)
+            [dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache, cfg.goal)
              for root in cfg.datasets]
         )  # fmt: skip
         held_out = (
-            dataset_steps(net, cfg.validation_dataset, cfg.memory, show_progress=show_progress, cache=cfg.steps_cache)
+            dataset_steps(
+                net,
+                cfg.validation_dataset,
+                cfg.memory,
+                show_progress=show_progress,
+                cache=cfg.steps_cache,
+                goal=cfg.goal,
+            )
             if cfg.validation_dataset
             else None
         )
@@ -433,4 +446,4 @@ def _train(
 
 def _played(net: RelPoseNet, run: Path, cfg: AgentConfig, k: int) -> LabelledSteps:
     """The labelled steps DAgger iteration ``k`` played (checkpoint k-1's episodes), in seed order."""
-    return dataset_steps(net, run / "dagger", cfg.memory, policy_version=[k - 1])
+    return dataset_steps(net, run / "dagger", cfg.memory, goal=cfg.goal, policy_version=[k - 1])

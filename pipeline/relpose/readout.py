@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from pipeline.models.relpose import Prepared, RelPoseLogits, RelPoseNet
-from pipeline.relpose.geometry import column_to_angle, to_strip
+from pipeline.relpose.geometry import angle_to_column, column_to_angle, to_strip
 from pipeline.relpose.loss import circular_peak, expected_distance
 
 
@@ -27,6 +27,21 @@ class GoalReadout:
     distance_probs: np.ndarray
     bearing: np.ndarray
     distance: np.ndarray
+
+
+def true_readout(net: RelPoseNet, bearing: np.ndarray, distance: np.ndarray) -> GoalReadout:
+    """The read-out an exact estimator would give for the true goal (bearing in radians, straight-line distance in
+    metres): one-hot distributions at the true column and distance bin. The privileged input (PointNav's GPS and
+    compass), which separates estimating the goal from navigating to it."""
+    bearing, distance = np.asarray(bearing, np.float64).reshape(-1), np.asarray(distance, np.float64).reshape(-1)
+    columns = np.floor(angle_to_column(bearing, net.columns) + 0.5).astype(np.int64) % net.columns
+    bins = np.clip((distance / net.max_distance * net.distance_bins).astype(np.int64), 0, net.distance_bins - 1)
+    return GoalReadout(
+        np.eye(net.columns, dtype=np.float32)[columns],
+        np.eye(net.distance_bins, dtype=np.float32)[bins],
+        bearing,
+        distance,
+    )
 
 
 def read_out(net: RelPoseNet, logits: RelPoseLogits) -> GoalReadout:
