@@ -17,17 +17,21 @@ import math
 import numpy as np
 
 from pipeline.envs.angles import wrap_angle
+from pipeline.envs.imagenav.rules import goal_in_agent_frame
 
 STRIP_ORDER = (0, 3, 2, 1)  # the views, left to right, in a seamless clockwise strip
 
 
 def relative_pose(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(bearing, distance, yaw) of poses ``b`` seen from poses ``a`` (both (..., 3)): B's direction
-    counter-clockwise from A's heading, their distance in metres, and B's heading minus A's, wrapped."""
+    counter-clockwise from A's heading, their distance in metres, and B's heading minus A's, wrapped. Bearing and
+    distance are the env's own goal labels (``rules.goal_in_agent_frame``), so a stored pose pair and the env's
+    ``info.goal_bearing`` agree to the bit."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
-    bearing = wrap_angle(np.arctan2(dy, dx) - a[..., 2])
-    return bearing, np.hypot(dx, dy), wrap_angle(b[..., 2] - a[..., 2])
+    shape = np.broadcast_shapes(a.shape, b.shape)[:-1]
+    a, b = np.broadcast_to(a, (*shape, 3)).reshape(-1, 3), np.broadcast_to(b, (*shape, 3)).reshape(-1, 3)
+    distance, bearing = goal_in_agent_frame(a, b)
+    return bearing.reshape(shape), distance.reshape(shape), wrap_angle(b[:, 2] - a[:, 2]).reshape(shape)
 
 
 def to_strip(views: np.ndarray) -> np.ndarray:

@@ -52,8 +52,8 @@ from pipeline.envs.angles import wrap_angle
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import FUSIONS, RelPoseNet
 from pipeline.relpose.controller import ControllerConfig
-from pipeline.relpose.geometry import column_to_angle, relative_pose, shift_to_yaw
-from pipeline.relpose.loss import circular_peak, expected_distance, relpose_loss
+from pipeline.relpose.geometry import relative_pose, shift_to_yaw
+from pipeline.relpose.loss import circular_peak, relpose_loss
 from pipeline.relpose.pairs import (
     FrameBank,
     band_pairs,
@@ -66,6 +66,7 @@ from pipeline.relpose.pairs import (
     shuffled_partners,
     turned_bank,
 )
+from pipeline.relpose.readout import read_out
 from pipeline.store.manifest import enclosing_dataset
 
 # The CPU-scale ImageNav task (configs/train/imagenav_cpu_bc.yaml's): 2-3 rooms, EASY, 100 steps, 64 px.
@@ -181,9 +182,10 @@ def predict(
         out: dict[str, list[np.ndarray]] = {"bearing": [], "yaw": [], "distance": []}
         for i in range(0, len(a), chunk):
             logits = net.score(prepared.take(ia[i : i + chunk]), prepared.take(ib[i : i + chunk]))
-            out["bearing"].append(column_to_angle(circular_peak(logits.bearing).numpy(), net.columns))
+            readout = read_out(net, logits)  # the read-out every policy acts on
+            out["bearing"].append(readout.bearing)
             out["yaw"].append(shift_to_yaw(circular_peak(logits.yaw).numpy(), net.columns))
-            out["distance"].append(expected_distance(logits.distance, net.max_distance).numpy())
+            out["distance"].append(readout.distance)
         results.append({k: np.concatenate(v) for k, v in out.items()})
     return results
 
