@@ -259,3 +259,24 @@ def test_a_relpose_agent_run_gets_a_row_per_checkpoint_and_no_training_curves(tm
     assert "## A policy over a frozen relative-pose network" in report and "## Learning curves" not in report
     assert "| agent | BC | 1,000 | 1 | 0.700 | 0.610 | 2 |" in report
     assert "| agent | DAgger 1 | 1,200 | 0.5 | 0.740 | 0.590 | 4 |" in report
+
+
+def test_the_report_names_runs_and_probe_results_relative_to_itself(tmp_path):
+    """The report and the runs beside it can be moved together: no path in it is absolute."""
+    from pipeline.report import write_report
+
+    run = tmp_path / "work" / "runs" / "relpose_corr"
+    (run / "probe").mkdir(parents=True)
+    (run / "config.yaml").write_text("env: imagenav\nfusion: correlation\n")
+    (run / "logs.jsonl").write_text(json.dumps({"step": 0, "pairs_seen": 0, "wall_s": 1.0}) + "\n")
+    row = {"name": "random_init", "encoder": {"name": "small_cnn"}, "result": {"top1": 0.2, "top5": 0.6}}
+    (run / "probe" / "results.json").write_text(json.dumps({"rows": [row], "classes": ["kitchen", "bedroom"]}))
+    out = tmp_path / "work" / "outputs" / "report"
+    write_report([run], out)
+    moved = tmp_path / "moved"
+    shutil.move(tmp_path / "work", moved)
+    text = (moved / "outputs" / "report" / "report.md").read_text()
+    assert str(tmp_path) not in text
+    assert "`relpose_corr` (../../runs/relpose_corr)" in text
+    assert "From `../../runs/relpose_corr/probe/results.json`:" in text
+    assert (moved / "outputs" / "report" / "../../runs/relpose_corr/probe/results.json").is_file()

@@ -3,6 +3,7 @@ the PNGs they show, for the runs and probe folders given."""
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -28,6 +29,11 @@ from pipeline.store import RolloutDataset
 
 def _rel(path: Path, out: Path) -> str:
     return path.relative_to(out).as_posix()
+
+
+def _from_report(path: Path, out: Path) -> str:
+    """``path`` as seen from the report's folder, so the report and the runs beside it can be moved together."""
+    return Path(os.path.relpath(path.resolve(), out.resolve())).as_posix()
 
 
 def _sources(runs: list[RunData]) -> str:
@@ -71,7 +77,7 @@ def _table2_section(probe_sets: list[ProbeResults], runs: list[RunData], out: Pa
             "",
         ]
     for k, results in enumerate(probe_sets):
-        lines += [f"From `{results.path}`:", "", table2_markdown(results)]
+        lines += [f"From `{_from_report(results.path, out)}`:", "", table2_markdown(results)]
         pngs = results.confusion_pngs
         if not pngs:
             lines += ["(no confusion-matrix PNGs beside these results)", ""]
@@ -186,7 +192,7 @@ def write_report(
     lines = [
         "# navpipe report",
         "",
-        "Runs: " + ", ".join(f"`{r.name}` ({r.root})" for r in runs) + ".",
+        "Runs: " + ", ".join(f"`{r.name}` ({_from_report(r.root, out)})" for r in runs) + ".",
         "",
     ]
     relpose = [r for r in runs if is_relpose_run(r)]
