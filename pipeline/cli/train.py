@@ -18,6 +18,7 @@ ranks (DDP); rank 0 collects, evaluates and writes checkpoints and logs.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 NAME = "train"
 HELP = "train PPO (+SSL) from stored shards: actors play checkpoint k, the learner writes k+1"
@@ -62,10 +63,25 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     return [*([f"ray={args.ray}"] if args.ray else []), *route_overrides(args.overrides, TrainConfig, env_cls)]
 
 
+def complete_line(root: Path) -> str | None:
+    """What ``--resume`` says of a run with nothing left to do, else None: every iteration is checkpointed and
+    logged (a kill between the last checkpoint and its log line leaves that line, and its evaluation, to do).
+    Said before the run is opened, so a finished run's folder gets no new file (a TensorBoard events file)."""
+    from pipeline.checkpoints.files import latest_checkpoint
+    from pipeline.checkpoints.run_folder import unlogged_record
+    from pipeline.training.loop import Run
+
+    iterations = Run.resume(root).cfg.iterations
+    checkpoint = latest_checkpoint(root)
+    if checkpoint is None or int(checkpoint.name.split("_")[-1]) < iterations or unlogged_record(root) is not None:
+        return None
+    return f"run {root} is complete (checkpoint {checkpoint.name} of {iterations} iterations); nothing to do"
+
+
 def run(args: argparse.Namespace) -> int:
     import contextlib
     import dataclasses
-    from pathlib import Path
+    import os
 
     from pipeline.actors.ray_actors import ray_cluster
     from pipeline.config import load_config
@@ -77,6 +93,10 @@ def run(args: argparse.Namespace) -> int:
         if args.config or args.overrides:
             raise NavpipeError("--resume continues a run with its saved config; drop --config and overrides")
         root, cfg = Path(args.resume), None
+        if (line := complete_line(root)) is not None:
+            if int(os.environ.get("RANK", "0")) == 0:  # under torchrun, one line for all ranks
+                print(line)
+            return 0
     else:
         cfg = load_config(TrainConfig, args.config, _overrides(args))
         root = Path(args.run or f"runs/{Path(args.config).stem if args.config else 'train'}")
