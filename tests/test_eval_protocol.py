@@ -117,3 +117,36 @@ def test_the_table_prints_each_cell_with_its_interval():
     table = table1_markdown({"x": summary})
     assert "| x | 1.00 (0.44-1.00) |" in table and "HARD SR" in table
     assert summary["episodes/hard"] == 2 and summary["sr_high/hard"] > 0.5
+
+
+@pytest.mark.parametrize("vector", ["native", "sync"])
+def test_goal_swap_shows_another_episodes_goal_and_judges_the_own_one(vector):
+    """The goal-swap control: episode j of the set shows episode j+k's goal panorama; success, distances and
+    the oracle still follow episode j's own goal. The native and the single env agree."""
+    from pipeline.actors.envs import ENVS, make_vector_env
+    from pipeline.envs.imagenav.env import ImageNavEnv
+
+    small = {"resolution": 16, "split": "test", "episode_set": "test-v1", "geom_detail": "low"}
+    shipped, _ = read_episode_set(TEST_V1)
+    envs = make_vector_env(ENVS["imagenav"], {**small, "goal_swap": 200}, 1, vector)
+    plain = ImageNavEnv(small)
+    try:
+        obs, info = envs.reset(seed=[0], options={"episode_index": 3})
+        assert info["episode_id"][0] == shipped[3].episode_id
+        own, _ = plain.reset(seed=0, options={"episode_index": 3})
+        other, _ = plain.reset(seed=0, options={"episode_index": 203})
+        assert shipped[203].scene_id != shipped[3].scene_id
+        np.testing.assert_array_equal(obs["goal"][0], other["goal"])
+        assert not np.array_equal(obs["goal"][0], own["goal"])
+        assert list(info["goal_pose"][0]) == pytest.approx(list(shipped[3].goal))
+    finally:
+        envs.close()
+        plain.close()
+
+
+def test_goal_swap_without_an_episode_set_is_refused():
+    from pipeline.config import ConfigError
+    from pipeline.envs.imagenav.env import ImageNavConfig
+
+    with pytest.raises(ConfigError, match="goal_swap=5 swaps goals within an episode set"):
+        ImageNavConfig(goal_swap=5)

@@ -126,7 +126,12 @@ def evaluate_policy(
     result = {
         "policy": str(policy),
         "protocol": protocol,
-        "played": protocol_description(entry, protocol),
+        "played": protocol_description(entry, protocol)
+        + (
+            f"; goal-swap control: episode j shows episode j+{swap}'s goal"
+            if (swap := env_config.get("goal_swap"))
+            else ""
+        ),
         "env": entry.name,
         "env_config": env_config,
         "split": split,

@@ -60,7 +60,9 @@ class ImageNavConfig:
     # Fields added after datasets were first written, with the value that means what a config meant before the
     # field existed. Resolved configs leave them out at that value, so older datasets stay appendable and their
     # runs resumable (the store hashes the resolved config: pipeline/actors/envs.py resolve_env_config).
-    LATER_FIELDS: ClassVar[dict[str, Any]] = {"scene_split": "v1", "renderer": "gl", "geom_detail": "full"}
+    LATER_FIELDS: ClassVar[dict[str, Any]] = {
+        "scene_split": "v1", "renderer": "gl", "geom_detail": "full", "goal_swap": 0,
+    }  # fmt: skip
 
     resolution: int = 64  # pixels per side of each of the 4 square views
     reward: Literal["dense", "sparse"] = "dense"
@@ -81,6 +83,10 @@ class ImageNavConfig:
     num_test_scenes: int = 14
     scene_split: Literal["v1", "v2"] = "v1"  # SCENE_SPLITS: v2 adds training scenes after the test block
     episode_set: str | None = None  # "test-v1" or a path: play a fixed episode set in order
+    # A control for an episode set: episode j shows the goal panorama of episode j + goal_swap (another place,
+    # mostly another apartment) while success is still judged at its own goal. A policy that uses its goal image
+    # falls to a random policy's SR. 0: every episode shows its own goal.
+    goal_swap: int = 0
     success_reward: float = 2.5
     slack_reward: float = -0.01
     layout: LayoutConfig = field(default_factory=LayoutConfig)
@@ -131,6 +137,8 @@ class ImageNavConfig:
             raise ConfigError(f"split={self.split!r} is not one of ['train', 'test']")
         if self.difficulty not in (*DIFFICULTIES, "any"):
             raise ConfigError(f"difficulty={self.difficulty!r} is not one of {[*DIFFICULTIES, 'any']}")
+        if self.goal_swap and not self.episode_set:
+            raise ConfigError(f"goal_swap={self.goal_swap} swaps goals within an episode set; set episode_set too")
         if self.start_distance is not None:
             band = tuple(self.start_distance)
             if len(band) != 2 or not 0 <= band[0] < band[1]:
@@ -282,6 +290,7 @@ class EpisodeSource:
         self.episode_set = episode_set
         self.load_scene = load_scene
         self.cursor = 0  # the episode set's next index
+        self.shown: EpisodeSpec | None = None  # with goal_swap, the episode whose goal the last one shows
 
     def next(self, options: dict, rng: np.random.Generator) -> tuple[EpisodeSpec, GeodesicField | None]:
         """The next episode and its goal's geodesic field where drawing it computed one (None: not yet).
@@ -295,8 +304,14 @@ class EpisodeSource:
         if self.episode_set is not None:
             index = int(options.get("episode_index", self.cursor))
             self.cursor = index + 1
+            self.shown = self.episode_set[(index + self.config.goal_swap) % len(self.episode_set)]
             return self.episode_set[index % len(self.episode_set)], None
+        self.shown = None
         return self._draw(options, rng)
+
+    def shown_goal(self, episode: EpisodeSpec) -> EpisodeSpec:
+        """The episode whose goal panorama the last ``next`` shows: its own, or with ``goal_swap`` another's."""
+        return episode if not self.config.goal_swap or self.shown is None else self.shown
 
     def _draw(self, options: dict, rng: np.random.Generator) -> tuple[EpisodeSpec, GeodesicField]:
         """A random scene and difficulty (unless ``options`` fix them), then an episode in it; a scene without
@@ -427,7 +442,8 @@ class ImageNavEnv(gym.Env):
         self._steps = 0
         self._path_length = 0.0
         self._distance = self.geodesic(*self._pose[:2])
-        self._goal = self._scene.render(*episode.goal, self.config.eye_height)
+        shown = self.episode_source.shown_goal(episode)
+        self._goal = self._load_scene(shown.scene_id).render(*shown.goal, self.config.eye_height)
         obs = self._observe()
         return obs, self._info(success=False, collided=False, done=False)
 

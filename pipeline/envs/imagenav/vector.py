@@ -175,9 +175,17 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         """ImageNavEnv.reset for each of ``worlds``, then their goal panoramas in one render per scene."""
         for i in worlds:
             self._start_episode(int(i), options)
-        if len(worlds):
-            goals = self._episode_arrays["goal_pose"][worlds]
-            self._goal[worlds] = self._render(goals, self._scene_of[worlds], tensors=False)
+        if not len(worlds):
+            return
+        shown = [self._sources[int(i)].shown_goal(self._episodes[int(i)]) for i in worlds]
+        scene_ids = np.array([e.scene_id for e in shown])
+        if (scene_ids == self._scene_of[worlds]).all():  # every goal in its world's own scene: one batched render
+            self._goal[worlds] = self._render(np.array([e.goal for e in shown]), scene_ids, tensors=False)
+            return
+        for k, i in enumerate(worlds):  # goal_swap: another scene's goal, loaded for its render
+            self._goal[i] = self._scene(int(scene_ids[k])).render_poses(
+                np.array([shown[k].goal]), self.config.eye_height
+            )[0]
 
     def _rng(self, i: int) -> np.random.Generator:
         """World i's generator; gym.Env's rule: unseeded, a random seed on first use."""
