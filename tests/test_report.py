@@ -113,8 +113,8 @@ def test_report_tables_hold_the_runs_numbers(run_dir, report_dir):
     expected = []
     for d in ("easy", "medium", "hard", "overall"):
         for metric in ("sr", "spl"):
-            value = summary.get(f"{metric}/{d}")
-            expected.append("-" if value is None else f"{value:.2f}")
+            value, low, high = (summary.get(f"{metric}{part}/{d}") for part in ("", "_low", "_high"))
+            expected.append("-" if value is None else f"{value:.2f} ({low:.2f}-{high:.2f})")
     assert cells == expected
     assert f"| {logs[-1]['frames_total']:,} |" in table1, "the runs table gives the frames the log reached"
     assert f"v{logs[-1]['version']}, 2 test episodes" in table1

@@ -112,7 +112,7 @@ def find_evals(root: Path) -> list[EvalResult]:
             continue
         found.append(
             EvalResult(
-                version=_checkpoint_version(str(data.get("checkpoint", ""))),
+                version=_checkpoint_version(str(data.get("checkpoint") or data.get("policy", ""))),
                 folder=path.parent,
                 split=str(data.get("split") or ""),  # IceMaze has one maze and no split
                 episodes=int(data.get("episodes", 0)),
