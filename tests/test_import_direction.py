@@ -44,9 +44,10 @@ LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "checkpoints": (("pipeline.checkpoints",), ("leaves", "policy", "envs", "store", "models", "algos", "relpose")),
     "relpose.train": (("pipeline.relpose.train",), ("leaves", "envs", "store", "models", "relpose", "checkpoints")),
     "actors": (("pipeline.actors",), ("leaves", "policy", "envs", "store", "models", "relpose", "checkpoints")),
-    # The learned agent's training stage plays its checkpoints into the store for DAgger: above the actors.
+    # The learned agent's training stage plays its checkpoints into the store for DAgger and PPO: above the
+    # actors; its PPO update (agent_rl) uses the algorithms' GAE, losses and rewards.
     "relpose.agent_train": (
-        ("pipeline.relpose.agent_train",),
+        ("pipeline.relpose.agent_train", "pipeline.relpose.agent_rl"),
         ("leaves", "envs", "store", "models", "algos", "relpose", "checkpoints", "relpose.train", "actors"),
     ),
     "metrics": (("pipeline.metrics",), ("leaves", "envs", "store")),

@@ -11,6 +11,7 @@ import torch
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.checkpoints.files import load_agent, save_checkpoint
+from pipeline.config import ConfigError
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
@@ -237,3 +238,57 @@ def test_a_damaged_or_misplaced_steps_cache_is_recomputed_and_said(tmp_path, cap
     np.testing.assert_array_equal(clean.labels, again.labels)
     third = stage.dataset_steps(net, one.root, 0.9, cache=tmp_path / "cache")  # rewritten: read back quietly
     assert "computing" not in capsys.readouterr().out and torch.equal(third.columns, clean.columns)
+
+
+# --------------------------------------------------------------------------------------- PPO fine-tuning
+def test_ppo_fine_tuning_from_an_imitation_checkpoint_resumes_exactly(tmp_path, monkeypatch):
+    """PPO from a cloned agent (init_from): the critic warms up first, the actor then moves, the recomputed
+    behaviour log-probs match the stored ones before the update, and a kill mid-collection resumes to the same
+    checkpoints."""
+    import pipeline.relpose.agent_train as stage
+    from pipeline.cli import main
+    from pipeline.relpose.agent_rl import rollout
+
+    imitation = train_agent(_agent_cfg(tmp_path, dagger_iterations=0), tmp_path / "bc", show_progress=False)
+    cfg = _agent_cfg(tmp_path, init_from=str(imitation), dagger_iterations=0, datasets=(), ppo_iterations=2,
+                     ppo_episodes=2, sample_actions=True, critic_warmup=1, reward="dense")  # fmt: skip
+    train_agent(cfg, tmp_path / "unkilled", show_progress=False)
+    lines = [json.loads(x) for x in (tmp_path / "unkilled" / "logs.jsonl").read_text().splitlines()]
+    assert [line["version"] for line in lines] == [0, 1, 2]
+    assert lines[1]["ppo/value_only"] == 1.0 and lines[2]["ppo/value_only"] == 0.0
+    w = _weights(tmp_path / "unkilled")
+    actor = [k for k in load_agent(tmp_path / "unkilled" / "checkpoints" / "ckpt_000001")[0].state_dict() if "mlp" in k]
+    first, second = (
+        load_agent(tmp_path / "unkilled" / "checkpoints" / f"ckpt_00000{i}")[0].state_dict() for i in (1, 2)
+    )
+    start = load_agent(imitation)[0].state_dict()
+    assert all(torch.equal(first[k], start[k]) for k in actor), "the warm-up moved the actor"
+    assert any(not torch.equal(second[k], first[k]) for k in actor), "PPO never moved the actor"
+
+    # The learner's inputs at stored steps give the behaviour log-probs the actor stored
+    episodes = stage._ppo_episodes(tmp_path / "unkilled", cfg, 1)
+    agent, _ = load_agent(tmp_path / "unkilled" / "checkpoints" / "ckpt_000000")
+    r = rollout(labelled_steps(agent.relpose, episodes, 0.9), episodes, "dense", cfg.env_config)
+    with torch.no_grad():
+        log_probs = torch.log_softmax(agent(r.steps.columns, torch.from_numpy(r.steps.context)), -1)
+    np.testing.assert_allclose(log_probs.gather(1, r.actions[:, None])[:, 0], r.old_log_probs, atol=1e-3)
+
+    real = stage.collect
+
+    def kill_in_the_second_ppo_block(c, show_progress=False):
+        if c.first_index == 2:
+            real(dataclasses.replace(c, episodes=1, episodes_per_shard=1), show_progress)
+            raise KeyboardInterrupt
+        real(c, show_progress)
+
+    monkeypatch.setattr(stage, "collect", kill_in_the_second_ppo_block)
+    with pytest.raises(KeyboardInterrupt):
+        train_agent(cfg, tmp_path / "killed", show_progress=False)
+    monkeypatch.undo()
+    assert main(["relpose-agent", "--resume", str(tmp_path / "killed"), "--quiet"]) == 0
+    assert _weights(tmp_path / "killed") == w
+
+
+def test_ppo_without_sampled_actions_is_refused():
+    with pytest.raises(ConfigError, match="needs sample_actions=true"):
+        AgentConfig(ppo_iterations=1)

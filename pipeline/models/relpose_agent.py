@@ -27,10 +27,12 @@ from pipeline.models.relpose import RelPoseNet
 class RelPoseAgent(nn.Module):
     """Action logits from the frozen network's features of the current panorama and a context vector."""
 
-    def __init__(self, relpose: dict, context_dim: int, view_channels: int = 8, hidden: int = 256):
+    def __init__(
+        self, relpose: dict, context_dim: int, view_channels: int = 8, hidden: int = 256, critic: bool = False
+    ):
         super().__init__()
         self.kwargs = {"relpose": dict(relpose), "context_dim": context_dim, "view_channels": view_channels,
-                       "hidden": hidden}  # fmt: skip
+                       "hidden": hidden, **({"critic": True} if critic else {})}  # fmt: skip
         self.relpose = RelPoseNet(**relpose).requires_grad_(False).eval()
         dim = int(relpose.get("dim", 64))
         self.view = nn.Conv1d(dim, view_channels, 1)
@@ -41,13 +43,33 @@ class RelPoseAgent(nn.Module):
             nn.ReLU(),
             nn.Linear(hidden, NUM_ACTIONS),
         )
+        # PPO's value estimate, an MLP of its own on the same inputs: warming it up (or learning it at all) never
+        # moves the cloned actor. None for an agent that only imitates.
+        self.critic = None
+        if critic:
+            self.critic = nn.Sequential(
+                nn.Linear(view_channels * self.relpose.columns + context_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1)
+            )
 
     def train(self, mode: bool = True) -> RelPoseAgent:
         super().train(mode)
         self.relpose.eval()  # frozen: always in inference mode
         return self
 
+    def inputs(self, columns: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """The MLPs' input: the shrunk column features beside the context."""
+        return torch.cat([torch.relu(self.view(columns.float())).flatten(1), context], dim=1)
+
     def forward(self, columns: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         """(P, dim, N) column features and (P, context_dim) context -> (P, NUM_ACTIONS) action logits."""
-        view = torch.relu(self.view(columns.float())).flatten(1)
-        return self.mlp(torch.cat([view, context], dim=1))
+        return self.mlp(self.inputs(columns, context))
+
+    def value(self, columns: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """(P,) the critic's value of each step; the column map is the actor's, read without its gradient."""
+        if self.critic is None:
+            raise ValueError("this RelPoseAgent has no critic (built with critic=False)")
+        return self.critic(self.inputs(columns, context).detach())[:, 0]
+
+    def actor_parameters(self) -> list[nn.Parameter]:
+        """What imitation and the actor's PPO step train: everything but the frozen network and the critic."""
+        return [p for name, p in self.named_parameters() if p.requires_grad and not name.startswith("critic.")]

@@ -149,7 +149,8 @@ def labelled_steps(
 
 class RelPoseAgentPolicy:
     """Plays a RelPoseAgent checkpoint: the frozen network's read-out, the goal memory, and the action of highest
-    probability (deterministic: the same episode plays the same way)."""
+    probability, or with ``sample_actions`` in its config (PPO's behaviour policy) an action sampled from each
+    sub-env's generator, seeded by the episode's policy seed: either way the same episode plays the same way."""
 
     def __init__(self, agent: RelPoseAgent, ckpt, path: Path, num_envs: int):
         self.agent = agent.eval()
@@ -157,6 +158,8 @@ class RelPoseAgentPolicy:
         self.version = ckpt.version
         memory = float(ckpt.meta.get("config", {}).get("memory", 0.9))
         self.goal = str(ckpt.meta.get("config", {}).get("goal", "estimate"))  # "true": the privileged agent
+        self.sample = bool(ckpt.meta.get("config", {}).get("sample_actions", False))
+        self.generators = [torch.Generator().manual_seed(k) for k in range(num_envs)]
         self.memories = [GoalMemory(memory) for _ in range(num_envs)]
         self.reader = GoalReader(agent.relpose, num_envs)
         self.prev = np.full(num_envs, -1, np.int64)
@@ -165,6 +168,7 @@ class RelPoseAgentPolicy:
         self.memories[env_index].reset()
         self.reader.reset(env_index)
         self.prev[env_index] = -1
+        self.generators[env_index].manual_seed(int(seed))
 
     def executed(self, actions: np.ndarray) -> None:
         """The actions the envs took (DAgger's mixture may take the oracle's): the memory moves by those."""
@@ -185,8 +189,16 @@ class RelPoseAgentPolicy:
              for i, m in enumerate(self.memories)]
         ).reshape(n, 2)  # fmt: skip
         context = context_vector(self.agent.relpose, readout, fused, self.prev, hit)
-        logits = self.agent(columns.half(), torch.from_numpy(context))
-        actions = logits.argmax(-1).numpy().astype(np.int64)
+        columns, context = columns.half(), torch.from_numpy(context)
+        logits = self.agent(columns, context)
+        if self.sample:
+            probs = torch.softmax(logits, -1)
+            actions = np.array(
+                [int(torch.multinomial(probs[i], 1, generator=g)) for i, g in enumerate(self.generators)]
+            )
+        else:
+            actions = logits.argmax(-1).numpy().astype(np.int64)
         log_probs = torch.log_softmax(logits, -1).gather(1, torch.from_numpy(actions)[:, None])[:, 0].numpy()
+        values = self.agent.value(columns, context).numpy() if self.agent.critic is not None else np.zeros(n)
         self.prev = actions.copy()
-        return PolicyOutput(actions, log_probs.astype(np.float32), np.zeros(n, np.float32))
+        return PolicyOutput(actions.astype(np.int64), log_probs.astype(np.float32), values.astype(np.float32))

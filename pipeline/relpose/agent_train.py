@@ -41,11 +41,13 @@ from tqdm import tqdm
 from pipeline.actors.actor import contiguous_runs
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.algos.imitation import DaggerConfig
+from pipeline.algos.ppo import PPOConfig
 from pipeline.allocator import keep_freed_blocks
 from pipeline.checkpoints.files import (
     checkpoint_dir,
     latest_checkpoint,
     load_agent,
+    load_checkpoint,
     load_trainer_state,
     read_meta,
     save_checkpoint,
@@ -63,6 +65,7 @@ from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.agent import GOALS, LabelledSteps, context_dim, fields_for, labelled_steps
+from pipeline.relpose.agent_rl import RL_FIELDS, ppo_update, rollout
 from pipeline.relpose.train import CPU_TASK
 from pipeline.store import RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.manifest import is_dataset
@@ -95,6 +98,19 @@ class AgentConfig:
     dagger_epochs: int = 2  # passes over the aggregate after each DAgger iteration
     # The oracle's share of actions in the episodes checkpoint k plays: max(beta_min, beta0 * decay**k).
     dagger: DaggerConfig = field(default_factory=lambda: DaggerConfig(beta0=0.5, decay=0.5))
+    # Start from this RelPoseAgent checkpoint (an imitation run's) instead of behaviour cloning: checkpoint 0
+    # holds its weights, and the run goes on with DAgger and/or PPO. Its frozen network must be ``estimator``.
+    init_from: str | None = None
+    # PPO fine-tuning after DAgger: each iteration plays ppo_episodes with the latest checkpoint (sampled
+    # actions) into <run>/ppo, then one PPO update on them with rewards recomputed from stored info.
+    ppo_iterations: int = 0
+    ppo_episodes: int = 32
+    reward: str = "sparse"  # ImageNav's dense (eq. 2) or sparse (eq. 3) reward, recomputed from stored info
+    critic_warmup: int = 1  # the first PPO iterations update the critic only, so early advantages are sane
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(learning_rate=3e-4, num_minibatches=4))
+    # Play sampled actions instead of the argmax: PPO's behaviour policy (its ratio needs the probabilities of
+    # what was sampled). Required with ppo_iterations > 0.
+    sample_actions: bool = False
     actors: int = 2
     seed: int = 0
     threads: int = 2
@@ -103,7 +119,18 @@ class AgentConfig:
 
     def __post_init__(self) -> None:
         checks = [
-            (len(self.datasets) > 0, "datasets is empty: name at least one dataset of ImageNav oracle episodes"),
+            (
+                len(self.datasets) > 0 or (self.init_from is not None and not self.dagger_iterations),
+                "datasets is empty: name at least one dataset of ImageNav oracle episodes",
+            ),
+            (self.ppo_iterations >= 0, f"ppo_iterations={self.ppo_iterations} must be >= 0"),
+            (self.ppo_episodes >= 1, f"ppo_episodes={self.ppo_episodes} must be at least 1"),
+            (self.critic_warmup >= 0, f"critic_warmup={self.critic_warmup} must be >= 0"),
+            (self.reward in ("dense", "sparse"), f"reward={self.reward!r} is not one of ['dense', 'sparse']"),
+            (
+                self.sample_actions or not self.ppo_iterations,
+                "ppo_iterations > 0 needs sample_actions=true: PPO learns from the probabilities of sampled actions",
+            ),
             (self.epochs >= 1, f"epochs={self.epochs} must be at least 1"),
             (self.batch_size >= 1, f"batch_size={self.batch_size} must be at least 1"),
             (self.dagger_iterations >= 0, f"dagger_iterations={self.dagger_iterations} must be >= 0"),
@@ -297,7 +324,19 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
         if stored != size:
             raise NavpipeError(f"dataset {root} holds {stored} px views but the estimator reads {size} px ones; "
                                "pass datasets rendered at the estimator's size")  # fmt: skip
-    if cfg.dagger_iterations:
+    if cfg.init_from is not None:
+        init = load_checkpoint(cfg.init_from)
+        if init.meta.get("agent") != "RelPoseAgent":
+            raise NavpipeError(f"init_from={cfg.init_from} holds a {init.meta.get('agent')}, not a RelPoseAgent")
+        frozen = {k.removeprefix("relpose."): v for k, v in init.state_dict.items() if k.startswith("relpose.")}
+        if any(not torch.equal(frozen[k], v) for k, v in net.state_dict().items() if k in frozen):
+            raise NavpipeError(f"init_from={cfg.init_from} was trained over another network than "
+                               f"estimator={cfg.estimator}; pass the estimator it was trained over")  # fmt: skip
+        for key in ("view_channels", "hidden"):
+            if init.meta["agent_kwargs"].get(key) != getattr(cfg, key):
+                raise NavpipeError(f"init_from={cfg.init_from} has {key}={init.meta['agent_kwargs'].get(key)}; "
+                                   f"set {key}={init.meta['agent_kwargs'].get(key)}")  # fmt: skip
+    if cfg.dagger_iterations or cfg.ppo_iterations:
         env_config = resolve_env_config(env_entry(cfg.env), cfg.env_config, "train")
         if int(env_config.get("resolution", size)) != size:
             raise NavpipeError(f"env_config.resolution={env_config.get('resolution')} but the estimator reads "
@@ -323,7 +362,7 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
     with held_run(run, STAGE):
         (check_resumable if resume else check_new_run)(run, STAGE)  # again, now that no one else can write
         last = latest_checkpoint(run)
-        if last is not None and read_meta(last).get("version") == cfg.dagger_iterations:
+        if last is not None and read_meta(last).get("version") == cfg.dagger_iterations + cfg.ppo_iterations:
             print(f"{run} is complete (checkpoint {last.name}); nothing to do")
             return last
         torch.set_num_threads(cfg.threads)
@@ -331,7 +370,7 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
         oracle = LabelledSteps.join(
             [dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache, cfg.goal)
              for root in cfg.datasets]
-        )  # fmt: skip
+        ) if cfg.datasets and (cfg.init_from is None or cfg.dagger_iterations) else None  # fmt: skip
         held_out = (
             dataset_steps(
                 net,
@@ -355,45 +394,74 @@ def _start(
     """A new agent, optimizer and generator, or those of the latest checkpoint; its version (-1: none yet) and
     the run's wall time so far."""
     torch.manual_seed(cfg.seed)
-    agent = RelPoseAgent(relpose_kwargs, context_dim(net), cfg.view_channels, cfg.hidden)
+    agent = RelPoseAgent(relpose_kwargs, context_dim(net), cfg.view_channels, cfg.hidden, critic=cfg.ppo_iterations > 0)
     agent.relpose.load_state_dict(net.state_dict())
-    opt = torch.optim.AdamW([p for p in agent.parameters() if p.requires_grad], lr=cfg.learning_rate,
-                            weight_decay=cfg.weight_decay)  # fmt: skip
+    if cfg.init_from is not None:  # the imitation run's actor; a critic it lacks starts fresh
+        agent.load_state_dict(load_checkpoint(cfg.init_from).state_dict, strict=False)
     rng = np.random.default_rng(cfg.seed)
     last = latest_checkpoint(run)
     if last is None:
-        return agent, opt, rng, -1, 0.0
+        return agent, optimizer(agent, cfg, 0), rng, -1, 0.0
     agent.load_state_dict(load_agent(last)[0].state_dict())
     saved = load_trainer_state(last)
     if saved is None:
         raise NavpipeError(f"{last} holds no trainer state (trainer.pt), so the run cannot resume exactly")
+    version = int(read_meta(last)["version"])
+    opt = optimizer(agent, cfg, version)
     opt.load_state_dict(saved["optimizer"])
     rng.bit_generator.state = saved["numpy_rng"]
     torch.set_rng_state(saved["torch_rng"])
-    return agent, opt, rng, int(read_meta(last)["version"]), float(saved["wall_s"])
+    return agent, opt, rng, version, float(saved["wall_s"])
 
 
-def _dagger_block(cfg: AgentConfig, k: int) -> range:
-    """The seed indices DAgger iteration ``k`` (1, 2, ...) plays, whatever was killed and resumed before."""
-    return range((k - 1) * cfg.dagger_episodes, k * cfg.dagger_episodes)
+def optimizer(agent: RelPoseAgent, cfg: AgentConfig, version: int) -> torch.optim.Optimizer:
+    """The optimizer that wrote checkpoint ``version``: imitation's AdamW over the actor up to the last DAgger
+    checkpoint, PPO's Adam over actor and critic after it."""
+    if version <= cfg.dagger_iterations:
+        return torch.optim.AdamW(agent.actor_parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
+    return torch.optim.Adam(
+        [p for p in agent.parameters() if p.requires_grad], lr=cfg.ppo.learning_rate, eps=cfg.ppo.adam_eps
+    )
 
 
-def _play_dagger(cfg: AgentConfig, run: Path, k: int, show_progress: bool) -> None:
-    """Iteration ``k``'s episodes, played by checkpoint k-1 with the oracle's share ``dagger.beta(k-1)``: its
-    whole block, or after a kill exactly the seed indices no shard holds."""
-    root, seed = run / "dagger", cfg.seed + DAGGER_SEED_OFFSET
+PPO_SEED_OFFSET = 2000  # PPO's episodes: seeds of their own, never DAgger's or the oracle datasets'
+
+
+def _block(cfg: AgentConfig, k: int, phase: str) -> range:
+    """The seed indices checkpoint k's iteration plays in ``phase``, whatever was killed and resumed before."""
+    if phase == "dagger":
+        return range((k - 1) * cfg.dagger_episodes, k * cfg.dagger_episodes)
+    p = k - cfg.dagger_iterations
+    return range((p - 1) * cfg.ppo_episodes, p * cfg.ppo_episodes)
+
+
+def _play(cfg: AgentConfig, run: Path, k: int, phase: str, show_progress: bool) -> None:
+    """Iteration ``k``'s episodes, played by checkpoint k-1 into ``<run>/<phase>``: DAgger's with the oracle's
+    share ``dagger.beta(k-1)``, PPO's alone. Its whole block, or after a kill exactly the seed indices no shard
+    holds."""
+    root = run / phase
+    seed = cfg.seed + (DAGGER_SEED_OFFSET if phase == "dagger" else PPO_SEED_OFFSET)
     covered = covered_seed_indices(RolloutDataset.open(root), seed) if is_dataset(root) else set()
-    missing = [i for i in _dagger_block(cfg, k) if i not in covered]
+    missing = [i for i in _block(cfg, k, phase) if i not in covered]
+    per_shard = cfg.dagger_episodes if phase == "dagger" else cfg.ppo_episodes
+    mix = cfg.dagger.beta(k - 1) if phase == "dagger" else 0.0
     for first, count in contiguous_runs(missing):
         collect(
             CollectConfig(
                 env=cfg.env, policy=str(checkpoint_dir(run, k - 1)), episodes=count, first_index=first,
                 actors=min(cfg.actors, count), formats=("mcap",), out=str(root), split="train", seed=seed,
-                episodes_per_shard=cfg.dagger_episodes, env_config=dict(cfg.env_config),
-                oracle_mix=cfg.dagger.beta(k - 1),
+                episodes_per_shard=per_shard, env_config=dict(cfg.env_config), oracle_mix=mix,
             ),
             show_progress=show_progress,
         )  # fmt: skip
+
+
+def _ppo_episodes(run: Path, cfg: AgentConfig, k: int) -> list:
+    """The episodes checkpoint k-1 played for PPO iteration k, in seed order, with what the update reads."""
+    ds = RolloutDataset.open(run / "ppo")
+    fields = [*fields_for(cfg.goal), *RL_FIELDS]
+    shards = sorted(ds.shards(policy_version=[k - 1]), key=lambda r: (r.seed, r.seed_index_start))
+    return [ep for record in shards for ep in read_record(ds.root, record, ds.schema, fields)]
 
 
 def _train(
@@ -401,7 +469,7 @@ def _train(
     run: Path,
     net: RelPoseNet,
     relpose_kwargs: dict[str, Any],
-    oracle: LabelledSteps,
+    oracle: LabelledSteps | None,
     held_out: LabelledSteps | None,
     show_progress: bool,
 ) -> Path:
@@ -413,15 +481,19 @@ def _train(
     if recorded is not None:
         append_log(run, recorded, writer)
     # What the passes after checkpoint `version` learn from: the oracle's steps, then each iteration's so far.
-    data = LabelledSteps.join([oracle, *(_played(net, run, cfg, v) for v in range(1, version + 1))])
-    bar = tqdm(total=cfg.dagger_iterations + 1, initial=version + 1, desc=STAGE, unit="ckpt", disable=not show_progress)
+    dagger_done = range(1, min(version, cfg.dagger_iterations) + 1)
+    parts = [*([oracle] if oracle is not None else []), *(_played(net, run, cfg, v) for v in dagger_done)]
+    data = LabelledSteps.join(parts) if parts else None
+    total = cfg.dagger_iterations + cfg.ppo_iterations + 1
+    bar = tqdm(total=total, initial=version + 1, desc=STAGE, unit="ckpt", disable=not show_progress)
 
     def checkpoint(k: int, loss: float, extra: dict[str, Any]) -> Path:
-        line = {"version": k, "steps": len(data), "loss": round(loss, 4), **label_metrics(agent, held_out),
+        steps = len(data) if data is not None else 0
+        line = {"version": k, "steps": steps, "loss": round(loss, 4), **label_metrics(agent, held_out),
                 **extra, "wall_s": round(time.monotonic() - started, 1)}  # fmt: skip
         state = {"optimizer": opt.state_dict(), "numpy_rng": rng.bit_generator.state,
                  "torch_rng": torch.get_rng_state(), "wall_s": line["wall_s"]}  # fmt: skip
-        path = save_checkpoint(run, k, agent, config=to_dict(cfg), frames=len(data), trainer_state=state,
+        path = save_checkpoint(run, k, agent, config=to_dict(cfg), frames=steps, trainer_state=state,
                                extra={"metrics": line, "log": line})  # fmt: skip
         append_log(run, line, writer)
         bar.update(1)
@@ -430,14 +502,36 @@ def _train(
         return path
 
     last = latest_checkpoint(run)
-    if version < 0:
+    if version < 0 and cfg.init_from is not None:
+        last = checkpoint(0, 0.0, {"init_from": cfg.init_from})
+    elif version < 0:
         last = checkpoint(0, _passes(agent, opt, data, cfg.epochs, cfg, rng), {"dagger/beta": 1.0})
     for k in range(max(version, 0) + 1, cfg.dagger_iterations + 1):
-        _play_dagger(cfg, run, k, show_progress)
+        _play(cfg, run, k, "dagger", show_progress)
         played = _played(net, run, cfg, k)
-        data = LabelledSteps.join([data, played])
+        data = LabelledSteps.join([data, played]) if data is not None else played
         loss = _passes(agent, opt, data, cfg.dagger_epochs, cfg, rng)
         last = checkpoint(k, loss, {"dagger/beta": cfg.dagger.beta(k - 1), "dagger/played_steps": len(played)})
+    fresh_ppo_optimizer = version <= cfg.dagger_iterations  # the optimizer in hand is imitation's
+    for k in range(max(version, cfg.dagger_iterations) + 1, cfg.dagger_iterations + cfg.ppo_iterations + 1):
+        if fresh_ppo_optimizer:
+            opt, fresh_ppo_optimizer = optimizer(agent, cfg, k), False
+        t0 = time.monotonic()
+        _play(cfg, run, k, "ppo", show_progress)
+        t1 = time.monotonic()
+        episodes = _ppo_episodes(run, cfg, k)
+        r = rollout(labelled_steps(net, episodes, cfg.memory, goal=cfg.goal), episodes, cfg.reward, cfg.env_config)
+        gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
+        warmup = k - cfg.dagger_iterations <= cfg.critic_warmup
+        stats = ppo_update(agent, opt, r, cfg.ppo, gen, value_only=warmup)
+        t2 = time.monotonic()
+        frames = sum(r.lengths)
+        success = np.mean([bool(ep.meta.get("success")) for ep in episodes])
+        last = checkpoint(k, stats["ppo/pg_loss"], {**stats, "ppo/frames": frames, "sr": float(success),
+                          "spl": float(np.mean([ep.meta.get("spl", 0.0) for ep in episodes])),
+                          "collect_fps": frames / max(t1 - t0, 1e-9), "learn_fps": frames / max(t2 - t1, 1e-9),
+                          "fps": frames / max(t2 - t0, 1e-9)})  # fmt: skip
+        del episodes, r
     bar.close()
     if writer is not None:
         writer.close()
