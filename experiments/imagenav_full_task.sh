@@ -4,7 +4,7 @@
 # task, and its standard-protocol evaluation. Datasets and run folders are git-ignored.
 #
 #   bash experiments/imagenav_full_task.sh             # all steps
-#   STEP=agent bash experiments/imagenav_full_task.sh  # one step (collect, bands, agent, eval)
+#   STEP=agent bash experiments/imagenav_full_task.sh  # one step: collect, bands, agent, eval, privileged, ppo
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -35,4 +35,17 @@ if step agent; then  # BC on the oracle's labels, then DAgger, over the frozen n
 fi
 if step eval; then
   bash experiments/standard_protocol.sh runs/agent_full
+fi
+if step privileged; then  # the same agent given the true goal vector: estimation against navigation
+  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_true.yaml --run runs/agent_full_true --quiet \
+    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_true --quiet
+  bash experiments/standard_protocol.sh runs/agent_full_true
+fi
+if step ppo; then  # PPO fine-tuning from the imitation agent, sparse and dense reward, equal frames
+  for reward in sparse dense; do
+    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/agent_full_ppo_$reward.yaml" \
+      --run "runs/agent_full_ppo_$reward" --quiet \
+      || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_$reward" --quiet
+    bash experiments/standard_protocol.sh "runs/agent_full_ppo_$reward"
+  done
 fi

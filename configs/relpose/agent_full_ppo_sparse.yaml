@@ -1,0 +1,19 @@
+# PPO fine-tuning of the imitation agent (configs/relpose/agent_full.yaml, its last DAgger checkpoint) on the
+# full task with the paper's sparse reward, recomputed from stored info. The frozen network has no SSL loss to
+# add (its encoder does not learn here), so the paper's rows 5-8 reduce to dense against sparse.
+estimator: models/imagenav
+init_from: runs/agent_full/checkpoints/ckpt_000003
+datasets: []
+validation_dataset: datasets/imagenav_oracle_full_test
+memory: 0.9
+epochs: 8
+dagger_iterations: 0
+ppo_iterations: 10
+ppo_episodes: 32
+reward: sparse
+critic_warmup: 2
+sample_actions: true
+ppo: {learning_rate: 1.0e-4, num_minibatches: 4, update_epochs: 4, ent_coef: 0.01}
+actors: 2
+threads: 2
+env_config: {resolution: 64, difficulty: any, max_steps: 500, scene_split: v2}
