@@ -27,7 +27,7 @@ if step collect; then
 fi
 if step bands; then  # the shipped network's error by true distance band and same room, with shuffled controls
   .venv/bin/python experiments/relpose_bands.py --checkpoint models/imagenav \
-    --dataset datasets/imagenav_oracle_full_test | tee runs/relpose_bands.md
+    --dataset datasets/imagenav_oracle_full_test | tee docs/run-records/relpose_bands_full_task.md
 fi
 if step agent; then  # BC on the oracle's labels, then DAgger, over the frozen network, on the full task
   "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full.yaml --run runs/agent_full --quiet \

@@ -53,12 +53,9 @@ class Checkpoint:
 
 
 def _agent_classes() -> dict[str, type]:
-    from pipeline.models import IceMazeAgent, ImageNavAgent, RelPoseAgent, RelPoseNet
+    from pipeline.models import AGENT_CLASSES
 
-    return {
-        "ImageNavAgent": ImageNavAgent, "IceMazeAgent": IceMazeAgent, "RelPoseNet": RelPoseNet,
-        "RelPoseAgent": RelPoseAgent,
-    }  # fmt: skip
+    return AGENT_CLASSES
 
 
 def _write_bytes_synced(path: Path, data: bytes) -> None:

@@ -8,7 +8,11 @@ from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.models.value_heads import HLGaussValueHead, ScalarValueHead, build_value_head
 
+# Every class a checkpoint may hold, by the name its meta.json records (the one list; checkpoints rebuild from it).
+AGENT_CLASSES: dict[str, type] = {cls.__name__: cls for cls in (ImageNavAgent, IceMazeAgent, RelPoseNet, RelPoseAgent)}
+
 __all__ = [
+    "AGENT_CLASSES",
     "ENCODERS",
     "HLGaussValueHead",
     "IceMazeAgent",
