@@ -46,7 +46,9 @@ def _cfg(frames: dict[str, str], **fields) -> RelPoseConfig:
 def _overrides(frames: dict[str, str], *extra: str) -> list[str]:
     return [f"datasets=[{frames['train']}]", f"eval_dataset={frames['test']}", "image_size=16", "dim=8", "width=8",
             "hidden=8", "distance_bins=8", "scenes_per_batch=2", "frames_per_scene=4", "eval_pairs=30",
-            "eval_band=[0.0, 4.0]", "minutes=0", "max_steps=6", "eval_every=2", "threads=1", *extra]  # fmt: skip
+            "eval_band=[0.0, 4.0]", "minutes=0", "max_steps=6", "eval_every=2", "threads=1",
+            "env_config={resolution: 16, difficulty: easy, max_steps: 12, layout: {min_rooms: 1, max_rooms: 1}}",
+            *extra]  # fmt: skip
 
 
 def _weights(run: Path) -> dict[str, bytes]:
@@ -139,7 +141,7 @@ def test_two_relpose_runs_into_one_folder_the_second_is_refused(frames, tmp_path
 @pytest.mark.parametrize(
     "item",
     ["eval_pairs=0", "distance_bins=0", "threads=0", "local_shifts=-1", "dim=0", "max_distance=0", "hidden=0",
-     "learning_rate=-1", "max_episodes=-1", "image_size=24"],
+     "learning_rate=-1", "max_episodes=-1", "image_size=24", "env_config.bogus=1", "resolution=32"],
 )  # fmt: skip
 def test_bad_relpose_input_is_one_line_exit_2_and_writes_nothing(frames, tmp_path, capsys, item):
     run = tmp_path / "run"

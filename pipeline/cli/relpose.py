@@ -30,10 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_sections() -> list[tuple[str, str, type]]:
-    """The relative-pose run config, for --help."""
+    """The relative-pose run config, then the env config its checkpoints play (env_config.*), for --help."""
+    from pipeline.cli import env_sections
     from pipeline.relpose.train import RelPoseConfig
 
-    return [("Relative-pose config fields (RelPoseConfig)", "", RelPoseConfig)]
+    return [("Relative-pose config fields (RelPoseConfig)", "", RelPoseConfig), *env_sections(("imagenav",))]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,7 +61,10 @@ def run(args: argparse.Namespace) -> int:
         last = train_relpose(load_run_config(root), root, show_progress=not args.quiet, resume=True)
         print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")
         return 0
-    cfg = load_config(RelPoseConfig, args.config, route_overrides(args.overrides, RelPoseConfig, None))
+    from pipeline.cli import env_config_class
+
+    routed = route_overrides(args.overrides, RelPoseConfig, env_config_class("imagenav"))
+    cfg = load_config(RelPoseConfig, args.config, routed)
     root = Path(args.run or f"runs/relpose_{Path(args.config).stem if args.config else 'default'}")
     last = train_relpose(cfg, root, show_progress=not args.quiet)
     print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")

@@ -293,8 +293,19 @@ def load_run_config(run: Path) -> RelPoseConfig:
 
 
 def check_inputs(cfg: RelPoseConfig) -> None:
-    """Every input that can be checked from the manifests, before anything is written."""
+    """Every input that can be checked from the manifests and the config, before anything is written: the
+    datasets' views are the network's size, and the env config its checkpoints play is one the env accepts, at
+    that size."""
+    from pipeline.config import from_dict
+    from pipeline.envs.imagenav.env import ImageNavConfig
+
     check_frame_datasets([*cfg.datasets, cfg.eval_dataset], cfg.image_size)
+    played = from_dict(ImageNavConfig, dict(cfg.env_config), prefix="env_config.")
+    if played.resolution != cfg.image_size:
+        raise NavpipeError(
+            f"env_config.resolution={played.resolution} but image_size={cfg.image_size}: a checkpoint plays the "
+            f"env at the size it reads; set env_config.resolution={cfg.image_size}"
+        )
 
 
 def train_relpose(cfg: RelPoseConfig, run: Path, show_progress: bool = True, resume: bool = False) -> Path:

@@ -1,0 +1,70 @@
+"""The agent's PPO fine-tuning loop over the frozen relative-pose network, end to end: frames per second of a real
+``navpipe relpose-agent`` PPO run (collect with the sampling checkpoint, then the update), against its bound.
+
+Acting and learning run one after the other, so the loop's bound is ``1 / (1/act + 1/learn)`` at the rates each
+part reached in the same iterations: ``fraction of bound`` says how much the loop loses to everything else
+(reading the shards back, process start-up). Each PPO iteration's line in ``logs.jsonl`` records its
+``collect_fps``, ``learn_fps`` and ``fps``; this bench runs a short PPO run from an imitation checkpoint and
+tabulates them, or, with ``--run``, tabulates an existing run's.
+
+  MUJOCO_GL=egl .venv/bin/python bench/bench_agent_rl.py --init runs/agent_full/checkpoints/ckpt_000003
+  MUJOCO_GL=egl .venv/bin/python bench/bench_agent_rl.py --run runs/agent_full_ppo_sparse
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+from pathlib import Path
+
+
+def run_short(init: str, iterations: int, episodes: int, actors: int) -> Path:
+    """A PPO run of ``iterations`` from ``init`` on the full task, in a temporary folder."""
+    from pipeline.relpose.agent_train import AgentConfig, train_agent
+
+    root = Path(tempfile.mkdtemp(prefix="bench_agent_rl-")) / "run"
+    cfg = AgentConfig(
+        init_from=init, datasets=(), validation_dataset="", dagger_iterations=0, ppo_iterations=iterations,
+        ppo_episodes=episodes, critic_warmup=0, sample_actions=True, actors=actors, steps_cache=None,
+        env_config={"resolution": 64, "difficulty": "any", "max_steps": 500, "scene_split": "v2"},
+    )  # fmt: skip
+    train_agent(cfg, root, show_progress=False)
+    return root
+
+
+def table(run: Path) -> str:
+    """One row per PPO iteration and their medians."""
+    lines = [json.loads(x) for x in (run / "logs.jsonl").read_text().splitlines()]
+    rows = [x for x in lines if "fps" in x]
+    out = ["| checkpoint | frames | act fps | learn fps | end-to-end fps | bound | fraction of bound |",
+           "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    fractions = []
+    for x in rows:
+        bound = 1 / (1 / x["collect_fps"] + 1 / x["learn_fps"])
+        fractions.append(x["fps"] / bound)
+        out.append(f"| {x['version']} | {x['ppo/frames']} | {x['collect_fps']:.0f} | {x['learn_fps']:.0f} | "
+                   f"{x['fps']:.0f} | {bound:.0f} | {fractions[-1]:.2f} |")  # fmt: skip
+    if rows:
+        med = {k: statistics.median(x[k] for x in rows) for k in ("collect_fps", "learn_fps", "fps")}
+        out.append(f"| median | | {med['collect_fps']:.0f} | {med['learn_fps']:.0f} | {med['fps']:.0f} | | "
+                   f"{statistics.median(fractions):.2f} |")  # fmt: skip
+    return "\n".join(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--run", help="tabulate this PPO run's logs instead of running one")
+    parser.add_argument("--init", default="runs/agent_full/checkpoints/ckpt_000003")
+    parser.add_argument("--iterations", type=int, default=2)
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--actors", type=int, default=2)
+    args = parser.parse_args()
+    run = Path(args.run) if args.run else run_short(args.init, args.iterations, args.episodes, args.actors)
+    print(f"PPO fine-tuning over the frozen network, {run}\n")
+    print(table(run))
+
+
+if __name__ == "__main__":
+    main()
