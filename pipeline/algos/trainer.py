@@ -37,6 +37,9 @@ from pipeline.store import Episode
 from pipeline.store.batches import collate
 from pipeline.threads import AUGMENT_THREADS, AugmentThreads, augment_threads
 
+# The losses one PPO step reports, in the order _step returns them.
+PPO_STATS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -267,48 +270,67 @@ class Learner:
     # --------------------------------------------------------------------------------------------- update
     def update(self, episodes: list[Episode], value_only: bool = False) -> dict[str, float]:
         """One PPO update. ``value_only`` (the critic warm-up after ``init_from``): only the value head learns,
-        from the value loss alone, so a cloned policy is left exactly as it was."""
+        from the value loss alone, so a cloned policy is left exactly as it was.
+
+        The one epoch and minibatch loop of every learner: the DDP learner (pipeline/training/ddp.py) changes
+        which episodes this process holds (:meth:`_own_rollouts`), how one step's gradients and losses combine
+        over ranks (:meth:`_step`), and how the statistics gather (:meth:`_update_obs_norm`, :meth:`_batch_stats`).
+        """
         cfg = self.cfg.ppo
-        r = self._rollouts(episodes, self.cfg.reward)
+        r = self._own_rollouts(episodes)
         prepared = self._prepare(r)  # once per update: the epochs reuse it
         values, advantages, returns = self._advantages(prepared, r)
         stats: dict[str, list[float]] = {}
         self.agent.train()
         for _epoch in range(cfg.update_epochs):
             for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
-                idx = idx.to(self.device)  # drawn on the CPU generator
-                loss, parts, ssl_out = self._minibatch_loss(prepared, r, idx, values, advantages, returns, value_only)
-                pg_loss, v_loss, entropy, approx_kl, clip_fraction = parts
-                if ssl_out is not None:
-                    stats.setdefault("ssl_loss", []).append(ssl_out.loss.item())
-                    stats.setdefault("ssl_accuracy", []).append(float(ssl_out.accuracy))
-                self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if value_only:
-                    self._keep_only_value_grads()
-                grad_norm = torch.nn.utils.clip_grad_norm_(self._params(), cfg.max_grad_norm)
-                self.optimizer.step()
-                if self.ssl is not None and not value_only:
-                    self.ssl.update_target(self.agent.encoder)
-                for name, value in (
-                    ("policy_loss", pg_loss),
-                    ("value_loss", v_loss),
-                    ("entropy", entropy),
-                    ("approx_kl", approx_kl),
-                    ("clip_fraction", clip_fraction),
-                    ("grad_norm", grad_norm),
-                ):
-                    stats.setdefault(name, []).append(value.item())
+                losses, grad_norm, ssl_stats = self._step(prepared, r, idx, values, advantages, returns, value_only)
+                for name, value in zip(PPO_STATS, losses, strict=True):
+                    stats.setdefault(name, []).append(value)
+                stats.setdefault("grad_norm", []).append(grad_norm)
+                for name, value in ssl_stats.items():
+                    stats.setdefault(name, []).append(value)
             if cfg.target_kl is not None and np.mean(stats["approx_kl"][-cfg.num_minibatches :]) > cfg.target_kl:
                 break
         self.agent.eval()
         if hasattr(self.agent, "update_obs_norm"):  # after the epochs: the behaviour policy used the old statistics
-            self.agent.update_obs_norm(r.inputs, r.mask)
+            self._update_obs_norm(r)
         out = {k: float(np.mean(v)) for k, v in stats.items()}
-        out["explained_variance"] = explained_variance(values, returns, r.mask)
-        out["mean_reward"] = float(masked_mean(r.rewards, r.mask))
-        out["frames"] = int(r.mask.sum())
+        out.update(self._batch_stats(values, returns, r))
         return out
+
+    def _own_rollouts(self, episodes: list[Episode]) -> Rollouts:
+        """The rollouts of the episodes this process learns from: all of them on one process."""
+        return self._rollouts(episodes, self.cfg.reward)
+
+    def _step(self, prepared, r: Rollouts, idx, values, advantages, returns, value_only: bool):
+        """One gradient step on minibatch ``idx`` (episode rows, drawn on the CPU): the losses (``PPO_STATS``),
+        the gradient norm before clipping, and the SSL statistics."""
+        idx = idx.to(self.device)
+        loss, parts, ssl_out = self._minibatch_loss(prepared, r, idx, values, advantages, returns, value_only)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if value_only:
+            self._keep_only_value_grads()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self._params(), self.cfg.ppo.max_grad_norm)
+        self.optimizer.step()
+        if self.ssl is not None and not value_only:
+            self.ssl.update_target(self.agent.encoder)
+        ssl_stats = (
+            {} if ssl_out is None else {"ssl_loss": ssl_out.loss.item(), "ssl_accuracy": float(ssl_out.accuracy)}
+        )
+        return [t.item() for t in parts], grad_norm.item(), ssl_stats
+
+    def _update_obs_norm(self, r: Rollouts) -> None:
+        self.agent.update_obs_norm(r.inputs, r.mask)
+
+    def _batch_stats(self, values: torch.Tensor, returns: torch.Tensor, r: Rollouts) -> dict[str, float]:
+        """Explained variance, mean reward and frames of the update."""
+        return {
+            "explained_variance": explained_variance(values, returns, r.mask),
+            "mean_reward": float(masked_mean(r.rewards, r.mask)),
+            "frames": int(r.mask.sum()),
+        }
 
     def _advantages(self, prepared, r: Rollouts) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(values, advantages, returns) of every episode of ``r`` under the current weights: GAE, normalised

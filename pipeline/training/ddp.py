@@ -25,14 +25,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 import torch
 
 from pipeline.algos.ppo import (
-    episode_minibatches,
     explained_variance,
 )
-from pipeline.algos.trainer import Learner, LearnerConfig
+from pipeline.algos.trainer import PPO_STATS, Learner, LearnerConfig, Rollouts
 from pipeline.config import ConfigError
 from pipeline.store import Episode
 from pipeline.training.rank_episodes import EpisodeStub
@@ -40,7 +38,6 @@ from pipeline.training.ranks import Ranks
 
 ADVANTAGE_EPS = 1e-8  # ppo.normalize_advantages' eps
 NORM_INPUTS = ("goal_delta", "imu")  # what IceMazeAgent.update_obs_norm keeps statistics of
-STATS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
 
 
 class DistributedLearner(Learner):
@@ -73,36 +70,16 @@ class DistributedLearner(Learner):
         raise ConfigError("algo=bc and algo=dagger train on one process: launch them without torchrun")
 
     # --------------------------------------------------------------------------------------------- update
-    def update(self, episodes: list[Episode], value_only: bool = False) -> dict[str, float]:
-        """One PPO update over all ranks' episodes; ``episodes`` is the global list (own ones full, others stubs)."""
-        cfg = self.cfg.ppo
+    def _own_rollouts(self, episodes: list[Episode]) -> Rollouts:
+        """This rank's rollouts; ``episodes`` is the global list (own ones full, others stubs), and the global
+        minibatches of :meth:`Learner.update` map to this rank's rows through ``_slot``."""
         own = [i for i, ep in enumerate(episodes) if not isinstance(ep, EpisodeStub)]
         if not own:
             raise ConfigError(f"rank {self.ranks.rank} holds none of the {len(episodes)} episodes; collect more")
         slot = torch.full((len(episodes),), -1, dtype=torch.long)
         slot[own] = torch.arange(len(own))
         self._slot, self._lengths = slot, torch.tensor([len(ep) for ep in episodes], dtype=torch.long)
-        r = self._rollouts([episodes[i] for i in own], self.cfg.reward)
-        prepared = self._prepare(r)
-        values, advantages, returns = self._advantages(prepared, r)
-        stats: dict[str, list[float]] = {}
-        self.agent.train()
-        for _epoch in range(cfg.update_epochs):
-            for idx in episode_minibatches(len(episodes), cfg.num_minibatches, self.generator):
-                losses, grad_norm, ssl_stats = self._step(prepared, r, idx, values, advantages, returns, value_only)
-                for name, value in zip(STATS, losses.tolist(), strict=True):
-                    stats.setdefault(name, []).append(value)
-                stats.setdefault("grad_norm", []).append(grad_norm)
-                for name, value in ssl_stats.items():
-                    stats.setdefault(name, []).append(value)
-            if cfg.target_kl is not None and np.mean(stats["approx_kl"][-cfg.num_minibatches :]) > cfg.target_kl:
-                break
-        self.agent.eval()
-        if hasattr(self.agent, "update_obs_norm"):
-            self._update_obs_norm(r)
-        out = {k: float(np.mean(v)) for k, v in stats.items()}
-        out.update(self._batch_stats(values, returns, r))
-        return out
+        return self._rollouts([episodes[i] for i in own], self.cfg.reward)
 
     def _step(self, prepared, r, idx, values, advantages, returns, value_only) -> tuple[torch.Tensor, float, dict]:
         """One gradient step on global minibatch ``idx`` (positions in the global episode list, on the CPU); this
@@ -117,7 +94,7 @@ class DistributedLearner(Learner):
         frames = r.mask[local].sum().to(torch.float64)
         weight = float(frames / self.ranks.all_sum(frames))  # every rank joins the sum, with or without frames
         self.optimizer.zero_grad(set_to_none=True)
-        parts = torch.zeros(len(STATS), dtype=torch.float64)
+        parts = torch.zeros(len(PPO_STATS), dtype=torch.float64)
         loss = None
         if len(local):
             loss, losses = self._ppo_loss(prepared, r, local, values, advantages, returns, value_only)
@@ -138,7 +115,7 @@ class DistributedLearner(Learner):
         self.optimizer.step()
         if self.ssl is not None and not value_only:
             self.ssl.update_target(self.agent.encoder)
-        return self.ranks.all_sum(parts), grad_norm, ssl_stats
+        return self.ranks.all_sum(parts).tolist(), grad_norm, ssl_stats
 
     def _sum_gradients(self) -> None:
         """Sum every parameter's gradient over ranks in one all-reduce; a gradient no rank has stays None (Adam
