@@ -37,7 +37,7 @@ def run_short(init: str, iterations: int, episodes: int, actors: int) -> Path:
 def table(run: Path) -> str:
     """One row per PPO iteration and their medians."""
     lines = [json.loads(x) for x in (run / "logs.jsonl").read_text().splitlines()]
-    rows = [x for x in lines if "fps" in x]
+    rows = [x for x in lines if "fps" in x]  # a PPO iteration that played its block in this process
     out = ["| checkpoint | frames | act fps | learn fps | end-to-end fps | bound | fraction of bound |",
            "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     fractions = []

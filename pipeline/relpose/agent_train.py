@@ -435,10 +435,10 @@ def _block(cfg: AgentConfig, k: int, phase: str) -> range:
     return range((p - 1) * cfg.ppo_episodes, p * cfg.ppo_episodes)
 
 
-def _play(cfg: AgentConfig, run: Path, k: int, phase: str, show_progress: bool) -> None:
+def _play(cfg: AgentConfig, run: Path, k: int, phase: str, show_progress: bool) -> int:
     """Iteration ``k``'s episodes, played by checkpoint k-1 into ``<run>/<phase>``: DAgger's with the oracle's
     share ``dagger.beta(k-1)``, PPO's alone. Its whole block, or after a kill exactly the seed indices no shard
-    holds."""
+    holds; returns how many episodes it played."""
     root = run / phase
     seed = cfg.seed + (DAGGER_SEED_OFFSET if phase == "dagger" else PPO_SEED_OFFSET)
     covered = covered_seed_indices(RolloutDataset.open(root), seed) if is_dataset(root) else set()
@@ -454,6 +454,7 @@ def _play(cfg: AgentConfig, run: Path, k: int, phase: str, show_progress: bool) 
             ),
             show_progress=show_progress,
         )  # fmt: skip
+    return len(missing)
 
 
 def _ppo_episodes(run: Path, cfg: AgentConfig, k: int) -> list:
@@ -517,7 +518,7 @@ def _train(
         if fresh_ppo_optimizer:
             opt, fresh_ppo_optimizer = optimizer(agent, cfg, k), False
         t0 = time.monotonic()
-        _play(cfg, run, k, "ppo", show_progress)
+        played = _play(cfg, run, k, "ppo", show_progress)
         t1 = time.monotonic()
         episodes = _ppo_episodes(run, cfg, k)
         r = rollout(labelled_steps(net, episodes, cfg.memory, goal=cfg.goal), episodes, cfg.reward, cfg.env_config)
@@ -527,10 +528,12 @@ def _train(
         t2 = time.monotonic()
         frames = sum(r.lengths)
         success = np.mean([bool(ep.meta.get("success")) for ep in episodes])
+        # Rates of this process's work: a block a killed run had already played has no collection time here.
+        rates = {"learn_fps": frames / max(t2 - t1, 1e-9)}
+        if played == cfg.ppo_episodes:
+            rates.update(collect_fps=frames / max(t1 - t0, 1e-9), fps=frames / max(t2 - t0, 1e-9))
         last = checkpoint(k, stats["ppo/pg_loss"], {**stats, "ppo/frames": frames, "sr": float(success),
-                          "spl": float(np.mean([ep.meta.get("spl", 0.0) for ep in episodes])),
-                          "collect_fps": frames / max(t1 - t0, 1e-9), "learn_fps": frames / max(t2 - t1, 1e-9),
-                          "fps": frames / max(t2 - t0, 1e-9)})  # fmt: skip
+                          "spl": float(np.mean([ep.meta.get("spl", 0.0) for ep in episodes])), **rates})  # fmt: skip
         del episodes, r
     bar.close()
     if writer is not None:
