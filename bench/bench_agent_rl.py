@@ -22,7 +22,7 @@ from pathlib import Path
 
 def run_short(init: str, iterations: int, episodes: int, actors: int) -> Path:
     """A PPO run of ``iterations`` from ``init`` on the full task, in a temporary folder."""
-    from pipeline.relpose.agent_train import AgentConfig, train_agent
+    from pipeline.training.relpose_agent import AgentConfig, train_agent
 
     root = Path(tempfile.mkdtemp(prefix="bench_agent_rl-")) / "run"
     cfg = AgentConfig(

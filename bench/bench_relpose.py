@@ -23,7 +23,7 @@ from pipeline.allocator import keep_freed_blocks
 from pipeline.envs.imagenav.env import ImageNavConfig, Scene, load_apartment
 from pipeline.envs.render_agreement import random_poses
 from pipeline.relpose.pairs import FrameBank, load_frames, scene_batch
-from pipeline.relpose.train import RelPoseConfig, batch_loss
+from pipeline.training.relpose import RelPoseConfig, batch_loss
 
 
 def step_seconds(cfg: RelPoseConfig, bank: FrameBank, steps: int, one_pair_per_sample: int = 0) -> tuple[int, float]:

@@ -4,7 +4,8 @@
 # task, and its standard-protocol evaluation. Datasets and run folders are git-ignored.
 #
 #   bash experiments/imagenav_full_task.sh             # all steps
-#   STEP=agent bash experiments/imagenav_full_task.sh  # one step: collect, bands, agent, eval, privileged, ppo
+#   STEP=agent bash experiments/imagenav_full_task.sh  # one step: collect, bands, agent, eval, privileged, ppo,
+#                                                      # relpose (the network retrained on the full task)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -48,4 +49,14 @@ if step ppo; then  # PPO fine-tuning from the imitation agent, sparse and dense 
       || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_$reward" --quiet
     bash experiments/standard_protocol.sh "runs/agent_full_ppo_$reward"
   done
+fi
+if step relpose; then  # the network retrained on pairs up to 10 m of the full task, played by the shipped controller
+  [ -f runs/relpose_full/logs.jsonl ] || "${NAVPIPE[@]}" relpose --config configs/relpose/correlation_full.yaml \
+    --run runs/relpose_full --quiet
+  [ -d runs/relpose_full_controller ] || "${NAVPIPE[@]}" relpose --package runs/relpose_full \
+    --out runs/relpose_full_controller controller.stop_distance=0.6 controller.memory=0.9 controller.escape_turns=9 \
+    controller.escape_steps=4 controller.turn_threshold_deg=15
+  .venv/bin/python experiments/relpose_bands.py --checkpoint runs/relpose_full \
+    --dataset datasets/imagenav_oracle_full_test | tee docs/run-records/relpose_bands_full_task_retrained.md
+  bash experiments/standard_protocol.sh runs/relpose_full_controller
 fi

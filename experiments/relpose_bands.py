@@ -18,8 +18,8 @@ from pipeline.envs.imagenav.apartment import LayoutConfig
 from pipeline.envs.imagenav.env import load_apartment
 from pipeline.relpose.geometry import relative_pose, to_strip
 from pipeline.relpose.pairs import GOAL_VIEWS, POSE, VIEWS, FrameBank, shuffled_partners
-from pipeline.relpose.train import degrees, predict
 from pipeline.store import RolloutDataset, dataset_root
+from pipeline.training.relpose import degrees, predict
 
 BANDS = ((0.0, 1.5), (1.5, 3.0), (3.0, 5.0), (5.0, 10.0))
 

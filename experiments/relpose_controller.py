@@ -21,7 +21,7 @@ from pipeline.checkpoints.files import load_agent, resolve_checkpoint
 from pipeline.config import apply_overrides, from_dict
 from pipeline.envs import IMAGENAV_ID
 from pipeline.relpose.controller import ControllerConfig, RelPosePolicy, TruePosePolicy
-from pipeline.relpose.train import CPU_TASK
+from pipeline.training.relpose import CPU_TASK
 
 
 def play(policy, episodes: int, split: str, seed: int, num_envs: int = 8) -> dict[str, float]:

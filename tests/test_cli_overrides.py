@@ -168,7 +168,7 @@ def test_train_help_lists_every_field_with_default_and_meaning(capsys):
 
 def test_collect_and_relpose_help_list_their_fields(capsys):
     from pipeline.actors import CollectConfig
-    from pipeline.relpose.train import RelPoseConfig
+    from pipeline.training.relpose import RelPoseConfig
 
     for command, cls in (("collect", CollectConfig), ("relpose", RelPoseConfig)):
         text = _help(capsys, command)

@@ -1,4 +1,5 @@
-"""The direction of imports, docs/ARCHITECTURE.md section 2, held to the code: no circle, no arrow upwards.
+"""The direction of imports, docs/ARCHITECTURE.md section 2's layer table (read from there), held to the code:
+no circle, no arrow upwards.
 
 Every module of ``pipeline`` and ``probes`` is parsed with ``ast``; its imports are all of them, those at the
 top and those inside functions (a lazy import runs as surely as one at the top, only later), so no test
@@ -16,84 +17,24 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("pipeline", "probes")
 
-# ARCHITECTURE section 2, from the bottom up: each layer, the module prefixes it holds, and the layers it may
-# import besides its own. A module belongs to the layer of its longest matching prefix.
-LAYERS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "leaves": (
-        (
-            "pipeline.errors",
-            "pipeline.config",
-            "pipeline.filenames",
-            "pipeline.jsonsafe",
-            "pipeline.threads",
-            "pipeline.allocator",
-        ),
-        (),
-    ),
-    "policy": (("pipeline.policy",), ("leaves",)),
-    "envs": (("pipeline.envs",), ("leaves",)),
-    "store": (("pipeline.store",), ("leaves", "envs")),
-    "models": (("pipeline.models",), ("leaves", "envs")),
-    # The learning algorithms know no actor, checkpoint file or run folder.
-    "algos": (("pipeline.algos",), ("leaves", "envs", "store", "models")),
-    # Relative pose: pair labels, batches, the loss and the controller policy sit below the checkpoints (whose
-    # loader plays a relpose checkpoint as the controller) and the actors (which play the controller on the true
-    # pose); its training stage sits above the checkpoints (it writes them).
-    "relpose": (("pipeline.relpose",), ("leaves", "policy", "envs", "store", "models")),
-    # The checkpoint folder and the checkpoint policy, below the actors that play it and the loops that write it.
-    "checkpoints": (("pipeline.checkpoints",), ("leaves", "policy", "envs", "store", "models", "algos", "relpose")),
-    "relpose.train": (("pipeline.relpose.train",), ("leaves", "envs", "store", "models", "relpose", "checkpoints")),
-    "actors": (("pipeline.actors",), ("leaves", "policy", "envs", "store", "models", "relpose", "checkpoints")),
-    # The learned agent's training stage plays its checkpoints into the store for DAgger and PPO: above the
-    # actors; its PPO update (agent_rl) uses the algorithms' GAE, losses and rewards.
-    "relpose.agent_train": (
-        ("pipeline.relpose.agent_train", "pipeline.relpose.agent_rl"),
-        ("leaves", "envs", "store", "models", "algos", "relpose", "checkpoints", "relpose.train", "actors"),
-    ),
-    "metrics": (("pipeline.metrics",), ("leaves", "envs", "store")),
-    "training": (
-        ("pipeline.training",),
-        ("leaves", "policy", "envs", "store", "models", "algos", "relpose", "checkpoints", "actors", "metrics"),
-    ),
-    "report": (("pipeline.report",), ("leaves", "envs", "store", "metrics")),
-    "probes": (
-        ("probes",),
-        (
-            "leaves",
-            "policy",
-            "envs",
-            "store",
-            "models",
-            "algos",
-            "relpose",
-            "checkpoints",
-            "actors",
-            "metrics",
-            "training",
-            "report",
-        ),
-    ),
-    "cli": (
-        ("pipeline.cli",),
-        (
-            "leaves",
-            "policy",
-            "envs",
-            "store",
-            "models",
-            "algos",
-            "relpose",
-            "checkpoints",
-            "relpose.train",
-            "actors",
-            "relpose.agent_train",
-            "metrics",
-            "training",
-            "report",
-            "probes",
-        ),
-    ),
-}
+ARCHITECTURE = ROOT / "docs" / "ARCHITECTURE.md"
+
+
+def documented_layers(text: str) -> dict[str, tuple[tuple[str, ...], tuple[str, ...]]]:
+    """ARCHITECTURE section 2's layer table (between its ``<!-- layers -->`` marks), from the bottom up: each
+    layer, the module prefixes it holds, and the layers it may import besides its own. A module belongs to the
+    layer of its longest matching prefix."""
+    start, end = text.index("<!-- layers -->"), text.index("<!-- /layers -->")
+    rows = [line for line in text[start:end].splitlines() if line.startswith("| ")][1:]  # past the header
+    layers = {}
+    for row in rows:
+        layer, modules, deps = (cell.strip() for cell in row.strip("|").split("|"))
+        prefixes = tuple(m.strip().strip("`") for m in modules.split(","))
+        layers[layer] = (prefixes, () if deps == "nothing" else tuple(d.strip() for d in deps.split(",")))
+    return layers
+
+
+LAYERS = documented_layers(ARCHITECTURE.read_text())
 
 # Importing the package registers the envs: pipeline/__init__.py imports pipeline.envs and nothing else.
 PACKAGE_LAYER = {"pipeline": "envs", "probes": "probes"}
@@ -269,3 +210,12 @@ def test_a_circle_is_found_where_one_is_added(known, tmp_path):
     edited.write_text(path.read_text() + "\n\ndef _again():\n    from pipeline.actors.policies import PolicyOutput\n")
     graph = import_graph({**known, "pipeline.checkpoints.policy": edited})
     assert ["pipeline.actors.policies", "pipeline.checkpoints.policy"] in cycles(graph)
+
+
+def test_the_layer_table_is_read_from_the_architecture_doc():
+    """The test's table is the doc's: a layer added to the doc is one the test holds the code to."""
+    assert list(LAYERS)[:3] == ["leaves", "policy", "envs"] and LAYERS["leaves"][1] == ()
+    assert LAYERS["training"][0] == ("pipeline.training",) and "actors" in LAYERS["training"][1]
+    edited = ARCHITECTURE.read_text().replace("| metrics | `pipeline.metrics` | leaves, envs, store |",
+                                              "| metrics | `pipeline.metrics` | leaves, envs |")  # fmt: skip
+    assert documented_layers(edited)["metrics"][1] == ("leaves", "envs")

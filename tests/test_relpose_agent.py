@@ -16,9 +16,9 @@ from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.agent import FIELDS, context_dim, fields_for, labelled_steps
-from pipeline.relpose.agent_train import AgentConfig, train_agent
 from pipeline.relpose.geometry import angle_to_column
 from pipeline.store import RolloutDataset
+from pipeline.training.relpose_agent import AgentConfig, train_agent
 
 TINY = {"resolution": 16, "difficulty": "easy", "max_steps": 12, "layout": {"min_rooms": 1, "max_rooms": 1}}
 NET = {"image_size": 16, "dim": 16, "width": 8, "hidden": 8, "distance_bins": 8}
@@ -104,7 +104,7 @@ def test_training_clones_the_oracle_then_plays_dagger_into_the_runs_own_dataset(
 
 
 def test_stored_steps_are_encoded_once_and_read_back_for_the_same_shards_and_network(tmp_path, monkeypatch):
-    import pipeline.relpose.agent_train as stage
+    import pipeline.training.relpose_agent as stage
 
     ds = _collect(tmp_path / "oracle", "oracle", episodes=2)
     net = RelPoseNet(**NET)
@@ -151,7 +151,7 @@ def _weights(run) -> dict[str, bytes]:
 
 
 def test_an_agent_run_killed_during_dagger_resumes_to_the_unkilled_runs_checkpoints(tmp_path, monkeypatch):
-    import pipeline.relpose.agent_train as stage
+    import pipeline.training.relpose_agent as stage
     from pipeline.cli import main
 
     cfg = _agent_cfg(tmp_path)
@@ -213,7 +213,7 @@ def test_bad_agent_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys,
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "swap"])
 def test_a_damaged_or_misplaced_steps_cache_is_recomputed_and_said(tmp_path, capsys, damage):
-    import pipeline.relpose.agent_train as stage
+    import pipeline.training.relpose_agent as stage
 
     one = _collect(tmp_path / "one", "oracle", episodes=2)
     two = _collect(tmp_path / "two", "oracle", episodes=2, seed=9)
@@ -245,9 +245,9 @@ def test_ppo_fine_tuning_from_an_imitation_checkpoint_resumes_exactly(tmp_path, 
     """PPO from a cloned agent (init_from): the critic warms up first, the actor then moves, the recomputed
     behaviour log-probs match the stored ones before the update, and a kill mid-collection resumes to the same
     checkpoints."""
-    import pipeline.relpose.agent_train as stage
+    import pipeline.training.relpose_agent as stage
     from pipeline.cli import main
-    from pipeline.relpose.agent_rl import rollout
+    from pipeline.training.relpose_agent_ppo import rollout
 
     imitation = train_agent(_agent_cfg(tmp_path, dagger_iterations=0), tmp_path / "bc", show_progress=False)
     cfg = _agent_cfg(tmp_path, init_from=str(imitation), dagger_iterations=0, datasets=(), ppo_iterations=2,

@@ -16,8 +16,8 @@ from safetensors.torch import load_file
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.cli import main
-from pipeline.relpose import train as train_module
-from pipeline.relpose.train import RelPoseConfig, train_relpose
+from pipeline.training import relpose as train_module
+from pipeline.training.relpose import RelPoseConfig, train_relpose
 
 TINY = {"resolution": 16, "difficulty": "easy", "max_steps": 12, "layout": {"min_rooms": 1, "max_rooms": 1}}
 

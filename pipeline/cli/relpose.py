@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def config_sections() -> list[tuple[str, str, type]]:
     """The relative-pose run config, then the env config its checkpoints play (env_config.*), for --help."""
     from pipeline.cli import env_sections
-    from pipeline.relpose.train import RelPoseConfig
+    from pipeline.training.relpose import RelPoseConfig
 
     return [("Relative-pose config fields (RelPoseConfig)", "", RelPoseConfig), *env_sections(("imagenav",))]
 
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pipeline.config import load_config, route_overrides
     from pipeline.errors import NavpipeError
-    from pipeline.relpose.train import RelPoseConfig, load_run_config, package_controller, train_relpose
+    from pipeline.training.relpose import RelPoseConfig, load_run_config, package_controller, train_relpose
 
     if args.package:
         if not args.out or args.config or args.run:

@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def config_sections() -> list[tuple[str, str, type]]:
     """The agent's run config, then the env config its DAgger episodes play (env_config.*), for --help."""
     from pipeline.cli import env_sections
-    from pipeline.relpose.agent_train import AgentConfig
+    from pipeline.training.relpose_agent import AgentConfig
 
     return [("Agent config fields (AgentConfig)", "", AgentConfig), *env_sections(("imagenav",))]
 
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.cli import env_config_class
     from pipeline.config import load_config, route_overrides
     from pipeline.errors import NavpipeError
-    from pipeline.relpose.agent_train import AgentConfig, load_run_config, train_agent
+    from pipeline.training.relpose_agent import AgentConfig, load_run_config, train_agent
 
     if args.resume:
         if args.config or args.run or args.overrides:

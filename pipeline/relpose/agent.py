@@ -5,7 +5,7 @@ features of the current panorama and a context vector (:func:`context_vector`): 
 distance distributions for the goal panorama, their point estimates, the goal fused over the episode by dead
 reckoning (:class:`pipeline.relpose.memory.GoalMemory`, the controller's memory), the previous action and
 whether it was blocked. It learns the oracle's action from them: behaviour cloning on stored oracle episodes,
-then DAgger (:mod:`pipeline.relpose.agent_train`).
+then DAgger (:mod:`pipeline.training.relpose_agent`).
 
 The network is frozen, so the inputs of every stored step can be computed once (:func:`labelled_steps`), and the
 same code computes them live (:class:`RelPoseAgentPolicy`): a stored episode replays the memory exactly as the

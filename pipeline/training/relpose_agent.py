@@ -65,11 +65,11 @@ from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.agent import GOALS, LabelledSteps, context_dim, fields_for, labelled_steps
-from pipeline.relpose.agent_rl import RL_FIELDS, ppo_update, rollout
-from pipeline.relpose.train import CPU_TASK
 from pipeline.store import RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.manifest import is_dataset
 from pipeline.store.readers import read_record
+from pipeline.training.relpose import CPU_TASK
+from pipeline.training.relpose_agent_ppo import RL_FIELDS, ppo_update, rollout
 
 
 @dataclass(frozen=True)
