@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from pipeline.envs.imagenav.actions import NUM_ACTIONS
-from pipeline.models.relpose import RelPoseNet
+from pipeline.models.relpose import RelPoseLogits, RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.policy import PolicyOutput
 from pipeline.relpose.controller import blocked_steps
@@ -92,6 +92,7 @@ class LabelledSteps:
 
 
 FIELDS = [*VIEWS, *GOAL_VIEWS, "action", LABEL, COLLIDED]
+FRAMES_AT_ONCE = 512  # panoramas encoded and scored per forward pass when labelling stored steps
 # The privileged agent's goal, read from the env's info instead of estimated (GOALS: which the agent reads).
 TRUE_GOAL = ("info.goal_bearing", "info.goal_distance")
 GOALS = ("estimate", "true")
@@ -116,10 +117,19 @@ def labelled_steps(
         strips = np.concatenate([to_strip(np.stack([ep.data[v] for v in VIEWS], axis=1)) for ep in batch])
         goals = to_strip(np.stack([np.stack([ep.data[v][0] for v in GOAL_VIEWS]) for ep in batch]))
         lengths = [len(ep) for ep in batch]
-        columns = net.encode(torch.from_numpy(strips))
+        # In slices of FRAMES_AT_ONCE: 16 time-outs of 500 steps are 8,000 panoramas, whose activations at once
+        # took 11 GB.
+        columns = torch.cat([net.encode(torch.from_numpy(strips[i : i + FRAMES_AT_ONCE]))
+                             for i in range(0, len(strips), FRAMES_AT_ONCE)])  # fmt: skip
         goal_of = len(columns) + torch.repeat_interleave(torch.arange(len(batch)), torch.tensor(lengths))
-        frames = torch.cat([columns, net.encode(torch.from_numpy(goals))])  # each goal prepared once
-        readout = read_out(net, net.indexed_pair_logits(frames, torch.arange(len(columns)), goal_of))
+        prepared = net.prepare(torch.cat([columns, net.encode(torch.from_numpy(goals))]))  # each goal once
+        scored = [
+            net.score(prepared.take(torch.arange(i, min(i + FRAMES_AT_ONCE, len(columns)))),
+                      prepared.take(goal_of[i : i + FRAMES_AT_ONCE]))
+            for i in range(0, len(columns), FRAMES_AT_ONCE)
+        ]  # fmt: skip
+        joined = (torch.cat([getattr(x, name) for x in scored]) for name in ("bearing", "yaw", "distance"))
+        readout = read_out(net, RelPoseLogits(*joined))
         offset = 0
         for k, ep in enumerate(batch):
             rows = slice(offset, offset + lengths[k])
