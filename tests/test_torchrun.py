@@ -294,11 +294,12 @@ def test_every_other_learner_option_passes_the_check(overrides):
 
 
 def test_a_refused_option_stops_every_rank_before_rank_0_writes(tmp_path):
-    """Each rank prints the one-line refusal and exits; no run folder is created."""
+    """Each rank refuses in one line and exits; no run folder is created. (A rank slower to print may be ended
+    by torchrun first, once the other has exited: on a loaded machine one line is all there is.)"""
     root = tmp_path / "run"
     proc = _train("--run-dir", str(root), *TINY, "overlap=true", ranks=2)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode != 0
     lines = [line for line in out.splitlines() if "navpipe train: error:" in line]
-    assert len(lines) == 2 and all("overlap=true trains on one process" in line for line in lines), out
+    assert 1 <= len(lines) <= 2 and all("overlap=true trains on one process" in line for line in lines), out
     assert not root.exists()
