@@ -5,7 +5,8 @@
 #
 #   bash experiments/imagenav_full_task.sh             # all steps
 #   STEP=agent bash experiments/imagenav_full_task.sh  # one step: collect, bands, agent, eval, privileged, ppo,
-#                                                      # relpose (the network retrained on the full task)
+#                                                      # relpose (the network retrained on the full task),
+#                                                      # agent_relpose (the agent over that network), swap
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -59,4 +60,14 @@ if step relpose; then  # the network retrained on pairs up to 10 m of the full t
   .venv/bin/python experiments/relpose_bands.py --checkpoint runs/relpose_full \
     --dataset datasets/imagenav_oracle_full_test | tee docs/run-records/relpose_bands_full_task_retrained.md
   bash experiments/standard_protocol.sh runs/relpose_full_controller
+fi
+if step agent_relpose; then  # the agent of agent_full.yaml over the retrained network
+  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_relpose_full.yaml \
+    --run runs/agent_full_relpose_full --quiet \
+    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_relpose_full --quiet
+  bash experiments/standard_protocol.sh runs/agent_full_relpose_full
+fi
+if step swap; then  # the goal-swap control of the shipped policy: episode j shows episode j+210's goal
+  [ -f runs/protocol/shipped_goal_swap/results.json ] || "${NAVPIPE[@]}" eval --checkpoint models/imagenav \
+    --out runs/protocol/shipped_goal_swap --quiet goal_swap=210
 fi
