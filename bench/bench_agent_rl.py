@@ -1,14 +1,15 @@
 """The agent's PPO fine-tuning loop over the frozen relative-pose network, end to end: frames per second of a real
 ``navpipe relpose-agent`` PPO run (collect with the sampling checkpoint, then the update), against its bound.
 
-Acting and learning run one after the other, so the loop's bound is ``1 / (1/act + 1/learn)`` at the rates each
-part reached in the same iterations: ``fraction of bound`` says how much the loop loses to everything else
-(reading the shards back, process start-up). Each PPO iteration's line in ``logs.jsonl`` records its
-``collect_fps``, ``learn_fps`` and ``fps``; this bench runs a short PPO run from an imitation checkpoint and
-tabulates them, or, with ``--run``, tabulates an existing run's.
+Acting and learning run one after the other, so the loop's bound is ``1 / (1/act + 1/learn)`` at the rates each part
+reached in the same iteration; end to end is the iteration's whole wall time, and ``fraction of bound`` says how
+much the loop loses to everything else (the held-out label metrics, the checkpoint write). Each PPO iteration's line
+in ``logs.jsonl`` records its ``collect_fps``, ``learn_fps`` and ``fps``; this bench runs a short PPO run from an
+imitation checkpoint and tabulates them, or, with ``--run``, tabulates an existing run's.
 
   MUJOCO_GL=egl .venv/bin/python bench/bench_agent_rl.py --init runs/agent_full/checkpoints/ckpt_000003
   MUJOCO_GL=egl .venv/bin/python bench/bench_agent_rl.py --run runs/agent_full_ppo_sparse
+
 """
 
 from __future__ import annotations
@@ -35,21 +36,25 @@ def run_short(init: str, iterations: int, episodes: int, actors: int) -> Path:
 
 
 def table(run: Path) -> str:
-    """One row per PPO iteration and their medians."""
+    """One row per PPO iteration whose block this process played, and their medians. End to end is the
+    iteration's whole wall time (``wall_s`` from the previous checkpoint to this one: collection, update, the
+    held-out label metrics and the checkpoint write); the bound is acting and learning alone, back to back."""
     lines = [json.loads(x) for x in (run / "logs.jsonl").read_text().splitlines()]
-    rows = [x for x in lines if "fps" in x]  # a PPO iteration that played its block in this process
-    out = ["| checkpoint | frames | act fps | learn fps | end-to-end fps | bound | fraction of bound |",
+    out = ["| checkpoint | frames | act fps | learn fps | bound | end-to-end fps | fraction of bound |",
            "|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
-    fractions = []
-    for x in rows:
+    rows = []
+    for before, x in zip(lines, lines[1:], strict=False):
+        played = "collect_fps" in x and x["ppo/frames"] / x["collect_fps"] >= 1.0  # under a second: not played here
+        if not played or x["version"] != before["version"] + 1:
+            continue
         bound = 1 / (1 / x["collect_fps"] + 1 / x["learn_fps"])
-        fractions.append(x["fps"] / bound)
-        out.append(f"| {x['version']} | {x['ppo/frames']} | {x['collect_fps']:.0f} | {x['learn_fps']:.0f} | "
-                   f"{x['fps']:.0f} | {bound:.0f} | {fractions[-1]:.2f} |")  # fmt: skip
+        end_to_end = x["ppo/frames"] / (x["wall_s"] - before["wall_s"])
+        rows.append((x["collect_fps"], x["learn_fps"], bound, end_to_end, end_to_end / bound))
+        out.append(f"| {x['version']} | {x['ppo/frames']} | {rows[-1][0]:.0f} | {rows[-1][1]:.0f} | {bound:.0f} | "
+                   f"{end_to_end:.0f} | {rows[-1][4]:.2f} |")  # fmt: skip
     if rows:
-        med = {k: statistics.median(x[k] for x in rows) for k in ("collect_fps", "learn_fps", "fps")}
-        out.append(f"| median | | {med['collect_fps']:.0f} | {med['learn_fps']:.0f} | {med['fps']:.0f} | | "
-                   f"{statistics.median(fractions):.2f} |")  # fmt: skip
+        med = [statistics.median(r[k] for r in rows) for k in range(5)]
+        out.append(f"| median | | {med[0]:.0f} | {med[1]:.0f} | {med[2]:.0f} | {med[3]:.0f} | {med[4]:.2f} |")
     return "\n".join(out)
 
 
