@@ -115,6 +115,27 @@ def refuse_overrides(command: str, items: list[str]) -> None:
         raise NavpipeError(f"{command} has no config and takes no key=value overrides; drop {items[0]!r}")
 
 
+def run_stage(
+    args: argparse.Namespace, cls: type, train: Callable[..., Path], load_run_config: Callable, default_run: str
+) -> int:
+    """The one way a training stage's command starts or resumes its run (relpose, relpose-agent): ``--resume RUN``
+    with the saved config, else a new ``--run`` from ``--config`` and overrides (env fields routed as always)."""
+    from pipeline.config import load_config, route_overrides
+    from pipeline.errors import NavpipeError
+
+    if args.resume:
+        if args.config or args.run or args.overrides:
+            raise NavpipeError("--resume continues a run with its saved config; drop --config, --run and overrides")
+        root = Path(args.resume)
+        last = train(load_run_config(root), root, show_progress=not args.quiet, resume=True)
+    else:
+        cfg = load_config(cls, args.config, route_overrides(args.overrides, cls, env_config_class("imagenav")))
+        root = Path(args.run or default_run)
+        last = train(cfg, root, show_progress=not args.quiet)
+    print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")
+    return 0
+
+
 def looks_like_override(arg: str) -> bool:
     """``key=value`` with a dotted key, and no such path: what a user means as an override."""
     key = arg.split("=", 1)[0]

@@ -40,7 +40,7 @@ def config_sections() -> list[tuple[str, str, type]]:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pipeline.config import load_config, route_overrides
+    from pipeline.config import load_config
     from pipeline.errors import NavpipeError
     from pipeline.training.relpose import RelPoseConfig, load_run_config, package_controller, train_relpose
 
@@ -54,18 +54,7 @@ def run(args: argparse.Namespace) -> int:
         out = package_controller(args.package, args.out, controller)
         print(f"packaged {args.package} as {out} (controller {controller})")
         return 0
-    if args.resume:
-        if args.config or args.run or args.overrides:
-            raise NavpipeError("--resume continues a run with its saved config; drop --config, --run and overrides")
-        root = Path(args.resume)
-        last = train_relpose(load_run_config(root), root, show_progress=not args.quiet, resume=True)
-        print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")
-        return 0
-    from pipeline.cli import env_config_class
+    from pipeline.cli import run_stage
 
-    routed = route_overrides(args.overrides, RelPoseConfig, env_config_class("imagenav"))
-    cfg = load_config(RelPoseConfig, args.config, routed)
-    root = Path(args.run or f"runs/relpose_{Path(args.config).stem if args.config else 'default'}")
-    last = train_relpose(cfg, root, show_progress=not args.quiet)
-    print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")
-    return 0
+    default = f"runs/relpose_{Path(args.config).stem if args.config else 'default'}"
+    return run_stage(args, RelPoseConfig, train_relpose, load_run_config, default)

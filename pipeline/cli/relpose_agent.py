@@ -34,23 +34,7 @@ def config_sections() -> list[tuple[str, str, type]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from pipeline.cli import env_config_class
-    from pipeline.config import load_config, route_overrides
-    from pipeline.errors import NavpipeError
+    from pipeline.cli import run_stage
     from pipeline.training.relpose_agent import AgentConfig, load_run_config, train_agent
 
-    if args.resume:
-        if args.config or args.run or args.overrides:
-            raise NavpipeError("--resume continues a run with its saved config; drop --config, --run and overrides")
-        root = Path(args.resume)
-        last = train_agent(load_run_config(root), root, show_progress=not args.quiet, resume=True)
-        print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")
-        return 0
-    routed = route_overrides(args.overrides, AgentConfig, env_config_class("imagenav"))
-    cfg = load_config(AgentConfig, args.config, routed)
-    root = Path(args.run or "runs/relpose_agent")
-    last = train_agent(cfg, root, show_progress=not args.quiet)
-    print(f"run {root}: last checkpoint {last}; logs in {root / 'logs.jsonl'}")
-    return 0
+    return run_stage(args, AgentConfig, train_agent, load_run_config, "runs/relpose_agent")
