@@ -28,7 +28,7 @@ if step collect; then
     --seed 12 --episodes-per-shard 50 --no-progress "${TASK[@]}"
 fi
 if step bands; then  # the shipped network's error by true distance band and same room, with shuffled controls
-  .venv/bin/python experiments/relpose_bands.py --checkpoint models/imagenav \
+  .venv/bin/python experiments/relpose_bands.py --checkpoint models/imagenav_relpose \
     --dataset datasets/imagenav_oracle_full_test | tee docs/run-records/relpose_bands_full_task.md
 fi
 if step agent; then  # BC on the oracle's labels, then DAgger, over the frozen network, on the full task
@@ -67,7 +67,9 @@ if step agent_relpose; then  # the agent of agent_full.yaml over the retrained n
     || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_relpose_full --quiet
   bash experiments/standard_protocol.sh runs/agent_full_relpose_full
 fi
-if step swap; then  # the goal-swap control of the shipped policy: episode j shows episode j+210's goal
+if step swap; then  # the goal-swap control of the shipped policy and the controller: episode j shows j+210's goal
   [ -f runs/protocol/shipped_goal_swap/results.json ] || "${NAVPIPE[@]}" eval --checkpoint models/imagenav \
     --out runs/protocol/shipped_goal_swap --quiet goal_swap=210
+  [ -f runs/protocol/controller_goal_swap/results.json ] || "${NAVPIPE[@]}" eval \
+    --checkpoint models/imagenav_relpose --out runs/protocol/controller_goal_swap --quiet goal_swap=210
 fi

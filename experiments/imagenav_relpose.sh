@@ -48,12 +48,12 @@ if step agent; then  # (b): the learned policy over the frozen network, behaviou
 fi
 if step eval; then  # held-out EASY test episodes, two seeds; MEDIUM beside (not a target)
   for seed in $SEEDS; do
-    "${NAVPIPE[@]}" eval --checkpoint models/imagenav --split test --episodes 100 --seed "$seed" \
+    "${NAVPIPE[@]}" eval --checkpoint models/imagenav_relpose --split test --episodes 100 --seed "$seed" \
       --out "runs/eval_relpose_test_s$seed"
     "${NAVPIPE[@]}" collect --env imagenav --policy pose-controller --episodes 100 --actors 2 --format mcap \
       --out "runs/eval_true_pose_test_s$seed" --split test --seed "$seed" "${TASK[@]}" scene_split=v2
     "${NAVPIPE[@]}" validate "runs/eval_true_pose_test_s$seed"
   done
-  "${NAVPIPE[@]}" eval --checkpoint models/imagenav --split test --episodes 100 --seed 0 \
+  "${NAVPIPE[@]}" eval --checkpoint models/imagenav_relpose --split test --episodes 100 --seed 0 \
     --out runs/eval_relpose_test_medium difficulty=medium
 fi

@@ -2,7 +2,7 @@
 pairs by true distance band and by whether the goal lies in the agent's room, each beside its goal-shuffled
 control (the goal panorama of another scene: what the frame alone gives).
 
-Usage: python experiments/relpose_bands.py --checkpoint models/imagenav --dataset datasets/imagenav_oracle_full_test
+Usage: python experiments/relpose_bands.py --checkpoint models/imagenav_relpose --dataset datasets/imagenav_oracle_full_test
 Prints a markdown table; the dataset should hold held-out (test-scene) episodes of the task to measure.
 """
 
@@ -53,7 +53,7 @@ def load(root: str, stride: int) -> tuple[FrameBank, np.ndarray, np.ndarray]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checkpoint", default="models/imagenav")
+    parser.add_argument("--checkpoint", default="models/imagenav_relpose")
     parser.add_argument("--dataset", default="datasets/imagenav_oracle_full_test")
     parser.add_argument("--stride", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)

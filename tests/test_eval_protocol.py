@@ -14,12 +14,12 @@ from pipeline.envs.imagenav.episodes import read_episode_set
 from pipeline.metrics import episode_summary, mean_interval, table1_markdown, wilson_interval
 from pipeline.store import RolloutDataset
 
-IMAGENAV = Path(__file__).resolve().parents[1] / "models" / "imagenav"
+IMAGENAV = Path(__file__).resolve().parents[1] / "models" / "imagenav_relpose"
 TEST_V1 = Path(__file__).resolve().parents[1] / "pipeline" / "data" / "imagenav_test_v1.json.gz"
 
 
 def test_the_default_eval_of_a_small_task_checkpoint_plays_500_step_test_v1_episodes(tmp_path):
-    """models/imagenav trained on 100-step episodes in 2-3 room apartments; its default evaluation plays the
+    """models/imagenav_relpose trained on 100-step episodes in 2-3 room apartments; its default evaluation plays the
     test set's own episodes (in order, one per seed index, over two actors) under the paper's rules."""
     trained = json.loads((IMAGENAV / "meta.json").read_text())["config"]["env_config"]
     assert trained["max_steps"] == 100 and trained["layout"]["max_rooms"] == 3  # the small task, as shipped

@@ -247,7 +247,7 @@ def test_a_relpose_agent_run_gets_a_row_per_checkpoint_and_no_training_curves(tm
 
     run = tmp_path / "agent"
     run.mkdir()
-    (run / "config.yaml").write_text("env: imagenav\nestimator: models/imagenav\n")
+    (run / "config.yaml").write_text("env: imagenav\nestimator: models/imagenav_relpose\n")
     lines = [
         {"version": 0, "steps": 1000, "loss": 0.6, "agent/val_accuracy": 0.7, "agent/val_nll": 0.61,
          "dagger/beta": 1.0, "wall_s": 120.0},

@@ -46,11 +46,15 @@ def test_icemaze_model_loads_and_acts_in_the_env():
 
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
-IMAGENAV = MODELS / "imagenav"  # the relative-pose controller (ImageNav-v1)
+IMAGENAV = MODELS / "imagenav_relpose"  # the relative-pose network and its controller (ImageNav-v1)
+SHIPPED = MODELS / "imagenav"  # the learned agent over that network, BC + DAgger + PPO on the full task
 IMAGENAV_V0 = MODELS / "imagenav_dagger_v0"  # the imitation agent of ImageNav-v0, kept as a baseline
 
 
-@pytest.mark.parametrize("folder,trained_by", [(IMAGENAV, "navpipe relpose"), (IMAGENAV_V0, "navpipe train")])
+@pytest.mark.parametrize(
+    "folder,trained_by",
+    [(IMAGENAV, "navpipe relpose"), (IMAGENAV_V0, "navpipe train"), (SHIPPED, "navpipe relpose-agent")],
+)
 def test_imagenav_models_are_small_pickle_free_and_carded(folder, trained_by):
     files = {p.name for p in folder.iterdir()}
     assert {"meta.json", "model.safetensors", "README.md", "results.json"} <= files
@@ -95,7 +99,7 @@ def test_the_v0_imitation_agent_still_loads_and_acts():
 
 
 def test_navpipe_eval_plays_the_shipped_imagenav_model_on_other_episodes(tmp_path):
-    """`navpipe eval --checkpoint models/imagenav protocol=training ... difficulty=medium`: under the training
+    """`navpipe eval --checkpoint models/imagenav_relpose protocol=training ... difficulty=medium`: under the training
     protocol trailing env fields change the evaluation's env (here an EASY-trained agent on MEDIUM episodes), and
     the result names them."""
     from pipeline.cli import main
@@ -108,3 +112,23 @@ def test_navpipe_eval_plays_the_shipped_imagenav_model_on_other_episodes(tmp_pat
     ds = RolloutDataset.open(out / "dataset")
     assert ds.manifest.env_config["difficulty"] == "medium" and ds.manifest.env_config["max_steps"] == 5
     assert json.loads((out / "results.json").read_text())["episodes"] == 2
+
+
+def test_the_shipped_imagenav_model_is_the_learned_agent_and_acts_in_the_env():
+    """models/imagenav: a RelPoseAgent with its frozen network inside, playing sampled actions (as PPO trained
+    it), loaded without pickle from its own folder."""
+    from pipeline.checkpoints.policy import load_policy
+    from pipeline.envs.imagenav.env import ImageNavEnv
+    from pipeline.models import RelPoseAgent
+
+    agent, ckpt = load_agent(SHIPPED)
+    assert type(agent) is RelPoseAgent and agent.critic is not None and ckpt.meta["config"]["sample_actions"]
+    env = ImageNavEnv({"resolution": int(agent.kwargs["relpose"]["image_size"]), "split": "test"})
+    try:
+        obs, info = env.reset(seed=0)
+        policy = load_policy(SHIPPED, env.observation_space, env.action_space, 1)
+        policy.reset(0, 1, 0)
+        out = policy.act({k: np.asarray(v)[None] for k, v in obs.items()}, [info])
+        assert out.actions.shape == (1,) and 0 <= int(out.actions[0]) < 4 and np.isfinite(out.log_probs).all()
+    finally:
+        env.close()

@@ -1,7 +1,7 @@
-# The learned ImageNav agent over the frozen relative-pose network of models/imagenav (correlation fusion):
+# The learned ImageNav agent over the frozen relative-pose network of models/imagenav_relpose (correlation fusion):
 # behaviour cloning on the oracle's 8000 training-scene episodes, then 3 DAgger iterations of 200 episodes.
 # Data: experiments/imagenav_relpose.sh collects datasets/imagenav_oracle_v2 and datasets/imagenav_oracle_test.
-estimator: models/imagenav
+estimator: models/imagenav_relpose
 datasets: [datasets/imagenav_oracle_v2]
 validation_dataset: datasets/imagenav_oracle_test
 memory: 0.9

@@ -1,7 +1,7 @@
-# The learned ImageNav agent over the frozen relative-pose network of models/imagenav, on the full task: 3-8 room
+# The learned ImageNav agent over the frozen relative-pose network of models/imagenav_relpose, on the full task: 3-8 room
 # apartments, every difficulty, 500-step episodes (the standard protocol's rules). Behaviour cloning on the
 # oracle's training-scene episodes, then DAgger. Data: STEP=collect bash experiments/imagenav_full_task.sh.
-estimator: models/imagenav
+estimator: models/imagenav_relpose
 datasets: [datasets/imagenav_oracle_full]
 validation_dataset: datasets/imagenav_oracle_full_test
 memory: 0.9

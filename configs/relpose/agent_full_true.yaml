@@ -1,6 +1,6 @@
 # The privileged row: the learned agent of configs/relpose/agent_full.yaml given the true goal bearing and
 # distance instead of the network's estimate (PointNav's GPS and compass), on the same full task and data.
-estimator: models/imagenav
+estimator: models/imagenav_relpose
 datasets: [datasets/imagenav_oracle_full]
 validation_dataset: datasets/imagenav_oracle_full_test
 goal: "true"

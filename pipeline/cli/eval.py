@@ -6,7 +6,7 @@ rules (500 steps, success within 1 m, 3-8 room apartments), whatever the checkpo
 protocol=training plays the checkpoint's own training config instead (episodes drawn from the held-out scenes).
 
 Examples:
-  navpipe eval --checkpoint models/imagenav
+  navpipe eval --checkpoint models/imagenav_relpose
   navpipe eval --policy oracle --env imagenav
   navpipe eval --checkpoint runs/dense protocol=training --episodes 60 difficulty=medium
 Trailing key=value overrides set fields of the eval config (below); env_config.<field>, or the bare field, changes

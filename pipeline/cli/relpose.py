@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", metavar="RUN", help="continue the run in this folder from its last checkpoint")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or per-evaluation summary lines")
     parser.add_argument("--package", metavar="CHECKPOINT", help="copy this checkpoint (or run's latest) to --out")
-    parser.add_argument("--out", help="with --package: the folder to write (e.g. models/imagenav)")
+    parser.add_argument("--out", help="with --package: the folder to write (e.g. models/imagenav_relpose)")
     parser.add_argument("overrides", nargs="*", help="dotted overrides, e.g. fusion=late minutes=10")
 
 

@@ -423,7 +423,7 @@ def _summary(line: dict[str, Any]) -> str:
 
 
 def package_controller(checkpoint: str | Path, out: str | Path, controller: ControllerConfig) -> Path:
-    """Copy a relpose checkpoint to ``out`` (e.g. ``models/imagenav``) as a policy that plays ``controller``:
+    """Copy a relpose checkpoint to ``out`` (e.g. ``models/imagenav_relpose``) as a policy that plays ``controller``:
     the weights unchanged (their recorded sha256 still holds), the meta's ``config.controller`` replaced. ``out``
     must be new: packaging over another run's checkpoint or a shipped model would break what reads it."""
     ckpt = load_checkpoint(checkpoint)  # verifies the weights against their sha256

@@ -76,7 +76,7 @@ from pipeline.training.relpose_agent_ppo import RL_FIELDS, ppo_update, rollout
 class AgentConfig:
     """One run of the learned agent over a frozen relative-pose network."""
 
-    estimator: str = "models/imagenav"  # a relative-pose checkpoint (RelPoseNet), frozen
+    estimator: str = "models/imagenav_relpose"  # a relative-pose checkpoint (RelPoseNet), frozen
     datasets: tuple[str, ...] = ("datasets/imagenav_oracle_v2",)  # oracle episodes in training scenes
     validation_dataset: str = "datasets/imagenav_oracle_test"  # oracle episodes in test scenes: label accuracy
     max_episodes: int = 0  # per dataset; 0: all
