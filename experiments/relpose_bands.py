@@ -2,7 +2,8 @@
 pairs by true distance band and by whether the goal lies in the agent's room, each beside its goal-shuffled
 control (the goal panorama of another scene: what the frame alone gives).
 
-Usage: python experiments/relpose_bands.py --checkpoint models/imagenav_relpose --dataset datasets/imagenav_oracle_full_test
+Usage: python experiments/relpose_bands.py --checkpoint models/imagenav_relpose \
+    --dataset datasets/imagenav_oracle_full_test
 Prints a markdown table; the dataset should hold held-out (test-scene) episodes of the task to measure.
 """
 
