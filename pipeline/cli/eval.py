@@ -135,9 +135,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_eval_config(args, entry.name)
     env_config = played_env_config(entry, cfg, run_env_config)
     out = Path(cfg.out or default_out(str(policy), cfg))
-    from pipeline.training.evaluate import check_eval_target, evaluate_policy
+    from pipeline.training.evaluate import evaluate_policy
 
-    check_eval_target(out)
     result = evaluate_policy(
         policy,
         out,

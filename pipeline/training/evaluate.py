@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import EnvEntry
@@ -26,7 +26,6 @@ from pipeline.store import RolloutDataset
 from pipeline.store.manifest import enclosing_dataset
 
 PROTOCOLS = ("standard", "training")
-Protocol = Literal["standard", "training"]
 
 
 def protocol_env_config(entry: EnvEntry, protocol: str, run_env_config: dict[str, Any]) -> dict[str, Any]:
@@ -51,8 +50,8 @@ def protocol_description(entry: EnvEntry, protocol: str) -> str:
 
 
 def check_eval_target(out: Path) -> None:
-    """Refuse, before anything is played, an output folder that holds an evaluation or lies in a dataset or a
-    shipped model's folder (results would mix with files others own)."""
+    """Refuse, before anything is played, an output folder that holds an evaluation or lies in a dataset (whose
+    folders the store owns)."""
     if (out / "dataset").exists() or (out / "results.json").exists():
         raise NavpipeError(f"{out} already holds an evaluation; pass another --out")
     inside = enclosing_dataset(out)
@@ -65,11 +64,10 @@ def check_eval_target(out: Path) -> None:
 
 def fixed_episode_count(entry: EnvEntry, env_config: dict[str, Any]) -> int | None:
     """How many episodes the env config's fixed episode set holds (None: episodes are drawn)."""
-    if not entry.plays_episode_set(env_config):
+    benchmark = entry.load_benchmark()
+    if not entry.plays_episode_set(env_config) or benchmark is None:
         return None
-    from pipeline.envs.imagenav.benchmark import episode_count
-
-    return episode_count(env_config[entry.episode_set_key])
+    return benchmark.episode_count(env_config[entry.episode_set_key])
 
 
 def evaluate_policy(
