@@ -111,6 +111,31 @@ def tensorboard(root: Path, folder: str = "tb") -> Any:
     return SummaryWriter(str(Path(root) / folder))
 
 
+def exact_state(opt: Any, rng: Any) -> dict[str, Any]:
+    """What an exact resume restores beside the weights: the optimizer's state and both generators' (a stage
+    adds its own counters to the dict it saves as trainer state)."""
+    import torch
+
+    return {"optimizer": opt.state_dict(), "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}
+
+
+def restore_state(checkpoint: Path, module: Any, opt: Any, rng: Any) -> dict[str, Any]:
+    """Load ``checkpoint``'s weights into ``module`` and its trainer state into ``opt`` and the generators;
+    returns that saved state, whose stage-own fields the caller reads."""
+    import torch
+
+    from pipeline.checkpoints.files import load_agent, load_trainer_state
+
+    module.load_state_dict(load_agent(checkpoint)[0].state_dict())
+    saved = load_trainer_state(checkpoint)
+    if saved is None:
+        raise NavpipeError(f"{checkpoint} holds no trainer state (trainer.pt), so the run cannot resume exactly")
+    opt.load_state_dict(saved["optimizer"])
+    rng.bit_generator.state = saved["numpy_rng"]
+    torch.set_rng_state(saved["torch_rng"])
+    return saved
+
+
 def check_new_run(root: Path, stage: str) -> None:
     """Refuse to start a new run in a folder that holds one, naming ``--resume``."""
     root = Path(root)

@@ -33,9 +33,7 @@ from tqdm import tqdm
 from pipeline.allocator import keep_freed_blocks
 from pipeline.checkpoints.files import (
     latest_checkpoint,
-    load_agent,
     load_checkpoint,
-    load_trainer_state,
     read_meta,
     save_checkpoint,
 )
@@ -43,7 +41,9 @@ from pipeline.checkpoints.run_folder import (
     append_log,
     check_new_run,
     check_resumable,
+    exact_state,
     held_run,
+    restore_state,
     tensorboard,
     unlogged_record,
 )
@@ -272,12 +272,7 @@ class TrainState:
     wall_s: float = 0.0  # the run's wall time so far, across resumes: the ``minutes`` budget counts it
 
     def trainer_state(self, opt: torch.optim.Optimizer, rng: np.random.Generator) -> dict[str, Any]:
-        return {
-            "optimizer": opt.state_dict(),
-            "numpy_rng": rng.bit_generator.state,
-            "torch_rng": torch.get_rng_state(),
-            "progress": dataclasses.asdict(self),
-        }
+        return {**exact_state(opt, rng), "progress": dataclasses.asdict(self)}
 
 
 def finished(cfg: RelPoseConfig, meta: dict[str, Any]) -> bool:
@@ -342,14 +337,7 @@ def _start(cfg: RelPoseConfig, run: Path) -> tuple[RelPoseNet, torch.optim.Optim
     last = latest_checkpoint(run)
     if last is None:
         return net, opt, rng, TrainState()
-    loaded, _ = load_agent(last)
-    net.load_state_dict(loaded.state_dict())
-    saved = load_trainer_state(last)
-    if saved is None:
-        raise NavpipeError(f"{last} holds no trainer state (trainer.pt), so the run cannot resume exactly")
-    opt.load_state_dict(saved["optimizer"])
-    rng.bit_generator.state = saved["numpy_rng"]
-    torch.set_rng_state(saved["torch_rng"])
+    saved = restore_state(last, net, opt, rng)
     return net, opt, rng, TrainState(**saved["progress"])
 
 

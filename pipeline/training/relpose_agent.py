@@ -48,7 +48,6 @@ from pipeline.checkpoints.files import (
     latest_checkpoint,
     load_agent,
     load_checkpoint,
-    load_trainer_state,
     read_meta,
     save_checkpoint,
 )
@@ -56,7 +55,9 @@ from pipeline.checkpoints.run_folder import (
     append_log,
     check_new_run,
     check_resumable,
+    exact_state,
     held_run,
+    restore_state,
     tensorboard,
     unlogged_record,
 )
@@ -402,15 +403,9 @@ def _start(
     last = latest_checkpoint(run)
     if last is None:
         return agent, optimizer(agent, cfg, 0), rng, -1, 0.0
-    agent.load_state_dict(load_agent(last)[0].state_dict())
-    saved = load_trainer_state(last)
-    if saved is None:
-        raise NavpipeError(f"{last} holds no trainer state (trainer.pt), so the run cannot resume exactly")
     version = int(read_meta(last)["version"])
     opt = optimizer(agent, cfg, version)
-    opt.load_state_dict(saved["optimizer"])
-    rng.bit_generator.state = saved["numpy_rng"]
-    torch.set_rng_state(saved["torch_rng"])
+    saved = restore_state(last, agent, opt, rng)
     return agent, opt, rng, version, float(saved["wall_s"])
 
 
@@ -492,8 +487,7 @@ def _train(
         steps = len(data) if data is not None else 0
         line = {"version": k, "steps": steps, "loss": round(loss, 4), **label_metrics(agent, held_out),
                 **extra, "wall_s": round(time.monotonic() - started, 1)}  # fmt: skip
-        state = {"optimizer": opt.state_dict(), "numpy_rng": rng.bit_generator.state,
-                 "torch_rng": torch.get_rng_state(), "wall_s": line["wall_s"]}  # fmt: skip
+        state = {**exact_state(opt, rng), "wall_s": line["wall_s"]}
         path = save_checkpoint(run, k, agent, config=to_dict(cfg), frames=steps, trainer_state=state,
                                extra={"metrics": line, "log": line})  # fmt: skip
         append_log(run, line, writer)
