@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from pipeline.allocator import keep_freed_blocks
-from pipeline.envs.imagenav.env import ImageNavConfig, Scene, load_apartment
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.envs.imagenav.env import Scene, load_apartment
 from pipeline.envs.render_agreement import random_poses
 from pipeline.relpose.pairs import FrameBank, load_frames, scene_batch
 from pipeline.training.relpose import RelPoseConfig, batch_loss

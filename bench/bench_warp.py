@@ -48,7 +48,8 @@ def _env_values(renderer: str, resolution: int, rooms: tuple[int, int] | None) -
 def _render_case(renderer: str, n: int, seconds: float, device: str, resolution: int, rooms) -> float:
     """Panoramas/s of one apartment's batch of N poses."""
     from pipeline.config import from_dict
-    from pipeline.envs.imagenav.env import ImageNavConfig, Scene, load_apartment
+    from pipeline.envs.imagenav.config import ImageNavConfig
+    from pipeline.envs.imagenav.env import Scene, load_apartment
     from pipeline.envs.render_agreement import random_poses
 
     cfg = from_dict(ImageNavConfig, _env_values(renderer, resolution, rooms))

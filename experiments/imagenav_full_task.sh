@@ -6,7 +6,8 @@
 #   bash experiments/imagenav_full_task.sh             # all steps
 #   STEP=agent bash experiments/imagenav_full_task.sh  # one step: collect, bands, agent, eval, privileged, ppo,
 #                                                      # relpose (the network retrained on the full task),
-#                                                      # agent_relpose (the agent over that network), swap
+#                                                      # agent_relpose (the agent over that network), swap,
+#                                                      # ppo_long (16 more sparse PPO iterations)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -50,6 +51,12 @@ if step ppo; then  # PPO fine-tuning from the imitation agent, sparse and dense 
       || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_$reward" --quiet
     bash experiments/standard_protocol.sh "runs/agent_full_ppo_$reward"
   done
+fi
+if step ppo_long; then  # 16 more sparse-reward PPO iterations from the sparse run's last checkpoint
+  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_long.yaml \
+    --run runs/agent_full_ppo_sparse_long --quiet \
+    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_long --quiet
+  bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_long
 fi
 if step relpose; then  # the network retrained on pairs up to 10 m of the full task, played by the shipped controller
   [ -f runs/relpose_full/logs.jsonl ] || "${NAVPIPE[@]}" relpose --config configs/relpose/correlation_full.yaml \

@@ -36,9 +36,10 @@ import numpy as np
 
 from pipeline.config import ConfigError, from_dict, to_dict
 from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig
-from pipeline.envs.imagenav.env import ROOM_TYPES, ImageNavConfig, Scene, load_apartment, ray_rooms, ray_steps
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.envs.imagenav.env import ROOM_TYPES, Scene, load_apartment, ray_rooms, ray_steps
 from pipeline.errors import NavpipeError
-from pipeline.store import Episode, Feature, RolloutDataset, Schema, ShardInfo, StoreError
+from pipeline.store import Episode, Feature, RolloutDataset, Schema, ShardInfo, StoreError, dataset_root
 
 # What the manifest names as the source of the frames: v1 renders ImageNav-v1's 90-degree view 0. A set of another
 # version (v0: the 45-degree camera of ImageNav-v0) is refused on load, never mixed up with this one.
@@ -120,7 +121,7 @@ class ProbeDataConfig:
         return self.train_images if split == "train" else self.val_images
 
     def path(self) -> Path:
-        return Path(self.name) if ("/" in self.name or Path(self.name).is_absolute()) else Path(self.root) / self.name
+        return dataset_root(self.name, self.root)
 
 
 @dataclass
@@ -166,7 +167,7 @@ def centre_ray(apt: Apartment, x: float, y: float, yaw: float) -> tuple[int, flo
     if inside.size == 0:
         return -1, 0.0, False
     room = int(inside[-1])
-    return room, float((inside == room).sum() * (apt.resolution / 2)), bool((inside == room).all())
+    return room, float((inside == room).sum() * (apt.cell_size / 2)), bool((inside == room).all())
 
 
 def view_label(apt: Apartment, x: float, y: float, yaw: float, min_inside: float) -> int | None:
@@ -245,8 +246,8 @@ def _pose_in_room(
         return None
     for _ in range(TRIES_PER_ROOM):
         row, col = cells[int(rng.integers(len(cells)))]
-        x = (col + rng.uniform(0.05, 0.95)) * apt.resolution
-        y = (row + rng.uniform(0.05, 0.95)) * apt.resolution
+        x = (col + rng.uniform(0.05, 0.95)) * apt.cell_size
+        y = (row + rng.uniform(0.05, 0.95)) * apt.cell_size
         yaw = float(rng.uniform(-math.pi, math.pi))
         label = view_label(apt, x, y, yaw, min_inside)
         if label is not None:

@@ -153,7 +153,7 @@ def _help(capsys, command: str) -> str:
 
 def test_train_help_lists_every_field_with_default_and_meaning(capsys):
     from pipeline.envs.icemaze.env import IceMazeConfig
-    from pipeline.envs.imagenav.env import ImageNavConfig
+    from pipeline.envs.imagenav.config import ImageNavConfig
 
     text = _help(capsys, "train")
     for name in _dotted_fields(TrainConfig):

@@ -146,7 +146,7 @@ def test_goal_swap_shows_another_episodes_goal_and_judges_the_own_one(vector):
 
 def test_goal_swap_without_an_episode_set_is_refused():
     from pipeline.config import ConfigError
-    from pipeline.envs.imagenav.env import ImageNavConfig
+    from pipeline.envs.imagenav.config import ImageNavConfig
 
     with pytest.raises(ConfigError, match="goal_swap=5 swaps goals within an episode set"):
         ImageNavConfig(goal_swap=5)

@@ -37,7 +37,7 @@ def _free_run(env: ImageNavEnv, scene_id: int, length: float):
     """A start (x, y) with a straight free run of ``length`` metres along +x, found on the navigable grid."""
     apt = load_apartment(env.config.scene_seed, scene_id, env.config.layout)
     nav = apt.navigable_grid(env.config.agent_radius)
-    n = int(length / apt.resolution) + 2
+    n = int(length / apt.cell_size) + 2
     rows, cols = np.nonzero(nav)
     for r, c in zip(rows, cols, strict=True):
         if c + n < nav.shape[1] and nav[r, c : c + n].all():

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from pipeline.envs.imagenav.apartment import Geom
-from pipeline.envs.imagenav.env import ImageNavConfig, Scene, load_apartment
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.envs.imagenav.env import Scene, load_apartment
 from pipeline.envs.warp_rendering import warp_available
 
 RES = 32

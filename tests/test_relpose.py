@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.envs.imagenav.env import ImageNavConfig, ImageNavEnv, Scene, load_apartment
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.envs.imagenav.env import ImageNavEnv, Scene, load_apartment
 from pipeline.envs.imagenav.oracle import goal_in_agent_frame
 from pipeline.models.relpose import STRIDE, RelPoseNet, circular_align, circular_xcorr
 from pipeline.relpose.geometry import (

@@ -10,7 +10,8 @@ import pytest
 import pipeline  # noqa: F401  (registers the envs)
 from pipeline.config import ConfigError
 from pipeline.envs import IMAGENAV_ID
-from pipeline.envs.imagenav.env import ImageNavConfig, Scene, load_apartment
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.envs.imagenav.env import Scene, load_apartment
 from pipeline.envs.render_agreement import AGREEMENT_LIMITS, image_agreement, random_poses, render_pairs
 from pipeline.envs.warp_rendering import import_warp, warp_available
 
@@ -27,7 +28,7 @@ def _scene(renderer: str, scene_id: int = 3, views: int = 4) -> Scene:
 
 
 def _poses(scene: Scene, n: int, seed: int = 0) -> np.ndarray:
-    return random_poses(scene.navigable, scene.apartment.resolution, n, np.random.default_rng(seed))
+    return random_poses(scene.navigable, scene.apartment.cell_size, n, np.random.default_rng(seed))
 
 
 def test_warp_panoramas_have_the_env_layout_and_content():

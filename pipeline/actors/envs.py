@@ -118,7 +118,7 @@ class IceMazeOracle:
 
 
 def _imagenav_config() -> type:
-    from pipeline.envs.imagenav.env import ImageNavConfig
+    from pipeline.envs.imagenav.config import ImageNavConfig
 
     return ImageNavConfig
 
@@ -152,7 +152,7 @@ def _icemaze_oracle() -> OracleFactory:
 
 
 def _imagenav_rewards() -> tuple[str, ...]:
-    from pipeline.envs.imagenav.rules import REWARDS
+    from pipeline.envs.imagenav.config import REWARDS
 
     return tuple(REWARDS)
 

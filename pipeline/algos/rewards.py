@@ -20,10 +20,10 @@ from pipeline.store import Episode
 def imagenav_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) -> np.ndarray:
     """(T,) float32 rewards of an ImageNav episode under ``reward``, with ``env_config``'s reward constants."""
     from pipeline.envs.imagenav import rules
-    from pipeline.envs.imagenav.env import make_config
+    from pipeline.envs.imagenav.config import REWARDS, make_config
 
-    if reward not in rules.REWARDS:
-        raise NavpipeError(f"reward={reward!r} is not an ImageNav reward; use one of {list(rules.REWARDS)}")
+    if reward not in REWARDS:
+        raise NavpipeError(f"reward={reward!r} is not an ImageNav reward; use one of {list(REWARDS)}")
     success = episode.next_info("success").astype(bool).reshape(-1)
     before = episode.data["info.geodesic_distance"].astype(np.float64).reshape(-1)
     after = episode.next_info("geodesic_distance").astype(np.float64).reshape(-1)

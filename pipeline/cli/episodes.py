@@ -22,14 +22,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_sections() -> list[tuple[str, str, type]]:
     """ImageNav's config, this command's config, for --help."""
-    from pipeline.envs.imagenav.env import ImageNavConfig
+    from pipeline.envs.imagenav.config import ImageNavConfig
 
     return [("ImageNav config fields (ImageNavConfig)", "", ImageNavConfig)]
 
 
 def run(args: argparse.Namespace) -> int:
     from pipeline.config import load_config, route_overrides
-    from pipeline.envs.imagenav.env import ImageNavConfig
+    from pipeline.envs.imagenav.config import ImageNavConfig
     from pipeline.envs.imagenav.episode_sets import write_default_set
     from pipeline.errors import NavpipeError
 

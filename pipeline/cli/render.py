@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_sections() -> list[tuple[str, str, type]]:
     """ImageNav's config, this command's config, for --help."""
-    from pipeline.envs.imagenav.env import ImageNavConfig
+    from pipeline.envs.imagenav.config import ImageNavConfig
 
     return [("ImageNav config fields (ImageNavConfig)", "", ImageNavConfig)]
 
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pipeline.config import ConfigError, load_config, route_overrides, save_config
     from pipeline.envs import IMAGENAV_ID
-    from pipeline.envs.imagenav.env import ImageNavConfig
+    from pipeline.envs.imagenav.config import ImageNavConfig
     from pipeline.envs.imagenav.scripted import GeodesicFollower, RandomWalker
     from pipeline.envs.imagenav.topdown import plot_panoramas, plot_topdown
 

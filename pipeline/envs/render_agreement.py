@@ -69,18 +69,19 @@ def image_agreement(reference: np.ndarray, other: np.ndarray) -> Agreement:
     )
 
 
-def random_poses(navigable: np.ndarray, resolution: float, count: int, rng: np.random.Generator) -> np.ndarray:
+def random_poses(navigable: np.ndarray, cell_size: float, count: int, rng: np.random.Generator) -> np.ndarray:
     """``count`` (x, y, yaw) rows at cell centres of the navigable grid, headings uniform."""
     rows, cols = np.nonzero(navigable)
     picks = rng.integers(len(rows), size=count)
     return np.column_stack(
-        [(cols[picks] + 0.5) * resolution, (rows[picks] + 0.5) * resolution, rng.uniform(-math.pi, math.pi, count)]
+        [(cols[picks] + 0.5) * cell_size, (rows[picks] + 0.5) * cell_size, rng.uniform(-math.pi, math.pi, count)]
     )
 
 
 def render_pairs(config, scene_ids: list[int], per_scene: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """GL and Warp panoramas (n, 4, H, W, 3) of the same random poses in the scenes of an ImageNav config."""
-    from pipeline.envs.imagenav.env import Scene, load_apartment, make_config
+    from pipeline.envs.imagenav.config import make_config
+    from pipeline.envs.imagenav.env import Scene, load_apartment
 
     cfg = make_config(config)
     gl_cfg, warp_cfg = dataclasses.replace(cfg, renderer="gl"), dataclasses.replace(cfg, renderer="warp")
@@ -89,7 +90,7 @@ def render_pairs(config, scene_ids: list[int], per_scene: int, seed: int = 0) ->
     for scene_id in scene_ids:
         apt = load_apartment(cfg.scene_seed, scene_id, cfg.layout)
         gl_scene, warp_scene = Scene(scene_id, apt, gl_cfg), Scene(scene_id, apt, warp_cfg)
-        poses = random_poses(gl_scene.navigable, apt.resolution, per_scene, rng)
+        poses = random_poses(gl_scene.navigable, apt.cell_size, per_scene, rng)
         gl.append(gl_scene.render_poses(poses, cfg.eye_height))
         warp.append(warp_scene.render_poses(poses, cfg.eye_height))
         gl_scene.close()

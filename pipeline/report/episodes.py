@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.envs.imagenav.env import load_apartment, make_config
+from pipeline.envs.imagenav.config import make_config
+from pipeline.envs.imagenav.env import load_apartment
 from pipeline.envs.imagenav.topdown import plot_topdown
 from pipeline.report.backend import pyplot
 from pipeline.store import RolloutDataset

@@ -37,10 +37,11 @@ from pipeline.store.shards import PendingShard, ShardInfo
 STORE_ROOT = Path("datasets")
 
 
-def dataset_root(out: str | Path) -> Path:
-    """A bare name goes under the store root ``datasets/``; a path is taken as given."""
+def dataset_root(out: str | Path, root: str | Path = STORE_ROOT) -> Path:
+    """A bare name goes under the store root (``datasets/`` unless a stage keeps its sets elsewhere); a path is
+    taken as given. Every stage that names a dataset resolves it here, so a name means one folder everywhere."""
     path = Path(out)
-    return STORE_ROOT / path if len(path.parts) == 1 and not path.is_absolute() else path
+    return Path(root) / path if len(path.parts) == 1 and not path.is_absolute() else path
 
 
 def _config_diff(old: dict[str, Any], new: dict[str, Any]) -> list[str]:

@@ -292,7 +292,7 @@ def check_inputs(cfg: RelPoseConfig) -> None:
     datasets' views are the network's size, and the env config its checkpoints play is one the env accepts, at
     that size."""
     from pipeline.config import from_dict
-    from pipeline.envs.imagenav.env import ImageNavConfig
+    from pipeline.envs.imagenav.config import ImageNavConfig
 
     check_frame_datasets([*cfg.datasets, cfg.eval_dataset], cfg.image_size)
     played = from_dict(ImageNavConfig, dict(cfg.env_config), prefix="env_config.")

@@ -12,7 +12,7 @@ from typing import Any
 _LAZY = {
     "ACTION_NAMES": "pipeline.envs.imagenav.actions",
     "ROOM_TYPES": "pipeline.envs.imagenav.rooms",
-    "ImageNavConfig": "pipeline.envs.imagenav.env",
+    "ImageNavConfig": "pipeline.envs.imagenav.config",
     "ImageNavEnv": "pipeline.envs.imagenav.env",
     "DIFFICULTIES": "pipeline.envs.imagenav.episodes",
     "EpisodeSpec": "pipeline.envs.imagenav.episodes",

@@ -131,16 +131,17 @@ class Apartment:
 
     # ---- grids (row = y, column = x), computed once per apartment ---------------------------------------
     @property
-    def resolution(self) -> float:
+    def cell_size(self) -> float:
+        """Metres per grid cell (``layout.grid_resolution``); ``resolution`` elsewhere is an image's pixels."""
         return self.config.grid_resolution
 
     @cached_property
     def shape(self) -> tuple[int, int]:
-        return (math.ceil(self.height / self.resolution), math.ceil(self.width / self.resolution))
+        return (math.ceil(self.height / self.cell_size), math.ceil(self.width / self.cell_size))
 
     def _cells(self, x0: float, y0: float, x1: float, y1: float) -> tuple[slice, slice]:
         """Grid cells whose centres lie inside the rectangle."""
-        r = self.resolution
+        r = self.cell_size
         return (
             slice(max(0, math.ceil(y0 / r - 0.5)), max(0, math.floor(y1 / r - 0.5) + 1)),
             slice(max(0, math.ceil(x0 / r - 0.5)), max(0, math.floor(x1 / r - 0.5) + 1)),
@@ -173,17 +174,17 @@ class Apartment:
 
     def navigable_grid(self, agent_radius: float) -> np.ndarray:
         """Cells where the agent's centre may be: free space shrunk by the agent radius."""
-        clearance = ndimage.distance_transform_edt(~self.obstacle_grid) * self.resolution
+        clearance = ndimage.distance_transform_edt(~self.obstacle_grid) * self.cell_size
         return clearance > agent_radius
 
     def to_cell(self, x: float, y: float) -> tuple[int, int]:
-        r = self.resolution
+        r = self.cell_size
         row = min(max(int(y / r), 0), self.shape[0] - 1)
         col = min(max(int(x / r), 0), self.shape[1] - 1)
         return row, col
 
     def to_world(self, row: int | np.ndarray, col: int | np.ndarray) -> tuple:
-        r = self.resolution
+        r = self.cell_size
         return ((np.asarray(col) + 0.5) * r, (np.asarray(row) + 0.5) * r)
 
     def room_at(self, x: float, y: float) -> int:

@@ -15,7 +15,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from pipeline.envs.imagenav.env import ImageNavConfig, read_episode_set, resolve_episode_set
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.envs.imagenav.env import read_episode_set, resolve_episode_set
 
 EPISODE_SET = "test-v1"
 # The ImageNavConfig fields that define the task: the protocol sets each to the class default (the paper's

@@ -8,7 +8,8 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.config import to_dict
-from pipeline.envs.imagenav.env import ImageNavConfig, load_apartment
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.envs.imagenav.env import load_apartment
 from pipeline.envs.imagenav.episodes import (
     DIFFICULTIES,
     EpisodeSpec,
@@ -31,7 +32,7 @@ def generate_episode_set(config: ImageNavConfig, split: str, per_difficulty: int
                 try:
                     episode, _ = sample_episode(
                         navigable,
-                        apt.resolution,
+                        apt.cell_size,
                         np.random.default_rng(ep_seed),
                         difficulty,
                         episode_id=f"{split}-{scene_id:03d}-{difficulty}-{i:03d}",

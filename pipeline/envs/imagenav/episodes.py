@@ -54,7 +54,7 @@ class NoEpisodeError(RuntimeError):
 
 def sample_episode(
     navigable: np.ndarray,
-    resolution: float,
+    cell_size: float,
     rng: np.random.Generator,
     difficulty: str,
     *,
@@ -77,13 +77,13 @@ def sample_episode(
         raise NoEpisodeError(f"scene {scene_id} has no navigable cells")
     for _ in range(max_tries):
         k = int(rng.integers(rows.size))
-        goal_xy = ((cols[k] + 0.5) * resolution, (rows[k] + 0.5) * resolution)
-        field = GeodesicField(navigable, goal_xy, resolution)
+        goal_xy = ((cols[k] + 0.5) * cell_size, (rows[k] + 0.5) * cell_size)
+        field = GeodesicField(navigable, goal_xy, cell_size)
         band_rows, band_cols = np.nonzero((field.distance >= lo) & (field.distance <= hi))
         if band_rows.size == 0:
             continue
         j = int(rng.integers(band_rows.size))
-        start_xy = ((band_cols[j] + 0.5) * resolution, (band_rows[j] + 0.5) * resolution)
+        start_xy = ((band_cols[j] + 0.5) * cell_size, (band_rows[j] + 0.5) * cell_size)
         start = (
             round(float(start_xy[0]), 4),
             round(float(start_xy[1]), 4),

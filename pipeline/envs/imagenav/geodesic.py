@@ -15,39 +15,39 @@ from scipy import ndimage
 class GeodesicField:
     """Distances (metres) from every navigable cell to one goal point."""
 
-    def __init__(self, navigable: np.ndarray, goal_xy: tuple[float, float], resolution: float):
-        self.resolution = resolution
+    def __init__(self, navigable: np.ndarray, goal_xy: tuple[float, float], cell_size: float):
+        self.cell_size = cell_size  # metres per grid cell
         self.goal = (float(goal_xy[0]), float(goal_xy[1]))
-        self.distance = geodesic_distance_grid(navigable, self.goal, resolution)
+        self.distance = geodesic_distance_grid(navigable, self.goal, cell_size)
 
     def __call__(self, x: float, y: float) -> float:
         rows, cols = self.distance.shape
-        row = min(max(int(y / self.resolution), 0), rows - 1)
-        col = min(max(int(x / self.resolution), 0), cols - 1)
+        row = min(max(int(y / self.cell_size), 0), rows - 1)
+        col = min(max(int(x / self.cell_size), 0), cols - 1)
         return float(self.distance[row, col])
 
 
-def geodesic_distance_grid(navigable: np.ndarray, goal_xy: tuple[float, float], resolution: float) -> np.ndarray:
+def geodesic_distance_grid(navigable: np.ndarray, goal_xy: tuple[float, float], cell_size: float) -> np.ndarray:
     """Fast-marching distance from ``goal_xy`` through ``navigable`` cells; ``inf`` elsewhere."""
     rows, cols = navigable.shape
-    goal_row, goal_col = int(goal_xy[1] / resolution), int(goal_xy[0] / resolution)
+    goal_row, goal_col = int(goal_xy[1] / cell_size), int(goal_xy[0] / cell_size)
     if not (0 <= goal_row < rows and 0 <= goal_col < cols) or not navigable[goal_row, goal_col]:
         raise ValueError(f"goal {goal_xy} is not on a navigable cell")
     # Only the connected component of the goal can reach it; everything else is masked out.
     labels, _ = ndimage.label(navigable)
     reachable = labels == labels[goal_row, goal_col]
-    ys = (np.arange(rows) + 0.5) * resolution
-    xs = (np.arange(cols) + 0.5) * resolution
+    ys = (np.arange(rows) + 0.5) * cell_size
+    xs = (np.arange(cols) + 0.5) * cell_size
     euclid = np.hypot(xs[None, :] - goal_xy[0], ys[:, None] - goal_xy[1])
     # The zero level set is a small circle around the goal, so the march starts at the exact goal point.
-    r0 = 1.5 * resolution
+    r0 = 1.5 * cell_size
     out = np.full((rows, cols), np.inf)
     inside = euclid <= r0
     if not (reachable & ~inside).any():  # a pocket no larger than that circle: no level set to march from
         out[reachable] = euclid[reachable]
         return out
     phi = np.ma.MaskedArray(euclid - r0, mask=~reachable)
-    marched = skfmm.distance(phi, dx=resolution)
+    marched = skfmm.distance(phi, dx=cell_size)
     values = np.asarray(marched.filled(np.inf)) + r0
     values[inside] = euclid[inside]
     out[reachable] = values[reachable]

@@ -11,20 +11,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from pipeline.envs.angles import wrap_angle
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav.config import ImageNavConfig
 from pipeline.envs.imagenav.world_grids import WorldGrids
 
-if TYPE_CHECKING:
-    from pipeline.envs.imagenav.env import ImageNavConfig
-
 NO_ACTION = -1  # a world that does not act this step (the vector env's world that restarts instead)
-REWARDS = ("dense", "sparse")
 
 
 def _elementwise(fn: Callable[[float, float], float], a: ArrayLike, b: ArrayLike) -> np.ndarray:
@@ -49,7 +46,7 @@ def segment_free(
     """Whether each straight move (flat arrays) is free at points every half cell, so no step tunnels through a
     thin wall; the move's start is not checked (the agent stands there)."""
     dx, dy = x1 - x0, y1 - y0
-    counts = np.maximum(2, (_elementwise(math.hypot, dx, dy) / (grids.resolution / 2)).astype(np.int64) + 1)
+    counts = np.maximum(2, (_elementwise(math.hypot, dx, dy) / (grids.cell_size / 2)).astype(np.int64) + 1)
     free = np.empty(len(x0), bool)
     for n in np.unique(counts):
         sel = np.flatnonzero(counts == n)

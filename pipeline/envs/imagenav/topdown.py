@@ -38,7 +38,7 @@ def plot_topdown(
     ax.imshow(
         topdown_raster(apt),
         origin="lower",
-        extent=(0, apt.shape[1] * apt.resolution, 0, apt.shape[0] * apt.resolution),
+        extent=(0, apt.shape[1] * apt.cell_size, 0, apt.shape[0] * apt.cell_size),
     )
     if path is not None and len(path):
         path = np.asarray(path)
@@ -49,8 +49,8 @@ def plot_topdown(
             ax.arrow(start[0], start[1], 0.5 * np.cos(start[2]), 0.5 * np.sin(start[2]), width=0.04, color="k")
     if goal is not None:
         ax.plot(goal[0], goal[1], "*", color="tab:red", ms=16, mec="k", label="goal")
-    ax.set_xlim(0, apt.shape[1] * apt.resolution)  # arrows and markers must not widen the map
-    ax.set_ylim(0, apt.shape[0] * apt.resolution)
+    ax.set_xlim(0, apt.shape[1] * apt.cell_size)  # arrows and markers must not widen the map
+    ax.set_ylim(0, apt.shape[0] * apt.cell_size)
     ax.set_xticks([])
     ax.set_yticks([])
     if title:

@@ -197,7 +197,7 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         """World i's part of ImageNavEnv.reset: draw the episode, load its scene and its goal's field."""
         episode, field_ = self._sources[i].next(options, self._rng(i))
         scene = self._scene(episode.scene_id)
-        field_ = field_ or GeodesicField(scene.navigable, episode.goal[:2], scene.apartment.resolution)
+        field_ = field_ or GeodesicField(scene.navigable, episode.goal[:2], scene.apartment.cell_size)
         self._grids.set_world(i, scene, field_, ray_steps(scene.apartment))
         self._episodes[i] = episode
         self._scene_of[i] = episode.scene_id

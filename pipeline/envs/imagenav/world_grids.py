@@ -20,11 +20,11 @@ RAY_CHUNK = 512  # worlds per block of the room-label ray march, which holds (wo
 
 
 class WorldGrids:
-    """Grids of ``num_worlds`` worlds on one grid resolution; :meth:`set_world` loads a world's scene and goal."""
+    """Grids of ``num_worlds`` worlds on one cell size; :meth:`set_world` loads a world's scene and goal."""
 
-    def __init__(self, num_worlds: int, resolution: float):
+    def __init__(self, num_worlds: int, cell_size: float):
         self.num_worlds = num_worlds
-        self.resolution = float(resolution)
+        self.cell_size = float(cell_size)  # metres per grid cell
         self.rows = np.ones(num_worlds, np.int64)  # each world's own grid shape
         self.cols = np.ones(num_worlds, np.int64)
         self.width = np.zeros(num_worlds)  # each apartment's size in metres
@@ -75,7 +75,7 @@ class WorldGrids:
     # ---- look-ups (``w``: world index of each point, broadcast against x and y) ---------------------------
     def cells(self, x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Apartment.to_cell / GeodesicField.__call__: truncate, then clip to the world's own grid."""
-        r = self.resolution
+        r = self.cell_size
         rows = np.clip((y / r).astype(np.int64), 0, self.rows[w] - 1)
         cols = np.clip((x / r).astype(np.int64), 0, self.cols[w] - 1)
         return rows, cols
