@@ -127,10 +127,35 @@ def _coerce(value: Any, tp: Any, name: str) -> Any:
     return value
 
 
+def _renamed(cls: type, data: dict[str, Any], prefix: str) -> dict[str, Any]:
+    """``data`` as ``cls`` reads it now, so that a config stored before a field changed (a run folder's
+    config.yaml, a checkpoint's meta) still loads and resumes:
+
+    - ``cls.RENAMED_FIELDS`` (old name -> new name): a former name is read as the field's name now;
+    - ``cls.FORMER_FIELDS`` (name -> (the value it always had, what is read instead)): a field that is read from
+      elsewhere now is dropped at that value, and refused at any other (which would no longer be obeyed).
+    """
+    renamed = getattr(cls, "RENAMED_FIELDS", {})
+    former = getattr(cls, "FORMER_FIELDS", {})
+    if not any(k in renamed or k in former for k in data):
+        return data
+    data = dict(data)
+    for old, new in renamed.items():
+        if old in data:
+            if new in data:
+                raise ConfigError(f"{prefix}{old} is the former name of {prefix}{new}: give {prefix}{new} only")
+            data[new] = data.pop(old)
+    for name, (value, instead) in former.items():
+        if name in data and data.pop(name) != value:
+            raise ConfigError(f"{prefix}{name} is no longer set here ({instead} is used instead): leave it out")
+    return data
+
+
 def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     """Build a config dataclass from a nested dict; unknown keys are errors, not silently ignored."""
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
+    data = _renamed(cls, data, prefix)
     unknown = sorted(set(data) - names)
     if unknown:
         raise ConfigError(

@@ -23,7 +23,11 @@ class PolicyOutput:
 
 class Policy(Protocol):
     """Acts on the batched observation of an actor's vector env; ``reset(i, seed)`` starts sub-env ``i``'s
-    next episode (a recurrent policy clears its state, a stochastic one reseeds from the episode's seed)."""
+    next episode (a recurrent policy clears its state, a stochastic one reseeds from the episode's seed).
+
+    Optional hooks the actors call when a policy has them: ``bind_env(env_config)`` once, before the first
+    episode, with the config the envs play (a policy that dead-reckons reads the env's turn and step there), and
+    ``executed(actions)`` after each step with the actions the envs took (another policy's, in a mixture)."""
 
     name: str  # "random", "oracle", or the checkpoint path
     version: int  # stored as policy.version; the learner's iteration for checkpoints, 0 otherwise

@@ -59,7 +59,6 @@ class ProbeJobConfig:
     data: ProbeDataConfig = field(default_factory=ProbeDataConfig)
     probe: ProbeConfig = field(default_factory=ProbeConfig)
     encoder: str | None = None  # None: the checkpoints' own encoder (small_cnn when no checkpoint is given)
-    image_size: int = 64  # for random-init and supervised rows when no checkpoint says otherwise
     baseline: str | None = None  # row name the top-1 gain is measured against; None: first checkpoint row
     out: str = "outputs/probe"
 
@@ -95,13 +94,26 @@ def _load_checkpoints(requests: list[RowRequest], expect: str | None) -> dict[st
     return {r.checkpoint: load_encoder(r.checkpoint, expect=expect) for r in requests if r.kind == "checkpoint"}
 
 
+def _check_sizes(cfg: ProbeJobConfig, loaded: dict[str, tuple]) -> None:
+    """Refuse, before a view is rendered, a checkpoint whose encoder reads another image size than the probe
+    set's: its features would be of images it never saw at that size, or it would fail halfway."""
+    for path, (_, spec) in loaded.items():
+        size = spec.get("image_size")
+        if size is not None and int(size) != cfg.data.resolution:
+            raise ConfigError(
+                f"checkpoint {path} reads {size} px views but data.resolution={cfg.data.resolution}; set "
+                f"data.resolution={size} (a probe set of that size) or probe a {cfg.data.resolution} px checkpoint"
+            )
+
+
 def _built_spec(cfg: ProbeJobConfig, loaded: dict[str, tuple]) -> dict:
-    """Architecture of the random-init and supervised rows: the config's, else the first checkpoint's."""
+    """Architecture of the random-init and supervised rows: the config's, else the first checkpoint's. A built
+    encoder reads the probe set's views, so its input size is ``data.resolution``."""
     if cfg.encoder is not None:
-        return {"name": cfg.encoder, "image_size": cfg.image_size}
+        return {"name": cfg.encoder, "image_size": cfg.data.resolution}
     if loaded:
         return dict(next(iter(loaded.values()))[1])
-    return {**DEFAULT_ENCODER, "image_size": cfg.image_size}
+    return {**DEFAULT_ENCODER, "image_size": cfg.data.resolution}
 
 
 def _probe_row(
@@ -171,6 +183,7 @@ def run_probes(
     if cfg.baseline is not None and not any(cfg.baseline in (r.name, r.kind) for r in requests):
         raise ConfigError(f"baseline={cfg.baseline!r} is not one of the rows {[r.name for r in requests]}")
     loaded = _load_checkpoints(requests, cfg.encoder)
+    _check_sizes(cfg, loaded)
     spec = _built_spec(cfg, loaded)
     data = ensure_probe_dataset(cfg.data, must_match=data_must_match, progress=progress)
     out = Path(cfg.out)

@@ -3,6 +3,8 @@ formula for the goal's bearing and distance."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from pipeline.algos.imitation import DaggerConfig
@@ -48,3 +50,114 @@ def test_pair_labels_are_the_envs_goal_labels_to_the_bit():
     want_distance, want_bearing = goal_in_agent_frame(a, b)
     np.testing.assert_array_equal(bearing, want_bearing)
     np.testing.assert_array_equal(distance, want_distance)
+
+
+def test_the_image_size_is_resolution_in_every_stage_config():
+    """One name for a view's pixels: the env's, the relative-pose run's and the probe set's field is
+    ``resolution``; a run config stored under the former relpose name still loads, and both names together are
+    refused. A grid's metres per cell is ``cell_size``, never ``resolution``."""
+    import dataclasses
+
+    import pytest
+
+    from pipeline.config import ConfigError, from_dict
+    from pipeline.envs.imagenav.apartment import Apartment
+    from pipeline.envs.imagenav.config import ImageNavConfig
+    from pipeline.envs.imagenav.world_grids import WorldGrids
+    from pipeline.training.relpose import RelPoseConfig
+    from probes import ProbeJobConfig
+    from probes.dataset import ProbeDataConfig
+
+    for cls in (ImageNavConfig, RelPoseConfig, ProbeDataConfig):
+        names = {f.name for f in dataclasses.fields(cls)}
+        assert "resolution" in names and "image_size" not in names, cls
+    assert "image_size" not in {f.name for f in dataclasses.fields(ProbeJobConfig)}
+    assert from_dict(RelPoseConfig, {"image_size": 32}).resolution == 32  # a config stored before the rename
+    with pytest.raises(ConfigError, match="former name of resolution"):
+        from_dict(RelPoseConfig, {"image_size": 32, "resolution": 32})
+    assert not hasattr(Apartment, "resolution") and hasattr(Apartment, "cell_size")
+    assert WorldGrids(1, 0.05).cell_size == 0.05 and not hasattr(WorldGrids(1, 0.05), "resolution")
+
+
+def test_the_controller_and_the_agent_dead_reckon_with_the_envs_motion():
+    """The turn and step the goal memory integrates are the env's (its config, given through ``bind_env``), not
+    copies; an env that slides along walls, where a blocked step moves by an amount no action tells, is refused;
+    a stored controller config that copied the env's defaults still loads, another value is refused."""
+    import math
+
+    import pytest
+
+    from pipeline.config import ConfigError, from_dict
+    from pipeline.envs.imagenav.actions import MOVE_FORWARD, TURN_LEFT
+    from pipeline.errors import NavpipeError
+    from pipeline.relpose.controller import ControllerConfig, TruePosePolicy
+    from pipeline.relpose.memory import GoalMemory, Motion
+
+    assert Motion.of({}) == Motion(10.0, 0.25, False)
+    motion = Motion.of({"turn_degrees": 15, "forward_step": 0.5, "slide": False})
+    memory = GoalMemory(0.9, motion)
+    memory.move(TURN_LEFT, False)
+    memory.move(MOVE_FORWARD, False)
+    memory.move(MOVE_FORWARD, True)  # blocked: stays put
+    np.testing.assert_allclose(memory.pose, [0.5 * math.cos(math.radians(15)), 0.5 * math.sin(math.radians(15)),
+                                             math.radians(15)])  # fmt: skip
+
+    policy = TruePosePolicy(2)
+    policy.bind_env({"turn_degrees": 15.0})
+    assert all(c.memory.turn == math.radians(15) for c in policy.controllers)
+    with pytest.raises(NavpipeError, match="slide=true"):
+        policy.bind_env({"slide": True})
+    TruePosePolicy(1, ControllerConfig(memory=0.0)).bind_env({"slide": True})  # no dead reckoning: fine
+
+    stored = {"memory": 0.9, "turn_degrees": 10.0, "forward_step": 0.25}  # as shipped checkpoints' meta holds
+    assert from_dict(ControllerConfig, stored) == ControllerConfig(memory=0.9)
+    with pytest.raises(ConfigError, match="turn_degrees is no longer set here"):
+        from_dict(ControllerConfig, {"turn_degrees": 15.0})
+
+
+def test_the_actors_bind_a_policy_to_the_env_config_they_play():
+    """``make_policy`` hands its env config to a named policy at once, and a checkpoint policy on loading."""
+    from types import SimpleNamespace
+
+    import pytest
+
+    from pipeline.actors.envs import env_entry, make_policy
+    from pipeline.actors.policies import CheckpointPolicy, register_checkpoint_loader
+    from pipeline.errors import NavpipeError
+
+    envs = SimpleNamespace(num_envs=1, single_observation_space=None, single_action_space=None)
+    with pytest.raises(NavpipeError, match="slide=true"):
+        make_policy("pose-controller", env_entry("imagenav"), envs, env_config={"slide": True})
+
+    bound = []
+    fake = SimpleNamespace(name="fake", version=0, bind_env=bound.append)
+    register_checkpoint_loader(lambda *args: fake)
+    try:
+        policy = CheckpointPolicy(Path(__file__), None, None, 1, {"turn_degrees": 15.0})
+        assert policy.policy is fake and bound == [{"turn_degrees": 15.0}]
+    finally:
+        register_checkpoint_loader(None)
+
+
+def test_every_checkpointable_model_records_its_whole_signature():
+    """``self.kwargs`` is the constructor's signature, bound once (defaults included), not a list typed beside
+    it: every class a checkpoint holds records every argument, and rebuilding from the record gives the same
+    parameters."""
+    import inspect
+
+    import torch
+
+    from pipeline.models import AGENT_CLASSES
+
+    small = {"RelPoseNet": {"image_size": 16, "dim": 8, "width": 8, "hidden": 8},
+             "RelPoseAgent": {"relpose": {"image_size": 16, "dim": 8, "width": 8, "hidden": 8}, "context_dim": 5},
+             "ImageNavAgent": {"hidden_size": 8}, "IceMazeAgent": {"hidden_size": 8}}  # fmt: skip
+    for name, cls in AGENT_CLASSES.items():
+        torch.manual_seed(0)
+        model = cls(**small[name])
+        params = list(inspect.signature(cls.__init__).parameters)[1:]
+        assert list(model.kwargs) == params, name
+        rebuilt = cls(**model.kwargs)
+        assert {k: v.shape for k, v in rebuilt.state_dict().items()} == {
+            k: v.shape for k, v in model.state_dict().items()
+        }, name

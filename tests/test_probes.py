@@ -307,6 +307,7 @@ def test_cli_probes_a_checkpoint_row(tmp_path, small_cfg, small_set, capsys):
 def test_cli_clear_errors(tmp_path, small_cfg, small_set, capsys):
     save_checkpoint(tmp_path / "cnn", 0, ImageNavAgent(encoder="small_cnn", image_size=64, hidden_size=32))
     save_checkpoint(tmp_path / "blind", 0, nn.Linear(3, 2))  # a checkpoint with no visual encoder
+    save_checkpoint(tmp_path / "small", 0, ImageNavAgent(encoder="small_cnn", image_size=128, hidden_size=32))
     base = ["probe", "--data", small_cfg.name, "--out", str(tmp_path / "o"), "--no-progress"]
     cases = [
         ([*base, "--checkpoint", str(tmp_path / "blind")], "has no visual encoder"),
@@ -316,6 +317,8 @@ def test_cli_clear_errors(tmp_path, small_cfg, small_set, capsys):
         ([*base, "--random-init", "--baseline", "imagenet"], "baseline='imagenet' is not one of the rows"),
         ([*base, "--random-init", "data.train_images=7"], "stored 600, asked 7"),
         ([*base, "--random-init", "probe.epochs=0"], "probe.epochs=0 must be at least 1"),
+        ([*base, "--checkpoint", str(tmp_path / "small")], "reads 128 px views but data.resolution=64"),
+        ([*base, "--random-init", "image_size=32"], "image_size is not a field of ProbeJobConfig"),
     ]
     for argv, message in cases:
         assert main(argv) == 2, argv

@@ -37,14 +37,14 @@ def frames(tmp_path_factory) -> dict[str, str]:
 
 
 def _cfg(frames: dict[str, str], **fields) -> RelPoseConfig:
-    base = dict(datasets=(frames["train"],), eval_dataset=frames["test"], image_size=16, dim=8, width=8, hidden=8,
+    base = dict(datasets=(frames["train"],), eval_dataset=frames["test"], resolution=16, dim=8, width=8, hidden=8,
                 distance_bins=8, scenes_per_batch=2, frames_per_scene=4, eval_pairs=30, eval_band=(0.0, 4.0),
                 minutes=0, max_steps=6, eval_every=2, threads=1, env_config=TINY)  # fmt: skip
     return RelPoseConfig(**{**base, **fields})
 
 
 def _overrides(frames: dict[str, str], *extra: str) -> list[str]:
-    return [f"datasets=[{frames['train']}]", f"eval_dataset={frames['test']}", "image_size=16", "dim=8", "width=8",
+    return [f"datasets=[{frames['train']}]", f"eval_dataset={frames['test']}", "resolution=16", "dim=8", "width=8",
             "hidden=8", "distance_bins=8", "scenes_per_batch=2", "frames_per_scene=4", "eval_pairs=30",
             "eval_band=[0.0, 4.0]", "minutes=0", "max_steps=6", "eval_every=2", "threads=1",
             "env_config={resolution: 16, difficulty: easy, max_steps: 12, layout: {min_rooms: 1, max_rooms: 1}}",

@@ -144,15 +144,17 @@ def _probe_schema(entry, env_config: dict[str, Any], policy: str | None = None):
     try:
         obs, info = env.reset(seed=0)
         if policy is not None and not is_named_policy(policy):
-            _try_checkpoint_policy(policy, entry, env, obs, info)
+            _try_checkpoint_policy(policy, entry, env_config, env, obs, info)
         return build_schema(entry.gym_id, env.observation_space, env.action_space, info)
     finally:
         env.close()
 
 
-def _try_checkpoint_policy(spec: str, entry, env, obs: dict[str, Any], info: dict[str, Any]) -> None:
+def _try_checkpoint_policy(
+    spec: str, entry, env_config: dict[str, Any], env, obs: dict[str, Any], info: dict[str, Any]
+) -> None:
     """Load the checkpoint as the actors will and act on one observation; NavpipeError if it does not fit."""
-    policy = CheckpointPolicy(Path(spec), env.observation_space, env.action_space, 1)
+    policy = CheckpointPolicy(Path(spec), env.observation_space, env.action_space, 1, env_config)
     batched = concatenate(env.observation_space, [obs], create_empty_array(env.observation_space, 1))
     try:
         policy.reset(0, 0, 0)

@@ -281,9 +281,16 @@ def make_oracle(entry: EnvEntry, envs: gymnasium.vector.VectorEnv) -> Policy:
     return OraclePolicy(_load(entry.oracle_class, f"the oracle policy of env {entry.name}"), list(envs.envs))
 
 
-def make_policy(spec: str, entry: EnvEntry, envs: gymnasium.vector.VectorEnv, oracle_mix: float = 0.0) -> Policy:
+def make_policy(
+    spec: str,
+    entry: EnvEntry,
+    envs: gymnasium.vector.VectorEnv,
+    oracle_mix: float = 0.0,
+    env_config: dict[str, Any] | None = None,
+) -> Policy:
     """The policy ``spec`` names (random, oracle or a checkpoint path); with ``oracle_mix`` > 0, DAgger's
-    mixture of it and the env's oracle (:class:`MixturePolicy`)."""
+    mixture of it and the env's oracle (:class:`MixturePolicy`). A policy with a ``bind_env`` method is given
+    ``env_config`` (what the envs play), so it acts by the env's rules rather than copies of them."""
     named = dict(entry.named_policies)
     if spec == "random":
         policy = RandomPolicy(envs.single_action_space, envs.num_envs)
@@ -291,10 +298,13 @@ def make_policy(spec: str, entry: EnvEntry, envs: gymnasium.vector.VectorEnv, or
         return make_oracle(entry, envs)
     elif spec in named:
         policy = _load(named[spec], f"the {spec} policy of env {entry.name}")(envs.num_envs)
+        if hasattr(policy, "bind_env"):
+            policy.bind_env(dict(env_config or {}))
     elif is_named_policy(spec):
         raise NavpipeError(f"--policy {spec} is not a policy of env {entry.name}")
     else:
-        policy = CheckpointPolicy(Path(spec), envs.single_observation_space, envs.single_action_space, envs.num_envs)
+        space = envs.single_observation_space, envs.single_action_space
+        policy = CheckpointPolicy(Path(spec), *space, envs.num_envs, env_config)
     if not oracle_mix:
         return policy
     return MixturePolicy(policy, make_oracle(entry, envs), oracle_mix, envs.num_envs)

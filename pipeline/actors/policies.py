@@ -179,18 +179,29 @@ def _resolve_loader() -> CheckpointLoader:
 class CheckpointPolicy:
     """A trained policy loaded from a checkpoint path the first time it is used (lazily, in the actor)."""
 
-    def __init__(self, path: Path, observation_space: gymnasium.Space, action_space: gymnasium.Space, num_envs: int):
+    def __init__(
+        self,
+        path: Path,
+        observation_space: gymnasium.Space,
+        action_space: gymnasium.Space,
+        num_envs: int,
+        env_config: dict[str, Any] | None = None,
+    ):
         self.path = Path(path)
         if not self.path.exists():
             raise NavpipeError(f"checkpoint {self.path} does not exist; pass --policy random, oracle or a checkpoint")
         self.name = str(self.path)
         self._args = (observation_space, action_space, num_envs)
+        self._env_config = dict(env_config or {})  # what the envs play, for a policy that reads it (bind_env)
         self._policy: Policy | None = None
 
     @property
     def policy(self) -> Policy:
         if self._policy is None:
-            self._policy = _resolve_loader()(self.path, *self._args)
+            policy = _resolve_loader()(self.path, *self._args)
+            if hasattr(policy, "bind_env"):
+                policy.bind_env(self._env_config)
+            self._policy = policy
         return self._policy
 
     @property

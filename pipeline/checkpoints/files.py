@@ -346,8 +346,9 @@ def load_encoder(path: str | Path, expect: str | None = None) -> tuple[torch.nn.
         raise NavpipeError(f"{ckpt.path}: this checkpoint has no visual encoder (agent {ckpt.meta.get('agent')})")
     if expect is not None and name != expect:
         raise NavpipeError(f"{ckpt.path}: encoder is {name!r}, not {expect!r}; probe it with --encoder {name}")
-    spec = {"name": name, "image_size": kwargs.get("image_size", 64), **kwargs.get("encoder_kwargs", {})}
-    encoder = build_encoder(name, image_size=spec["image_size"], **kwargs.get("encoder_kwargs", {}))
+    extra = kwargs.get("encoder_kwargs") or {}  # None or {}: the encoder's defaults
+    spec = {"name": name, "image_size": kwargs.get("image_size", 64), **extra}
+    encoder = build_encoder(name, image_size=spec["image_size"], **extra)
     try:
         encoder.load_state_dict(weights, strict=True)
     except RuntimeError:

@@ -35,6 +35,7 @@ from torch.distributions import Normal
 from pipeline.config import ConfigError
 from pipeline.models.encoders import layer_init, recurrent_init, to_float_image
 from pipeline.models.normalization import RunningNorm
+from pipeline.models.recorded import records_kwargs
 from pipeline.models.value_heads import build_value_head
 
 ACTION_DIM = 3  # [vx, vy, yaw_rate]
@@ -101,6 +102,7 @@ def gaussian_noise(mean: torch.Tensor, generator: torch.Generator | Sequence[tor
 class IceMazeAgent(nn.Module):
     """CNN branches + LSTM + Gaussian head; the critic is a state-value head or the seed's critic."""
 
+    @records_kwargs
     def __init__(
         self,
         imu_dim: int = 7,
@@ -137,25 +139,6 @@ class IceMazeAgent(nn.Module):
                 f"memory={memory!r} / action_head={action_head!r}: pick memory from {MEMORIES} "
                 f"and action_head from {ACTION_HEADS}"
             )
-        self.kwargs: dict[str, Any] = {
-            "imu_dim": imu_dim,
-            "goal_dim": goal_dim,
-            "heading_index": heading_index,
-            "branch_dim": branch_dim,
-            "hidden_size": hidden_size,
-            "lstm_layers": lstm_layers,
-            "max_depth": max_depth,
-            "critic": critic,
-            "critic_hidden": critic_hidden,
-            "value_head": value_head,
-            "value_head_kwargs": dict(value_head_kwargs or {}),
-            "init_log_std": init_log_std,
-            "memory": memory,
-            "action_head": action_head,
-            "obs_norm": obs_norm,
-            "use_images": use_images,
-            "action_high": tuple(float(h) for h in action_high),
-        }
         self.heading_index = heading_index
         self.max_depth = max_depth
         self.critic_kind = critic

@@ -40,6 +40,7 @@ from pipeline.config import ConfigError
 from pipeline.envs.imagenav.actions import NUM_ACTIONS, STOP  # the env's action ids (section 3), env not loaded
 from pipeline.models.encoders import build_encoder, layer_init, recurrent_init
 from pipeline.models.gru import gru_sequence
+from pipeline.models.recorded import records_kwargs
 from pipeline.models.value_heads import build_value_head
 
 
@@ -104,8 +105,10 @@ def sample_rows(probs: torch.Tensor, generator: torch.Generator | Sequence[torch
 
 
 class ImageNavAgent(nn.Module):
-    """Shared encoder + GRU policy. ``blind=True`` zeroes every visual feature (the no-vision baseline)."""
+    """Shared encoder + GRU policy. ``blind=True`` zeroes every visual feature (the no-vision baseline).
+    ``self.kwargs`` rebuilds it from a checkpoint (probes load the encoder by its name there)."""
 
+    @records_kwargs
     def __init__(
         self,
         encoder: str = "small_cnn",
@@ -135,23 +138,6 @@ class ImageNavAgent(nn.Module):
                 f"goal_fusion={goal_fusion!r} / memory={memory!r}: pick goal_fusion from {GOAL_FUSIONS} "
                 f"(the paper's is late) and memory from {MEMORIES} (the paper's is a GRU)"
             )
-        # Everything needed to rebuild the agent from a checkpoint (probes load the encoder by this name).
-        self.kwargs: dict[str, Any] = {
-            "encoder": encoder,
-            "image_size": image_size,
-            "num_views": num_views,
-            "hidden_size": hidden_size,
-            "num_actions": num_actions,
-            "blind": blind,
-            "value_head": value_head,
-            "value_head_kwargs": dict(value_head_kwargs or {}),
-            "encoder_kwargs": dict(encoder_kwargs or {}),
-            "stop_logit_bias": stop_logit_bias,
-            "goal_fusion": goal_fusion,
-            "memory": memory,
-            "aux_head": aux_head,
-            "prev_action": prev_action,
-        }
         self.num_views = num_views
         self.hidden_size = hidden_size
         self.blind = blind

@@ -31,6 +31,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from pipeline.models.recorded import records_kwargs
+
 FUSIONS = ("late", "mid", "correlation")
 STRIDE = 8  # strip pixels per feature column
 
@@ -150,6 +152,7 @@ def circular_align(b: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
 class RelPoseNet(nn.Module):
     """Encodes strips once (:meth:`encode`), then scores any pairs of encoded strips (:meth:`pair_logits`)."""
 
+    @records_kwargs
     def __init__(
         self,
         fusion: str = "correlation",
@@ -162,10 +165,6 @@ class RelPoseNet(nn.Module):
         max_distance: float = 5.0,
     ):
         super().__init__()
-        self.kwargs = {
-            "fusion": fusion, "image_size": image_size, "dim": dim, "width": width, "hidden": hidden,
-            "local_shifts": local_shifts, "distance_bins": distance_bins, "max_distance": max_distance,
-        }  # fmt: skip
         if fusion not in FUSIONS:
             raise ValueError(f"fusion={fusion!r}: use one of {list(FUSIONS)}")
         self.fusion, self.max_distance, self.local_shifts = fusion, max_distance, local_shifts

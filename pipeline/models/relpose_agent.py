@@ -21,18 +21,18 @@ import torch
 from torch import nn
 
 from pipeline.envs.imagenav.actions import NUM_ACTIONS
+from pipeline.models.recorded import records_kwargs
 from pipeline.models.relpose import RelPoseNet
 
 
 class RelPoseAgent(nn.Module):
     """Action logits from the frozen network's features of the current panorama and a context vector."""
 
+    @records_kwargs
     def __init__(
         self, relpose: dict, context_dim: int, view_channels: int = 8, hidden: int = 256, critic: bool = False
     ):
         super().__init__()
-        self.kwargs = {"relpose": dict(relpose), "context_dim": context_dim, "view_channels": view_channels,
-                       "hidden": hidden, **({"critic": True} if critic else {})}  # fmt: skip
         self.relpose = RelPoseNet(**relpose).requires_grad_(False).eval()
         dim = int(relpose.get("dim", 64))
         self.view = nn.Conv1d(dim, view_channels, 1)

@@ -28,7 +28,7 @@ from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.policy import PolicyOutput
 from pipeline.relpose.controller import blocked_steps
 from pipeline.relpose.geometry import to_strip
-from pipeline.relpose.memory import GoalMemory
+from pipeline.relpose.memory import GoalMemory, Motion
 from pipeline.relpose.pairs import GOAL_VIEWS, VIEWS
 from pipeline.relpose.readout import GoalReader, GoalReadout, read_out, true_readout
 from pipeline.store import Episode
@@ -105,13 +105,19 @@ def fields_for(goal: str) -> list[str]:
 
 @torch.no_grad()
 def labelled_steps(
-    net: RelPoseNet, episodes: Iterable[Episode], memory: float, chunk: int = 16, goal: str = "estimate"
+    net: RelPoseNet,
+    episodes: Iterable[Episode],
+    memory: float,
+    chunk: int = 16,
+    goal: str = "estimate",
+    motion: Motion | None = None,
 ) -> LabelledSteps:
     """The agent's inputs and labels at every step of ``episodes`` (read with ``fields_for(goal)``), ``chunk``
-    episodes encoded at a time. ``goal="true"``: the goal's read-out is the true one (:func:`true_readout`)."""
+    episodes encoded at a time. ``goal="true"``: the goal's read-out is the true one (:func:`true_readout`).
+    ``motion``: that of the env that played them (its config's), which the memory dead-reckons with."""
     net.eval()
     parts, batch, count = [], [], 0
-    gm = GoalMemory(memory)
+    gm = GoalMemory(memory, motion)
 
     def flush() -> None:
         strips = np.concatenate([to_strip(np.stack([ep.data[v] for v in VIEWS], axis=1)) for ep in batch])
@@ -170,9 +176,17 @@ class RelPoseAgentPolicy:
         self.goal = str(ckpt.meta.get("config", {}).get("goal", "estimate"))  # "true": the privileged agent
         self.sample = bool(ckpt.meta.get("config", {}).get("sample_actions", False))
         self.generators = [torch.Generator().manual_seed(k) for k in range(num_envs)]
+        self.memory = memory
         self.memories = [GoalMemory(memory) for _ in range(num_envs)]
         self.reader = GoalReader(agent.relpose, num_envs)
         self.prev = np.full(num_envs, -1, np.int64)
+
+    def bind_env(self, env_config: dict[str, Any]) -> None:
+        """Dead-reckon with the motion of the env played (the actors call this before the first episode)."""
+        motion = Motion.of(env_config)
+        if self.memory > 0:
+            motion.check_dead_reckoning(f"the agent of {self.name}")
+        self.memories = [GoalMemory(self.memory, motion) for _ in self.memories]
 
     def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
         self.memories[env_index].reset()

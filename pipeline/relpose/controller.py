@@ -19,37 +19,41 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
+from pipeline.config import from_dict
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.models.relpose import RelPoseNet
 from pipeline.policy import PolicyOutput
-from pipeline.relpose.memory import GoalMemory
+from pipeline.relpose.memory import GoalMemory, Motion
 from pipeline.relpose.readout import GoalReader
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """The controller's thresholds; tuned on training scenes only."""
+    """The controller's thresholds; tuned on training scenes only. Its turn and step are the env's (:class:`Motion`,
+    given by the actors through ``bind_env``); stored configs from when it copied them hold the env's defaults."""
+
+    FORMER_FIELDS: ClassVar[dict[str, tuple[float, str]]] = {
+        "turn_degrees": (10.0, "the env's turn_degrees"), "forward_step": (0.25, "the env's forward_step"),
+    }  # fmt: skip
 
     turn_threshold_deg: float = 15.0  # turn toward the goal when it is further off the heading than this
     stop_distance: float = 0.6  # STOP when the estimated distance is below this (success radius: 1.0 m)
     stop_patience: int = 1  # consecutive steps under stop_distance before STOP
-    escape_turns: int = 9  # turns (10 degrees each) away from a wall after a blocked step
+    escape_turns: int = 9  # turns (of the env's turn_degrees) away from a wall after a blocked step
     escape_steps: int = 4  # forward steps of an escape before the estimate steers again
     min_steps: int = 0  # never STOP before this many steps
     memory: float = 0.9  # 0: act on each step's estimate alone; else the weight kept of the fused goal per step
-    turn_degrees: float = 10.0  # the env's turn and step (ImageNavConfig), for dead reckoning
-    forward_step: float = 0.25
 
 
 class PoseController:
     """One sub-env's controller state: the escape in progress, and how long the goal has looked near."""
 
-    def __init__(self, cfg: ControllerConfig):
-        self.cfg = cfg
+    def __init__(self, cfg: ControllerConfig, motion: Motion | None = None):
+        self.cfg, self.motion = cfg, motion or Motion()
         self.reset()
 
     def reset(self) -> None:
@@ -58,7 +62,7 @@ class PoseController:
         self.steps = 0
         self.last_side = 0  # +1 left, -1 right: the side the last escape turned to
         self.escapes = 0
-        self.memory = GoalMemory(self.cfg.memory, self.cfg.turn_degrees, self.cfg.forward_step)
+        self.memory = GoalMemory(self.cfg.memory, self.motion)
         self.last_action: int | None = None
 
     def act(self, bearing: float, distance: float, collided: bool) -> int:
@@ -94,6 +98,14 @@ class PoseController:
         return [turn] * self.cfg.escape_turns + [MOVE_FORWARD] * self.cfg.escape_steps
 
 
+def bind_controllers(cfg: ControllerConfig, env_config: dict[str, Any], n: int, who: str) -> list[PoseController]:
+    """``n`` fresh controllers that dead-reckon with the env's motion; an env they cannot dead-reckon is refused."""
+    motion = Motion.of(env_config)
+    if cfg.memory > 0:
+        motion.check_dead_reckoning(f"the controller of {who}")
+    return [PoseController(cfg, motion) for _ in range(n)]
+
+
 def blocked_steps(infos: list[dict[str, Any]], n: int) -> list[bool]:
     return [bool(infos[i].get("collided", False)) if i < len(infos) else False for i in range(n)]
 
@@ -105,7 +117,12 @@ class TruePosePolicy:
     version = 0
 
     def __init__(self, num_envs: int, cfg: ControllerConfig | None = None):
-        self.controllers = [PoseController(cfg or ControllerConfig()) for _ in range(num_envs)]
+        self.cfg = cfg or ControllerConfig()
+        self.controllers = [PoseController(self.cfg) for _ in range(num_envs)]
+
+    def bind_env(self, env_config: dict[str, Any]) -> None:
+        """Dead-reckon with the motion of the env played (the actors call this before the first episode)."""
+        self.controllers = bind_controllers(self.cfg, env_config, len(self.controllers), self.name)
 
     def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
         self.controllers[env_index].reset()
@@ -127,9 +144,13 @@ class RelPosePolicy:
         self.net = net.eval()
         self.name = str(path)
         self.version = ckpt.version
-        self.cfg = ControllerConfig(**ckpt.meta.get("config", {}).get("controller", {}))
+        self.cfg = from_dict(ControllerConfig, ckpt.meta.get("config", {}).get("controller", {}), prefix="controller.")
         self.controllers = [PoseController(self.cfg) for _ in range(num_envs)]
         self.reader = GoalReader(net, num_envs)
+
+    def bind_env(self, env_config: dict[str, Any]) -> None:
+        """Dead-reckon with the motion of the env played (the actors call this before the first episode)."""
+        self.controllers = bind_controllers(self.cfg, env_config, len(self.controllers), self.name)
 
     def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
         self.controllers[env_index].reset()

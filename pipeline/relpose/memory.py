@@ -1,8 +1,9 @@
 """Where the goal is believed to be, kept across an episode: dead reckoning plus a running fusion of estimates.
 
 The agent keeps its own pose by dead reckoning from the actions it took (a turn is ``turn_degrees``, an
-unblocked step ``forward_step``, as the env defines them; a blocked step does not move, since the env does not
-slide) and keeps the goal's position in that odometry frame. Each new estimate of the goal's bearing and
+unblocked step ``forward_step``, read from the env's config as :class:`Motion`; a blocked step does not move, so
+an env that slides along walls is refused: the odometry would drift without a word) and keeps the goal's position
+in that odometry frame. Each new estimate of the goal's bearing and
 distance is placed in the frame and fused into the kept position as a running average that forgets at rate
 ``memory``. So a direction seen clearly from afar still points the way when the goal is hidden behind a wall,
 and one bad estimate does not turn the agent around.
@@ -14,18 +15,49 @@ The controller steers by it (:mod:`pipeline.relpose.controller`), and the learne
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from pipeline.envs.angles import wrap_angle
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.errors import NavpipeError
+
+
+@dataclass(frozen=True)
+class Motion:
+    """What an action does in the env played: the turn and the step of its config, and whether a blocked step
+    slides along the wall. Read from the env (:meth:`of`), never copied, so dead reckoning follows the env."""
+
+    turn_degrees: float = ImageNavConfig.turn_degrees
+    forward_step: float = ImageNavConfig.forward_step
+    slide: bool = ImageNavConfig.slide
+
+    @classmethod
+    def of(cls, env_config: dict[str, Any] | None) -> Motion:
+        """The motion of an env config (its fields, or the env's defaults for those it leaves out)."""
+        get = (env_config or {}).get
+        return cls(float(get("turn_degrees", cls.turn_degrees)), float(get("forward_step", cls.forward_step)),
+                   bool(get("slide", cls.slide)))  # fmt: skip
+
+    def check_dead_reckoning(self, who: str) -> None:
+        """Refuse an env whose blocked steps move: a step's displacement along the wall is not known from the
+        action, so the kept goal would drift without a word."""
+        if self.slide:
+            raise NavpipeError(
+                f"{who} keeps the goal by dead reckoning, which needs a blocked step to stay put, but the env "
+                "slides along walls (slide=true): play it with slide=false, or with memory=0 (no dead reckoning)"
+            )
 
 
 class GoalMemory:
     """One episode's odometry pose and fused goal position."""
 
-    def __init__(self, memory: float, turn_degrees: float = 10.0, forward_step: float = 0.25):
-        self.memory, self.turn, self.forward_step = memory, math.radians(turn_degrees), forward_step
+    def __init__(self, memory: float, motion: Motion | None = None):
+        motion = motion or Motion()
+        self.memory, self.turn, self.forward_step = memory, math.radians(motion.turn_degrees), motion.forward_step
         self.reset()
 
     def reset(self) -> None:

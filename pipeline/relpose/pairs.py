@@ -49,7 +49,7 @@ class FrameBank:
         return len(self.poses)
 
 
-def check_frame_datasets(roots: Sequence[str], image_size: int) -> None:
+def check_frame_datasets(roots: Sequence[str], resolution: int) -> None:
     """Refuse, from the manifests alone and before anything is written, a dataset that is missing, holds no
     ImageNav panoramas and poses, or was rendered at another resolution than the network reads."""
     for root in roots:
@@ -57,10 +57,10 @@ def check_frame_datasets(roots: Sequence[str], image_size: int) -> None:
         missing = [f for f in (*VIEWS, *GOAL_VIEWS, POSE) if f not in ds.schema.names]
         if missing:
             raise NavpipeError(f"dataset {root} stores no {missing}: relative pose needs ImageNav panoramas and poses")
-        stored = int(ds.manifest.env_config.get("resolution", image_size))
-        if stored != image_size:
+        stored = int(ds.manifest.env_config.get("resolution", resolution))
+        if stored != resolution:
             raise NavpipeError(
-                f"dataset {root} holds {stored} px views but image_size={image_size}; pass image_size={stored} "
+                f"dataset {root} holds {stored} px views but resolution={resolution}; pass resolution={stored} "
                 "or a dataset rendered at that size"
             )
 

@@ -18,13 +18,14 @@ Held-out figures come from fixed pairs of the evaluation dataset (test scenes) i
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import json
 import math
 import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -80,10 +81,12 @@ CPU_TASK = {
 class RelPoseConfig:
     """One relative-pose training run."""
 
+    RENAMED_FIELDS: ClassVar[dict[str, str]] = {"image_size": "resolution"}  # the name until the one image size
+
     datasets: tuple[str, ...] = ("datasets/imagenav_oracle_v2",)  # training frames (training scenes)
     eval_dataset: str = "datasets/imagenav_oracle_test"  # held-out frames (test scenes)
     fusion: str = "correlation"  # late | mid | correlation (pipeline/models/relpose.py)
-    image_size: int = 64  # the datasets' view resolution
+    resolution: int = 64  # pixels per side of each view, as the env's and the datasets' resolution
     dim: int = 64  # feature channels per strip column
     width: int = 32  # encoder conv width
     hidden: int = 48  # channels of the fusion trunk
@@ -124,7 +127,7 @@ class RelPoseConfig:
             (self.scenes_per_batch >= 1, f"scenes_per_batch={self.scenes_per_batch} must be at least 1"),
             (self.minutes > 0 or self.max_steps > 0, "set minutes > 0 or max_steps > 0, or the run never trains"),
             (self.frame_stride >= 1, f"frame_stride={self.frame_stride} must be at least 1"),
-            (self.image_size % 8 == 0, f"image_size={self.image_size} must be a multiple of 8 (the encoder stride)"),
+            (self.resolution % 8 == 0, f"resolution={self.resolution} must be a multiple of 8 (the encoder stride)"),
             (self.eval_every >= 1, f"eval_every={self.eval_every} must be at least 1"),
             (self.eval_pairs >= 3, f"eval_pairs={self.eval_pairs} must be at least 3 (a third are near pairs)"),
             (self.distance_bins >= 2, f"distance_bins={self.distance_bins} must be at least 2"),
@@ -151,10 +154,11 @@ class RelPoseConfig:
                 raise ConfigError(message)
 
     def network(self) -> RelPoseNet:
-        return RelPoseNet(
-            self.fusion, self.image_size, self.dim, self.width, self.hidden, self.local_shifts,
-            self.distance_bins, self.max_distance,
-        )  # fmt: skip
+        """A fresh network of this config's shape: every constructor argument is the field of its name (the
+        network's input size is ``resolution``)."""
+        names = {"image_size": "resolution"}
+        args = inspect.signature(RelPoseNet).parameters
+        return RelPoseNet(**{arg: getattr(self, names.get(arg, arg)) for arg in args})
 
 
 def degrees(x: np.ndarray) -> np.ndarray:
@@ -294,12 +298,12 @@ def check_inputs(cfg: RelPoseConfig) -> None:
     from pipeline.config import from_dict
     from pipeline.envs.imagenav.config import ImageNavConfig
 
-    check_frame_datasets([*cfg.datasets, cfg.eval_dataset], cfg.image_size)
+    check_frame_datasets([*cfg.datasets, cfg.eval_dataset], cfg.resolution)
     played = from_dict(ImageNavConfig, dict(cfg.env_config), prefix="env_config.")
-    if played.resolution != cfg.image_size:
+    if played.resolution != cfg.resolution:
         raise NavpipeError(
-            f"env_config.resolution={played.resolution} but image_size={cfg.image_size}: a checkpoint plays the "
-            f"env at the size it reads; set env_config.resolution={cfg.image_size}"
+            f"env_config.resolution={played.resolution} but resolution={cfg.resolution}: a checkpoint plays the "
+            f"env at the size it reads; set env_config.resolution={cfg.resolution}"
         )
 
 

@@ -21,6 +21,7 @@ holds one line per checkpoint: steps learned from, the training loss, the held-o
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -66,6 +67,7 @@ from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.agent import GOALS, LabelledSteps, context_dim, fields_for, labelled_steps
+from pipeline.relpose.memory import Motion
 from pipeline.store import RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.manifest import is_dataset
 from pipeline.store.readers import read_record
@@ -184,11 +186,13 @@ def dataset_steps(
     # In seed order: a DAgger iteration a kill interrupted is refilled into other shards, and the passes' order
     # must not depend on how its block was split (one actor writes its seed indices in order).
     shards = sorted(ds.shards(**filters), key=lambda r: (r.seed, r.seed_index_start))
+    motion = replay_motion(ds.manifest.env_config, memory)
     path, key = None, None
     if cache is not None:
         key = {
             "format": STEPS_FORMAT, "network": _network_digest(net), "memory": memory, "max_episodes": max_episodes,
             "goal": goal, "shards": [(r.shard_id, r.format, dict(r.files)) for r in shards],
+            **({"motion": dataclasses.asdict(motion)} if motion != Motion() else {}),  # the default: older keys
         }  # fmt: skip
         digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
         path = Path(cache) / f"{Path(root).name}-{digest}.safetensors"
@@ -204,10 +208,19 @@ def dataset_steps(
     first = next(episodes, None)
     if first is None:
         raise NavpipeError(f"dataset {root} holds no episodes for the agent to learn from; collect some first")
-    steps = labelled_steps(net, itertools.chain([first], episodes), memory, goal=goal)
+    steps = labelled_steps(net, itertools.chain([first], episodes), memory, goal=goal, motion=motion)
     if path is not None:
         _save_steps(steps, path, key)
     return steps
+
+
+def replay_motion(env_config: dict[str, Any], memory: float) -> Motion:
+    """The motion stored episodes were played with (their env config's), which the replayed memory follows as
+    the live one did; an env the memory cannot dead-reckon is refused."""
+    motion = Motion.of(env_config)
+    if memory > 0:
+        motion.check_dead_reckoning("the relpose agent's memory")
+    return motion
 
 
 def _network_digest(net: RelPoseNet) -> str:
@@ -321,6 +334,7 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
         missing = [f for f in fields_for(cfg.goal) if f not in ds.schema.names]
         if missing:
             raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
+        replay_motion(ds.manifest.env_config, cfg.memory)
         stored = int(ds.manifest.env_config.get("resolution", size))
         if stored != size:
             raise NavpipeError(f"dataset {root} holds {stored} px views but the estimator reads {size} px ones; "
@@ -515,7 +529,9 @@ def _train(
         played = _play(cfg, run, k, "ppo", show_progress)
         t1 = time.monotonic()
         episodes = _ppo_episodes(run, cfg, k)
-        r = rollout(labelled_steps(net, episodes, cfg.memory, goal=cfg.goal), episodes, cfg.reward, cfg.env_config)
+        motion = replay_motion(cfg.env_config, cfg.memory)
+        steps = labelled_steps(net, episodes, cfg.memory, goal=cfg.goal, motion=motion)
+        r = rollout(steps, episodes, cfg.reward, cfg.env_config)
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         warmup = k - cfg.dagger_iterations <= cfg.critic_warmup
         stats = ppo_update(agent, opt, r, cfg.ppo, gen, value_only=warmup)
