@@ -161,3 +161,42 @@ def test_every_checkpointable_model_records_its_whole_signature():
         assert {k: v.shape for k, v in rebuilt.state_dict().items()} == {
             k: v.shape for k, v in model.state_dict().items()
         }, name
+
+
+def test_the_single_env_goes_through_the_worlds_grids(monkeypatch):
+    """The single env is the vector env's world of N = 1: both build their info with one function
+    (:func:`world_infos`, room labels from :class:`WorldGrids`) and keep scenes in one cache class; a scene's
+    own labels are the grids' labels."""
+    from pipeline.envs.imagenav import env as single
+    from pipeline.envs.imagenav import vector
+    from pipeline.envs.imagenav.env import ImageNavEnv, SceneCache
+    from pipeline.envs.imagenav.vector import ImageNavVectorEnv
+
+    calls = []
+
+    def counted(module):
+        real = module.world_infos
+
+        def wrapper(grids, *args, **kwargs):
+            calls.append((module.__name__, grids.num_worlds))
+            return real(grids, *args, **kwargs)
+
+        monkeypatch.setattr(module, "world_infos", wrapper)
+
+    counted(single)
+    counted(vector)
+    config = {"resolution": 16, "max_steps": 5}
+    env, venv = ImageNavEnv(config), ImageNavVectorEnv(2, config)
+    try:
+        _, info = env.reset(seed=3)
+        env.step(0)
+        venv.reset(seed=3)
+        venv.step(np.zeros(2, np.int64))
+        assert isinstance(env._scenes, SceneCache) and isinstance(venv._scenes, SceneCache)
+        x, y, yaw = info["pose"]
+        np.testing.assert_array_equal(env.scene.view_room_types(x, y, yaw), info["room_type"])
+        np.testing.assert_array_equal(env.grids.view_room_types(info["pose"][None])[0], info["room_type"])
+    finally:
+        env.close()
+        venv.close()
+    assert ("pipeline.envs.imagenav.env", 1) in calls and ("pipeline.envs.imagenav.vector", 2) in calls

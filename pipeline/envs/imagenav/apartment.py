@@ -17,6 +17,7 @@ from scipy import ndimage
 
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav import rooms as R
+from pipeline.envs.imagenav.cells import to_cells
 
 GENERATOR_VERSION = "apartment-v1"  # bump when a change alters the scenes a seed produces
 
@@ -178,10 +179,9 @@ class Apartment:
         return clearance > agent_radius
 
     def to_cell(self, x: float, y: float) -> tuple[int, int]:
-        r = self.cell_size
-        row = min(max(int(y / r), 0), self.shape[0] - 1)
-        col = min(max(int(x / r), 0), self.shape[1] - 1)
-        return row, col
+        """The grid cell (row, col) of the point (x, y) metres (:func:`.cells.to_cells`)."""
+        row, col = to_cells(x, y, self.cell_size, *self.shape)
+        return int(row), int(col)
 
     def to_world(self, row: int | np.ndarray, col: int | np.ndarray) -> tuple:
         r = self.cell_size

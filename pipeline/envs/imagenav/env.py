@@ -12,7 +12,7 @@ import dataclasses
 import json
 import math
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
@@ -33,6 +33,7 @@ from pipeline.envs.imagenav.actions import (  # the action ids, importable from 
     TURN_RIGHT,  # noqa: F401
 )
 from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig, apartment_mjcf, generate_apartment
+from pipeline.envs.imagenav.cells import to_cells
 from pipeline.envs.imagenav.config import ImageNavConfig, make_config
 from pipeline.envs.imagenav.episodes import (
     DIFFICULTIES,
@@ -42,11 +43,13 @@ from pipeline.envs.imagenav.episodes import (
     sample_episode,
 )
 from pipeline.envs.imagenav.geodesic import GeodesicField
+from pipeline.envs.imagenav.info import one_world, world_infos
 from pipeline.envs.imagenav.world_grids import WorldGrids
 from pipeline.envs.rendering import MultiCameraRenderer, visual_xml
 
 ROOM_TYPES = rooms.ROOM_TYPES
 BUILTIN_EPISODE_SETS = {"test-v1": "imagenav_test_v1.json.gz"}
+SINGLE_ENV_SCENES = 4  # compiled scenes a single env keeps (its episode's, and a swapped goal's)
 
 
 def scene_seed(base_seed: int, scene_id: int) -> int:
@@ -82,8 +85,7 @@ def ray_rooms(apt: Apartment, x: float, y: float, directions: np.ndarray, steps:
     room id is the room the ray looks into. A ray that meets no wall keeps all its samples."""
     px = x + directions[:, :1] * steps[None, :]
     py = y + directions[:, 1:] * steps[None, :]
-    rows = np.clip((py / apt.cell_size).astype(int), 0, apt.shape[0] - 1)
-    cols = np.clip((px / apt.cell_size).astype(int), 0, apt.shape[1] - 1)
+    rows, cols = to_cells(px, py, apt.cell_size, *apt.shape)
     hit = apt.wall_grid[rows, cols]
     first = np.where(hit.any(axis=1), hit.argmax(axis=1), hit.shape[1])
     return [apt.room_grid[rows[k, : first[k]], cols[k, : first[k]]] for k in range(len(directions))]
@@ -113,6 +115,12 @@ class Scene:
             names = [f"view{k}" for k in range(views)]
             self.batch_renderer = WarpMultiCameraRenderer(mjcf, names, cfg.resolution, cfg.resolution, device)
         self._ray_steps = ray_steps(apt)
+        self._labels: WorldGrids | None = None  # this scene alone, for view_room_types
+
+    @property
+    def ray_steps(self) -> np.ndarray:
+        """Where a room-label ray samples this scene's grid (:func:`ray_steps`)."""
+        return self._ray_steps
 
     def render_poses(self, poses: np.ndarray, eye_height: float) -> np.ndarray:
         """The views from each (x, y, yaw) row of ``poses``: (k, views, H, W, 3) uint8; one launch with Warp."""
@@ -135,19 +143,48 @@ class Scene:
 
     def view_room_types(self, x: float, y: float, yaw: float) -> np.ndarray:
         """Room type seen at the centre of each of the 4 views: the last room its centre ray crosses before a
-        wall (:func:`ray_rooms`), or the agent's own room if none."""
-        apt = self.apartment
-        out = np.empty(4, np.int64)
-        for k, ids in enumerate(ray_rooms(apt, x, y, view_directions(yaw), self._ray_steps)):
-            inside = ids[ids >= 0]  # the last room cell before the wall is the room the view looks into
-            room_id = int(inside[-1]) if inside.size else apt.room_at(x, y)
-            out[k] = apt.rooms[room_id].type_id
-        return out
+        wall, or the agent's own room if none (:meth:`.WorldGrids.view_room_types`, the env's own labels)."""
+        if self._labels is None:
+            self._labels = WorldGrids(1, self.apartment.cell_size)
+            self._labels.set_world(0, self, None, self._ray_steps)
+        return self._labels.view_room_types(np.array([[x, y, yaw]], np.float64))[0]
 
     def close(self) -> None:
         self.renderer.close()
         if self.batch_renderer is not None:
             self.batch_renderer.close()
+
+
+class SceneCache:
+    """Compiled scenes by id, shared by every world that plays in one. Past ``capacity`` the least recently used
+    scene is closed (each holds an MjModel, a GL context or Warp buffers), never one a world plays in."""
+
+    def __init__(self, config: ImageNavConfig, capacity: int, device: str = "cpu"):
+        self.config, self.capacity, self.device = config, capacity, device
+        self._scenes: OrderedDict[int, Scene] = OrderedDict()
+
+    def __getitem__(self, scene_id: int) -> Scene:
+        """A scene already loaded (a world plays in it)."""
+        return self._scenes[scene_id]
+
+    def get(self, scene_id: int, in_use: Iterable[int] = ()) -> Scene:
+        """The scene, compiled on first use; ``in_use``: the scenes worlds play in, which stay."""
+        if scene_id in self._scenes:
+            self._scenes.move_to_end(scene_id)
+            return self._scenes[scene_id]
+        apt = load_apartment(self.config.scene_seed, scene_id, self.config.layout)
+        self._scenes[scene_id] = Scene(scene_id, apt, self.config, device=self.device)
+        excess = len(self._scenes) - self.capacity
+        if excess > 0:  # least recently used first
+            keep = {*in_use, scene_id}
+            for old_id in [s for s in self._scenes if s not in keep][:excess]:
+                self._scenes.pop(old_id).close()
+        return self._scenes[scene_id]
+
+    def close(self) -> None:
+        for scene in self._scenes.values():
+            scene.close()
+        self._scenes.clear()
 
 
 class EpisodeSource:
@@ -238,7 +275,7 @@ class ImageNavEnv(gym.Env):
         self.observation_space = gym.spaces.Dict({"rgb": panorama, "goal": panorama})
         self.action_space = gym.spaces.Discrete(NUM_ACTIONS)
         self.room_types = list(ROOM_TYPES)
-        self._scenes: OrderedDict[int, Scene] = OrderedDict()
+        self._scenes = SceneCache(self.config, SINGLE_ENV_SCENES)
         self._scene: Scene | None = None
         episode_set = None
         if self.config.episode_set:
@@ -271,16 +308,7 @@ class ImageNavEnv(gym.Env):
 
     # ---- scenes -------------------------------------------------------------------------------------------
     def _load_scene(self, scene_id: int) -> Scene:
-        if scene_id in self._scenes:
-            self._scenes.move_to_end(scene_id)
-            return self._scenes[scene_id]
-        apt = load_apartment(self.config.scene_seed, scene_id, self.config.layout)
-        scene = Scene(scene_id, apt, self.config)
-        self._scenes[scene_id] = scene
-        while len(self._scenes) > 4:  # a few scenes stay compiled; each holds a GL context
-            _, old = self._scenes.popitem(last=False)
-            old.close()
-        return scene
+        return self._scenes.get(scene_id, [self._scene.id] if self._scene is not None else [])
 
     @property
     def scene(self) -> Scene:
@@ -312,7 +340,10 @@ class ImageNavEnv(gym.Env):
         self.geodesic = field_ or GeodesicField(
             self._scene.navigable, episode.goal[:2], self._scene.apartment.cell_size
         )
-        self._grids.set_world(0, self._scene, self.geodesic, ray_steps(self._scene.apartment))
+        self._grids.set_world(0, self._scene, self.geodesic, self._scene.ray_steps)
+        self._episode_arrays = {"start_pose": np.array([episode.start], np.float64),
+                                "goal_pose": np.array([episode.goal], np.float64),
+                                "d0": np.array([episode.geodesic_distance], np.float64)}  # fmt: skip
         self._pose = np.array(episode.start, dtype=np.float64)
         self._steps = 0
         self._path_length = 0.0
@@ -358,34 +389,14 @@ class ImageNavEnv(gym.Env):
         return {"rgb": self._rgb, "goal": self._goal.copy()}
 
     def _info(self, success: bool, collided: bool, done: bool) -> dict[str, Any]:
+        """The info of :func:`.info.world_infos` for this one world."""
         ep = self.episode
-        x, y, yaw = self._pose
-        pose, d0 = self._pose[None], np.array([ep.geodesic_distance])
-        goal_distance, goal_bearing = rules.goal_in_agent_frame(pose, np.array([ep.goal], dtype=np.float64))
-        spl = float(rules.spl(np.array([success]), d0, np.array([self._path_length]))[0]) if done else 0.0
-        return {
-            "geodesic_distance": float(self._distance),
-            # Free dense supervision (stored at every step, whatever policy acts): the geodesic follower's action
-            # from this pose, and the goal's distance and bearing from the agent. Labels, never policy inputs.
-            "oracle_action": int(rules.follower_actions(self._grids, pose, self.config)[0]),
-            "goal_distance": float(goal_distance[0]),
-            "goal_bearing": float(goal_bearing[0]),
-            "success": bool(success),
-            "spl": spl,
-            "path_length": float(self._path_length),
-            "collided": bool(collided),
-            "room_type": self._scene.view_room_types(x, y, yaw),
-            "pose": np.array([x, y, yaw], dtype=np.float64),
-            "scene_id": ep.scene_id,
-            "split": ep.split,
-            "difficulty": ep.difficulty,
-            "episode_id": ep.episode_id,
-            "episode_seed": ep.seed,
-            "start_pose": np.array(ep.start, dtype=np.float64),
-            "goal_pose": np.array(ep.goal, dtype=np.float64),
-            "geodesic_start_distance": float(ep.geodesic_distance),
-            "steps": self._steps,
-        }
+        state = {"pose": self._pose[None], "distance": np.array([self._distance]),
+                 "path_length": np.array([self._path_length]), "steps": np.array([self._steps]),
+                 "scene_id": np.array([ep.scene_id])}  # fmt: skip
+        infos = world_infos(self._grids, self.config, [ep], self._episode_arrays, state, np.array([success]),
+                            np.array([collided]), np.array([done]))  # fmt: skip
+        return one_world(infos)
 
     def render(self) -> np.ndarray | None:
         """The current panorama as one strip (views left to right), for videos."""
@@ -394,7 +405,5 @@ class ImageNavEnv(gym.Env):
         return np.concatenate(list(self._rgb), axis=1)
 
     def close(self) -> None:
-        for scene in self._scenes.values():
-            scene.close()
-        self._scenes.clear()
+        self._scenes.close()
         self._scene = None

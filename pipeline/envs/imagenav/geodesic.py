@@ -11,6 +11,8 @@ import numpy as np
 import skfmm
 from scipy import ndimage
 
+from pipeline.envs.imagenav.cells import to_cells
+
 
 class GeodesicField:
     """Distances (metres) from every navigable cell to one goal point."""
@@ -21,9 +23,7 @@ class GeodesicField:
         self.distance = geodesic_distance_grid(navigable, self.goal, cell_size)
 
     def __call__(self, x: float, y: float) -> float:
-        rows, cols = self.distance.shape
-        row = min(max(int(y / self.cell_size), 0), rows - 1)
-        col = min(max(int(x / self.cell_size), 0), cols - 1)
+        row, col = to_cells(x, y, self.cell_size, *self.distance.shape)
         return float(self.distance[row, col])
 
 

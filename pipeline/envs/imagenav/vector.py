@@ -18,7 +18,6 @@ the CPU too). Autoreset: ``next_step`` (Gymnasium's default) or ``disabled`` (re
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from typing import Any
 
 import gymnasium as gym
@@ -30,8 +29,9 @@ from gymnasium.vector.utils import batch_space
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav import rules
 from pipeline.envs.imagenav.actions import ACTION_NAMES, NUM_ACTIONS
-from pipeline.envs.imagenav.env import EpisodeSource, ImageNavEnv, Scene, load_apartment, ray_steps
+from pipeline.envs.imagenav.env import EpisodeSource, ImageNavEnv, Scene, SceneCache
 from pipeline.envs.imagenav.geodesic import GeodesicField
+from pipeline.envs.imagenav.info import world_infos
 from pipeline.envs.imagenav.world_grids import WorldGrids
 
 SCENE_CACHE = 256  # compiled scenes kept; each holds an MjModel and its renderer's buffers
@@ -66,7 +66,7 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         self.single_action_space = self._template.action_space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._scenes: OrderedDict[int, Scene] = OrderedDict()
+        self._scenes = SceneCache(cfg, SCENE_CACHE, self.device)
         episode_set = self._template.episode_source.episode_set
         self._sources = [EpisodeSource(cfg, episode_set, self._scene) for _ in range(num_envs)]
         self._rngs: list[np.random.Generator | None] = [None] * num_envs  # each world's, seeded as a single env's
@@ -101,17 +101,7 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
     # ---- scenes -------------------------------------------------------------------------------------------
     def _scene(self, scene_id: int) -> Scene:
         """The compiled scene, shared by every world that plays in it."""
-        if scene_id in self._scenes:
-            self._scenes.move_to_end(scene_id)
-            return self._scenes[scene_id]
-        apt = load_apartment(self.config.scene_seed, scene_id, self.config.layout)
-        self._scenes[scene_id] = Scene(scene_id, apt, self.config, device=self.device)
-        excess = len(self._scenes) - SCENE_CACHE
-        if excess > 0:  # least recently used first, never a scene a world plays in
-            in_use = {*self._scene_of.tolist(), scene_id}
-            for old_id in [s for s in self._scenes if s not in in_use][:excess]:
-                self._scenes.pop(old_id).close()
-        return self._scenes[scene_id]
+        return self._scenes.get(scene_id, self._scene_of.tolist())
 
     def _render(self, poses: np.ndarray, scene_ids: np.ndarray, tensors: bool):
         """Panoramas (k, 4, H, W, 3) of ``poses``, one batched render per distinct scene."""
@@ -198,7 +188,7 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         episode, field_ = self._sources[i].next(options, self._rng(i))
         scene = self._scene(episode.scene_id)
         field_ = field_ or GeodesicField(scene.navigable, episode.goal[:2], scene.apartment.cell_size)
-        self._grids.set_world(i, scene, field_, ray_steps(scene.apartment))
+        self._grids.set_world(i, scene, field_, scene.ray_steps)
         self._episodes[i] = episode
         self._scene_of[i] = episode.scene_id
         self._pose[i] = episode.start
@@ -251,38 +241,15 @@ class ImageNavVectorEnv(gym.vector.VectorEnv):
         return {"rgb": rgb, "goal": goal}
 
     def _infos(self, success: np.ndarray, collided: np.ndarray, done: np.ndarray) -> dict[str, Any]:
-        """The single env's info keys, each an array over worlds with its ``_key`` mask (Gymnasium's layout)."""
-        pose, ep = self._pose, self._episode_arrays
-        goal, d0 = ep["goal_pose"], ep["d0"]
-        goal_distance, goal_bearing = rules.goal_in_agent_frame(pose, goal)
-        spl = np.where(done, rules.spl(success, d0, self._path_length), 0.0)
-        episodes = self._episodes
-        info = {
-            "geodesic_distance": self._distance.copy(),
-            "oracle_action": rules.follower_actions(self._grids, pose, self.config),
-            "goal_distance": goal_distance,
-            "goal_bearing": goal_bearing,
-            "success": success.astype(bool),
-            "spl": spl.astype(np.float64),
-            "path_length": self._path_length.copy(),
-            "collided": collided.astype(bool),
-            "room_type": self._grids.view_room_types(pose),
-            "pose": pose.copy(),
-            "scene_id": self._scene_of.copy(),
-            "split": np.array([e.split for e in episodes], dtype=object),
-            "difficulty": np.array([e.difficulty for e in episodes], dtype=object),
-            "episode_id": np.array([e.episode_id for e in episodes], dtype=object),
-            "episode_seed": np.array([e.seed for e in episodes], np.int64),
-            "start_pose": ep["start_pose"].copy(),
-            "goal_pose": goal.copy(),
-            "geodesic_start_distance": d0.copy(),
-            "steps": self._steps.copy(),
-        }
+        """The single env's info keys (:func:`.info.world_infos`), each an array over worlds with its ``_key``
+        mask (Gymnasium's layout)."""
+        state = {"pose": self._pose, "distance": self._distance, "path_length": self._path_length,
+                 "steps": self._steps, "scene_id": self._scene_of}  # fmt: skip
+        info = world_infos(self._grids, self.config, self._episodes, self._episode_arrays, state, success, collided,
+                           done)  # fmt: skip
         mask = np.ones(self.num_envs, bool)
         return {**info, **{f"_{k}": mask.copy() for k in info}}
 
     def close_extras(self, **kwargs: Any) -> None:
-        for scene in self._scenes.values():
-            scene.close()
-        self._scenes.clear()
+        self._scenes.close()
         self._template.close()

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from pipeline.envs.imagenav.cells import to_cells
 from pipeline.envs.imagenav.geodesic import GeodesicField
 
 MAX_ROOMS = 16  # LayoutConfig allows at most 16 rooms
@@ -49,9 +50,10 @@ class WorldGrids:
             new[:, : old.shape[1], : old.shape[2]] = old
             setattr(self, name, new)
 
-    def set_world(self, i: int, scene, field: GeodesicField, ray_steps: np.ndarray) -> None:
+    def set_world(self, i: int, scene, field: GeodesicField | None, ray_steps: np.ndarray) -> None:
         """World ``i`` now plays in ``scene`` (a :class:`pipeline.envs.imagenav.env.Scene`) towards ``field``'s
-        goal; ``ray_steps`` is the scene's room-label ray sampling (``env.ray_steps``)."""
+        goal (None: no goal, for room labels alone); ``ray_steps`` is the scene's room-label ray sampling
+        (``env.ray_steps``)."""
         apt = scene.apartment
         rows, cols = scene.navigable.shape
         self._grow(rows, cols)
@@ -59,7 +61,7 @@ class WorldGrids:
         self.width[i], self.height[i] = apt.width, apt.height
         for name, grid, fill in (
             ("navigable", scene.navigable, False),
-            ("geodesic", field.distance, np.inf),
+            ("geodesic", field.distance if field is not None else np.inf, np.inf),
             ("walls", apt.wall_grid, False),
             ("room_ids", apt.room_grid, -1),
         ):
@@ -74,11 +76,8 @@ class WorldGrids:
 
     # ---- look-ups (``w``: world index of each point, broadcast against x and y) ---------------------------
     def cells(self, x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Apartment.to_cell / GeodesicField.__call__: truncate, then clip to the world's own grid."""
-        r = self.cell_size
-        rows = np.clip((y / r).astype(np.int64), 0, self.rows[w] - 1)
-        cols = np.clip((x / r).astype(np.int64), 0, self.cols[w] - 1)
-        return rows, cols
+        """The cells of the points on each one's world's own grid (:func:`.cells.to_cells`)."""
+        return to_cells(x, y, self.cell_size, self.rows[w], self.cols[w])
 
     def geodesic_at(self, x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
         rows, cols = self.cells(x, y, w)
