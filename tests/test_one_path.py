@@ -200,3 +200,25 @@ def test_the_single_env_goes_through_the_worlds_grids(monkeypatch):
         env.close()
         venv.close()
     assert ("pipeline.envs.imagenav.env", 1) in calls and ("pipeline.envs.imagenav.vector", 2) in calls
+
+
+def test_the_synthetic_stand_in_is_an_env_that_plays_by_imagenavs_rules():
+    """The render-free stand-in lives with the envs and takes its step, turn, success, reward and SPL from
+    ImageNav's rules: every reward of an oracle episode is the rules' reward of its stored distances."""
+    from pipeline.envs.imagenav import rules
+    from pipeline.envs.synthetic import SyntheticConfig, SyntheticImageNavEnv
+
+    for reward in ("dense", "sparse"):
+        env = SyntheticImageNavEnv(SyntheticConfig(reward=reward, max_steps=80))
+        _, info = env.reset(seed=5)
+        done, rewards, expected = False, [], []
+        while not done:
+            before = info["geodesic_distance"]
+            _, r, terminated, truncated, info = env.step(info["oracle_action"])
+            done = terminated or truncated
+            rewards.append(r)
+            expected.append(rules.rewards(env.rules, np.array([info["success"]]), np.array([before]),
+                                          np.array([info["geodesic_distance"]]))[0])  # fmt: skip
+        assert info["success"] and info["spl"] > 0.9, reward
+        np.testing.assert_array_equal(rewards, expected)
+        assert env.rules.forward_step == 0.25 and env.rules.turn_degrees == 10.0

@@ -404,14 +404,14 @@ def test_a_collect_stores_its_episodes_in_some_format():
 
 
 def test_an_env_registers_its_own_store_layout():
-    """The store names no env of the actors' (the synthetic stand-in registers its layout itself); a layout
-    registered again unchanged is a no-op, a different one under a taken id is refused."""
-    from pipeline.actors import synthetic
+    """The store names no env but the package's own (the actors register the synthetic stand-in's layout); a
+    layout registered again unchanged is a no-op, a different one under a taken id is refused."""
+    from pipeline.actors import envs
     from pipeline.store import schema
 
     assert not hasattr(schema, "SYNTHETIC_ID")
-    assert schema.layout_for(synthetic.SYNTHETIC_ID) is synthetic.LAYOUT
-    schema.register_layout(synthetic.LAYOUT)
+    assert schema.layout_for(envs.SYNTHETIC_ID) is envs.SYNTHETIC_LAYOUT
+    schema.register_layout(envs.SYNTHETIC_LAYOUT)
     with pytest.raises(NavpipeError, match="already"):
         schema.register_layout(dataclasses.replace(schema.IMAGENAV_LAYOUT, fps=1))
     with pytest.raises(NavpipeError, match="no layout for env 'navpipe/Unregistered-v0'"):

@@ -24,11 +24,11 @@ from pipeline.actors.policies import (
     OraclePolicy,
     RandomPolicy,
 )
-from pipeline.actors.synthetic import SYNTHETIC_ID
 from pipeline.config import from_dict, to_dict
+from pipeline.envs import SYNTHETIC_ID
 from pipeline.errors import NavpipeError
 from pipeline.policy import Policy
-from pipeline.store.schema import ICEMAZE_ID, IMAGENAV_ID
+from pipeline.store.schema import ICEMAZE_ID, IMAGENAV_ID, IMAGENAV_LAYOUT, register_layout
 
 # An oracle is built as Oracle(env.unwrapped) and answers act(obs, info) -> action (OraclePolicy batches them).
 OracleFactory = Callable[[gymnasium.Env], Any]
@@ -164,16 +164,21 @@ def _icemaze_rewards() -> tuple[str, ...]:
 
 
 def _synthetic_config() -> type:
-    from pipeline.actors.synthetic import SyntheticConfig
+    from pipeline.envs.synthetic import SyntheticConfig
 
     return SyntheticConfig
 
 
 def _synthetic_oracle() -> OracleFactory:
-    from pipeline.actors.synthetic import SyntheticOracle
+    from pipeline.envs.synthetic import SyntheticOracle
 
     return SyntheticOracle
 
+
+# The stand-in is stored as ImageNav is (same spaces and info); the store names no env but the package's own, so
+# the actors, which play it, register its layout.
+SYNTHETIC_LAYOUT = dataclasses.replace(IMAGENAV_LAYOUT, env_id=SYNTHETIC_ID)
+register_layout(SYNTHETIC_LAYOUT)
 
 ENVS = {
     "imagenav": EnvEntry(
@@ -194,7 +199,7 @@ ENVS = {
         "icemaze", ICEMAZE_ID, _icemaze_config, _icemaze_oracle, reward_names=_icemaze_rewards, agent="IceMazeAgent"
     ),
     "synthetic": EnvEntry(
-        "synthetic", SYNTHETIC_ID, _synthetic_config, _synthetic_oracle, registers="pipeline.actors.synthetic"
+        "synthetic", SYNTHETIC_ID, _synthetic_config, _synthetic_oracle, registers="pipeline.envs.synthetic"
     ),
 }
 

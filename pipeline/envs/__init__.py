@@ -8,6 +8,7 @@ import gymnasium
 IMAGENAV_ID = "navpipe/ImageNav-v1"
 IMAGENAV_V0_ID = "navpipe/ImageNav-v0"
 ICEMAZE_ID = "navpipe/IceMaze-v0"
+SYNTHETIC_ID = "navpipe/SyntheticImageNav-v0"  # ImageNav's render-free stand-in (pipeline/envs/synthetic.py)
 
 
 def register_envs() -> None:

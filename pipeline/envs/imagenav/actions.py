@@ -1,7 +1,7 @@
 """ImageNav's discrete actions (paper section 3): the one definition of their ids and names.
 
 It imports nothing, so the agent (:mod:`pipeline.models.imagenav_agent`), the render-free stand-in
-(:mod:`pipeline.actors.synthetic`) and Table 1's action statistics (:mod:`pipeline.metrics`) use the env's ids
+(:mod:`pipeline.envs.synthetic`) and Table 1's action statistics (:mod:`pipeline.metrics`) use the env's ids
 without loading the env; :mod:`pipeline.envs.imagenav.env` re-exports them.
 """
 

@@ -1,14 +1,15 @@
 """A render-free stand-in for ImageNav: the same spaces, actions and ``info`` keys, frames made with numpy.
 
 It exists so the store, the actors and the CLI can be tested and benchmarked in seconds (a real ImageNav
-panorama costs ~8 ms of CPU rendering, docs/ARCHITECTURE.md section 6). The agent moves on an open 10 m plane; the
-"geodesic" distance is the straight-line one. Frames are cheap but change every step and differ per episode,
-so round-trip tests compare real content. Everything is a function of the reset seed.
+panorama costs ~8 ms of CPU rendering, docs/ARCHITECTURE.md section 6). The agent moves on an open 10 m plane
+(no walls, so nothing collides and the "geodesic" distance is the straight-line one); everything else is
+ImageNav's rules (:mod:`pipeline.envs.imagenav.rules`): the step and turn, the end of an episode and success,
+the reward, SPL and the goal's distance and bearing. Frames are cheap but change every step and differ per
+episode, so round-trip tests compare real content. Everything is a function of the reset seed.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -18,13 +19,12 @@ import gymnasium
 import numpy as np
 
 from pipeline.config import ConfigError
+from pipeline.envs import SYNTHETIC_ID
 from pipeline.envs.angles import wrap_angle
-from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
-from pipeline.store.schema import IMAGENAV_LAYOUT, register_layout
-
-SYNTHETIC_ID = "navpipe/SyntheticImageNav-v0"
-LAYOUT = dataclasses.replace(IMAGENAV_LAYOUT, env_id=SYNTHETIC_ID)  # stored as ImageNav is: same spaces and info
-STEP_M, TURN_RAD, SUCCESS_M = 0.25, math.radians(10), 1.0
+from pipeline.envs.imagenav import rules
+from pipeline.envs.imagenav.actions import MOVE_FORWARD, NUM_ACTIONS, STOP, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.envs.imagenav.episodes import DIFFICULTIES
 
 
 @dataclass
@@ -44,8 +44,11 @@ class SyntheticConfig:
         if self.max_steps < 1:
             raise ConfigError(f"max_steps={self.max_steps} must be >= 1")
 
-
-DIFFICULTY_RANGES = {"easy": (1.5, 3.0), "medium": (3.0, 5.0), "hard": (5.0, 10.0)}
+    def rules(self) -> ImageNavConfig:
+        """The ImageNav config whose rules this env plays by: ImageNav's defaults (step, turn, success radius,
+        reward constants) with this env's episode length and reward (its views are not ImageNav's to render)."""
+        return ImageNavConfig(max_steps=self.max_steps, reward=self.reward, split=self.split,
+                              difficulty=self.difficulty)  # fmt: skip
 
 
 class SyntheticImageNavEnv(gymnasium.Env):
@@ -57,36 +60,34 @@ class SyntheticImageNavEnv(gymnasium.Env):
         if isinstance(config, dict):
             config = SyntheticConfig(**config)
         self.config = config or SyntheticConfig()
+        self.rules = self.config.rules()
         r = self.config.resolution
         pano = gymnasium.spaces.Box(0, 255, (4, r, r, 3), np.uint8)
         self.observation_space = gymnasium.spaces.Dict({"rgb": pano, "goal": pano})
-        self.action_space = gymnasium.spaces.Discrete(4)
+        self.action_space = gymnasium.spaces.Discrete(NUM_ACTIONS)
 
     def _view(self, pose: np.ndarray) -> np.ndarray:
         """A panorama that depends on the pose: a per-episode texture shifted by position and heading."""
         r = self.config.resolution
         shift = int(pose[0] * 8) % r, int(pose[1] * 8) % r
-        turn = int(round(pose[2] / TURN_RAD)) % 36
+        turn = int(round(pose[2] / math.radians(self.rules.turn_degrees))) % 36
         pano = np.roll(self._texture, shift, axis=(1, 2))
         return (pano + np.uint8(turn * 7)).astype(np.uint8)
 
-    def _info(self) -> dict[str, Any]:
-        d = float(np.linalg.norm(self._pose[:2] - self._goal[:2]))
-        spl = 0.0
-        if self._success:
-            spl = self._start_d / max(self._path, self._start_d)
-        # Imported here: the oracle module loads ImageNav's geodesic grids (~1 s), and pipeline.actors.envs, which
-        # takes this env's id from this module, stays cheap to import.
-        from pipeline.envs.imagenav.oracle import goal_in_agent_frame
+    def _distance(self) -> float:
+        """The straight-line distance to the goal: the plane's geodesic one."""
+        return float(rules.goal_in_agent_frame(self._pose[None], self._goal[None])[0][0])
 
-        goal_distance, goal_bearing = goal_in_agent_frame(self._pose, self._goal)
+    def _info(self) -> dict[str, Any]:
+        distance, bearing = rules.goal_in_agent_frame(self._pose[None], self._goal[None])
+        spl = rules.spl(np.array([self._success]), np.array([self._start_d]), np.array([self._path]))
         return {
-            "geodesic_distance": d,
-            "oracle_action": oracle_action(self._pose, self._goal),
-            "goal_distance": goal_distance,
-            "goal_bearing": goal_bearing,
+            "geodesic_distance": float(distance[0]),
+            "oracle_action": oracle_action(self._pose, self._goal, self.rules),
+            "goal_distance": float(distance[0]),
+            "goal_bearing": float(bearing[0]),
             "success": self._success,
-            "spl": spl,
+            "spl": float(spl[0]),
             "path_length": self._path,
             "collided": False,
             "room_type": np.array([(self._scene + i) % 5 for i in range(4)], dtype=np.int64),
@@ -109,8 +110,8 @@ class SyntheticImageNavEnv(gymnasium.Env):
         self._scene = int(rng.integers(100))
         self._difficulty = self.config.difficulty
         if self._difficulty == "any":
-            self._difficulty = str(rng.choice(list(DIFFICULTY_RANGES)))
-        lo, hi = DIFFICULTY_RANGES[self._difficulty]
+            self._difficulty = str(rng.choice(list(DIFFICULTIES)))
+        lo, hi = DIFFICULTIES[self._difficulty]
         self._texture = rng.integers(0, 256, (4, r, r, 3), dtype=np.uint8)
         self._start = np.array([0.0, 0.0, rng.uniform(-math.pi, math.pi)])
         angle, dist = rng.uniform(-math.pi, math.pi), rng.uniform(lo, hi)
@@ -124,23 +125,21 @@ class SyntheticImageNavEnv(gymnasium.Env):
         if self.config.step_seconds > 0:
             time.sleep(self.config.step_seconds)
         action = int(action)
-        before = float(np.linalg.norm(self._pose[:2] - self._goal[:2]))
-        if action == MOVE_FORWARD:
-            self._pose[:2] += STEP_M * np.array([math.cos(self._pose[2]), math.sin(self._pose[2])])
-            self._path += STEP_M
+        before = self._distance()
+        if action == MOVE_FORWARD:  # the open plane: nothing blocks a step
+            self._pose[:2] += self.rules.forward_step * np.array([math.cos(self._pose[2]), math.sin(self._pose[2])])
+            self._path += self.rules.forward_step
         elif action in (TURN_LEFT, TURN_RIGHT):
-            turn = TURN_RAD if action == TURN_LEFT else -TURN_RAD
+            turn = math.radians(self.rules.turn_degrees) * (1 if action == TURN_LEFT else -1)
             self._pose[2] = wrap_angle(self._pose[2] + turn)
         self._steps += 1
-        info_d = float(np.linalg.norm(self._pose[:2] - self._goal[:2]))
-        terminated = action == STOP
-        self._success = terminated and info_d <= SUCCESS_M
-        truncated = not terminated and self._steps >= self.config.max_steps
-        reward = 2.5 * self._success - 0.01
-        if self.config.reward == "dense":
-            reward -= info_d - before
+        after = self._distance()
+        end = rules.outcome(np.array([action]), np.array([after]), np.array([self._steps]), self.rules)
+        terminated, truncated = bool(end.terminated[0]), bool(end.truncated[0])
+        self._success = bool(end.success[0])
+        reward = float(rules.rewards(self.rules, end.success, np.array([before]), np.array([after]))[0])
         obs = {"rgb": self._view(self._pose), "goal": self._goal_view.copy()}
-        return obs, float(reward), terminated, truncated, self._info()
+        return obs, reward, terminated, truncated, self._info()
 
 
 class SyntheticOracle:
@@ -150,26 +149,25 @@ class SyntheticOracle:
         self.env = env
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> int:
-        return oracle_action(info["pose"], info["goal_pose"])
+        return oracle_action(info["pose"], info["goal_pose"], self.env.unwrapped.rules)
 
 
-def oracle_action(pose, goal) -> int:
-    """The synthetic oracle's action from ``pose`` (also stored as ``info["oracle_action"]``, as ImageNav does)."""
-    pose, goal = np.asarray(pose), np.asarray(goal)
-    delta = goal[:2] - pose[:2]
-    if np.linalg.norm(delta) <= SUCCESS_M * 0.9:
+def oracle_action(pose, goal, cfg: ImageNavConfig) -> int:
+    """The plane's oracle action from ``pose`` (also stored as ``info["oracle_action"]``, as ImageNav does):
+    with no walls, the geodesic follower turns toward the goal and walks straight, and stops a little inside
+    the success radius."""
+    distance, bearing = rules.goal_in_agent_frame(np.asarray(pose, np.float64)[None], np.asarray(goal)[None])
+    if distance[0] <= cfg.success_distance * 0.9:
         return STOP
-    err = wrap_angle(math.atan2(delta[1], delta[0]) - pose[2])
-    if abs(err) <= TURN_RAD / 2:
+    if abs(bearing[0]) <= math.radians(cfg.turn_degrees) / 2:
         return MOVE_FORWARD
-    return TURN_LEFT if err > 0 else TURN_RIGHT
+    return TURN_LEFT if bearing[0] > 0 else TURN_RIGHT
 
 
 def register() -> None:
-    """Register the env with Gymnasium and its layout with the store (both once)."""
+    """Register the env with Gymnasium (once)."""
     if SYNTHETIC_ID not in gymnasium.envs.registry:
-        gymnasium.register(SYNTHETIC_ID, entry_point="pipeline.actors.synthetic:SyntheticImageNavEnv")
-    register_layout(LAYOUT)
+        gymnasium.register(SYNTHETIC_ID, entry_point="pipeline.envs.synthetic:SyntheticImageNavEnv")
 
 
 register()
