@@ -60,7 +60,8 @@ import torch
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import env_entry, resolve_env_config
 from pipeline.algos.augment import StrongAugment, to_float_image
-from pipeline.algos.trainer import AugmentConfig, Learner, ModelConfig, SSLTrainConfig, resolve_device
+from pipeline.algos.configs import AugmentConfig, ModelConfig, SSLTrainConfig
+from pipeline.algos.trainer import Learner, resolve_device
 from pipeline.store import Episode, RolloutDataset
 from pipeline.store.manifest import is_dataset
 from pipeline.training.loop import TrainConfig, build_agent

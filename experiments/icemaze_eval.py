@@ -14,7 +14,8 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from pipeline.checkpoints.files import load_checkpoint, resolve_checkpoint
+from pipeline.checkpoints.files import load_checkpoint
+from pipeline.checkpoints.folders import resolve_checkpoint
 from pipeline.store import RolloutDataset
 from pipeline.training.evaluate import evaluate_checkpoint
 

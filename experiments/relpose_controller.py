@@ -17,7 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 import pipeline  # noqa: F401  (registers the envs)
-from pipeline.checkpoints.files import load_agent, resolve_checkpoint
+from pipeline.checkpoints.files import load_agent
+from pipeline.checkpoints.folders import resolve_checkpoint
 from pipeline.config import apply_overrides, from_dict
 from pipeline.envs import IMAGENAV_ID
 from pipeline.relpose.controller import ControllerConfig, RelPosePolicy, TruePosePolicy

@@ -19,8 +19,6 @@ from contextlib import AbstractContextManager, contextmanager, nullcontext
 from contextvars import ContextVar
 from typing import Literal
 
-import torch
-
 AugmentThreads = Literal["one", "all"]
 AUGMENT_THREADS: tuple[AugmentThreads, ...] = ("one", "all")
 
@@ -31,6 +29,8 @@ _setting: ContextVar[AugmentThreads] = ContextVar("augment_threads", default="on
 @contextmanager
 def one_thread() -> Iterator[None]:
     """Run the torch ops inside on one intra-op thread, then give back the thread count there was."""
+    import torch  # here: the configs import this module's names, and a config is checked before torch loads
+
     threads = torch.get_num_threads()
     if threads == 1:
         yield

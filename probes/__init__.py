@@ -6,209 +6,39 @@
 - :mod:`probes.supervised` trains the same architecture end to end: the upper reference row.
 - :mod:`probes.report` writes the Table 2 layout (markdown), JSON and confusion-matrix plots.
 
-:func:`run_probes` does a whole ``navpipe probe`` job. This package imports :mod:`pipeline`, never the reverse.
+:mod:`probes.job`'s :func:`run_probes` does a whole ``navpipe probe`` job, configured by :mod:`probes.config`
+(no torch there). This package imports :mod:`pipeline`, never the reverse. The names below load their module on
+first use, so importing the configs to check one loads no network.
 """
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
-from pathlib import Path
+import importlib
+from typing import Any
 
-from pipeline.config import ConfigError, save_config
-from probes.dataset import (
-    ProbeDataConfig,
-    ProbeDataset,
-    build_probe_dataset,
-    class_balance,
-    ensure_probe_dataset,
-    load_probe_dataset,
-    view_label,
-)
-from probes.linear import ProbeConfig, ProbeResult, linear_probe, mean_over_trials
-from probes.report import ProbeRow, pick_baseline, table_markdown, write_probe_report
-from probes.supervised import supervised_reference
-
-__all__ = [
-    "ProbeConfig",
-    "ProbeDataConfig",
-    "ProbeDataset",
-    "ProbeJobConfig",
-    "ProbeResult",
-    "ProbeRow",
-    "RowRequest",
-    "build_probe_dataset",
-    "checkpoint_request",
-    "class_balance",
-    "ensure_probe_dataset",
-    "linear_probe",
-    "load_probe_dataset",
-    "run_probes",
-    "supervised_reference",
-    "table_markdown",
-    "view_label",
-]
-
-DEFAULT_ENCODER = {"name": "small_cnn", "image_size": 64}  # the CPU default encoder (docs/ARCHITECTURE.md section 5)
+_LAZY = {
+    "ProbeConfig": "probes.config",
+    "ProbeDataConfig": "probes.config",
+    "ProbeJobConfig": "probes.config",
+    "ProbeDataset": "probes.dataset",
+    "build_probe_dataset": "probes.dataset",
+    "class_balance": "probes.dataset",
+    "ensure_probe_dataset": "probes.dataset",
+    "load_probe_dataset": "probes.dataset",
+    "view_label": "probes.dataset",
+    "ProbeResult": "probes.linear",
+    "linear_probe": "probes.linear",
+    "ProbeRow": "probes.report",
+    "table_markdown": "probes.report",
+    "supervised_reference": "probes.supervised",
+    "RowRequest": "probes.job",
+    "checkpoint_request": "probes.job",
+    "run_probes": "probes.job",
+}
+__all__ = sorted(_LAZY)
 
 
-@dataclass(frozen=True)
-class ProbeJobConfig:
-    """A ``navpipe probe`` job: which data, how to train the probes, which architecture for the built rows."""
-
-    data: ProbeDataConfig = field(default_factory=ProbeDataConfig)
-    probe: ProbeConfig = field(default_factory=ProbeConfig)
-    encoder: str | None = None  # None: the checkpoints' own encoder (small_cnn when no checkpoint is given)
-    baseline: str | None = None  # row name the top-1 gain is measured against; None: first checkpoint row
-    out: str = "outputs/probe"
-
-
-@dataclass(frozen=True)
-class RowRequest:
-    """One row to compute: ``kind`` random-init / checkpoint / supervised, and a checkpoint path for the latter."""
-
-    kind: str
-    checkpoint: str = ""
-    name: str = ""
-
-
-def checkpoint_request(arg: str) -> RowRequest:
-    """``PATH`` or ``NAME=PATH`` (a name for the table row); the default name is ``<run>/<ckpt>``."""
-    name, path = "", arg
-    if "=" in arg and not Path(arg).exists():
-        name, path = arg.split("=", 1)
-    return RowRequest("checkpoint", path, name)
-
-
-def _checkpoint_row_name(path: str) -> str:
-    from pipeline.checkpoints.files import resolve_checkpoint
-
-    folder = resolve_checkpoint(path)
-    return f"{folder.parent.parent.name}/{folder.name}" if folder.parent.name == "checkpoints" else folder.name
-
-
-def _load_checkpoints(requests: list[RowRequest], expect: str | None) -> dict[str, tuple]:
-    """Encoders of every checkpoint row, loaded up front so a bad checkpoint fails before any training."""
-    from pipeline.checkpoints.files import load_encoder
-
-    return {r.checkpoint: load_encoder(r.checkpoint, expect=expect) for r in requests if r.kind == "checkpoint"}
-
-
-def _check_sizes(cfg: ProbeJobConfig, loaded: dict[str, tuple]) -> None:
-    """Refuse, before a view is rendered, a checkpoint whose encoder reads another image size than the probe
-    set's: its features would be of images it never saw at that size, or it would fail halfway."""
-    for path, (_, spec) in loaded.items():
-        size = spec.get("image_size")
-        if size is not None and int(size) != cfg.data.resolution:
-            raise ConfigError(
-                f"checkpoint {path} reads {size} px views but data.resolution={cfg.data.resolution}; set "
-                f"data.resolution={size} (a probe set of that size) or probe a {cfg.data.resolution} px checkpoint"
-            )
-
-
-def _built_spec(cfg: ProbeJobConfig, loaded: dict[str, tuple]) -> dict:
-    """Architecture of the random-init and supervised rows: the config's, else the first checkpoint's. A built
-    encoder reads the probe set's views, so its input size is ``data.resolution``."""
-    if cfg.encoder is not None:
-        return {"name": cfg.encoder, "image_size": cfg.data.resolution}
-    if loaded:
-        return dict(next(iter(loaded.values()))[1])
-    return {**DEFAULT_ENCODER, "image_size": cfg.data.resolution}
-
-
-def _probe_row(
-    request: RowRequest, cfg: ProbeJobConfig, data: ProbeDataset, loaded: dict, spec: dict, progress: bool
-) -> ProbeRow:
-    from pipeline.models import build_encoder
-
-    pc = cfg.probe
-    if request.kind == "supervised":
-        name = request.name
-        result, trials = mean_over_trials(
-            lambda s: supervised_reference(spec, data, pc, desc=name, progress=progress, seed=s), pc
-        )
-        return ProbeRow(name, "supervised", "", spec, result, [_trial(r) for r in trials])
-    if request.kind == "random-init":
-        import torch
-
-        name = request.name
-        kwargs = {k: v for k, v in spec.items() if k not in ("name", "image_size")}
-
-        def run(seed: int) -> ProbeResult:
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(seed)
-                encoder = build_encoder(spec["name"], image_size=spec["image_size"], **kwargs)
-            return linear_probe(encoder, data, pc, desc=name, progress=progress, seed=seed)
-
-        result, trials = mean_over_trials(run, pc)
-        return ProbeRow(name, "random-init", "", spec, result, [_trial(r) for r in trials])
-    encoder, ckpt_spec = loaded[request.checkpoint]
-    name = request.name
-    result, trials = mean_over_trials(
-        lambda s: linear_probe(encoder, data, pc, desc=name, progress=progress, seed=s), pc
-    )
-    return ProbeRow(name, "checkpoint", str(request.checkpoint), ckpt_spec, result, [_trial(r) for r in trials])
-
-
-DEFAULT_NAMES = {"random-init": "randomly initialised", "supervised": "supervised (end to end)"}
-
-
-def named(requests: list[RowRequest]) -> list[RowRequest]:
-    """Fill in default row names, in the paper's order (random init, trained agents, reference), all distinct."""
-    order = {"random-init": 0, "checkpoint": 1, "supervised": 2}
-    out = []
-    for r in sorted(requests, key=lambda r: order[r.kind]):
-        default = DEFAULT_NAMES.get(r.kind) or _checkpoint_row_name(r.checkpoint)
-        out.append(RowRequest(r.kind, r.checkpoint, r.name or default))
-    names = [r.name for r in out]
-    if len(names) != len(set(names)):
-        raise ConfigError(f"row names must be distinct, got {names}; name checkpoint rows with NAME=PATH")
-    return out
-
-
-def _trial(result: ProbeResult) -> dict[str, float]:
-    return {"top1": result.top1, "top5": result.top5, "best_epoch": result.best_epoch}
-
-
-def run_probes(
-    cfg: ProbeJobConfig,
-    requests: list[RowRequest],
-    data_must_match: bool = False,
-    progress: bool = True,
-) -> tuple[list[ProbeRow], dict[str, Path], str]:
-    """Build or load the probe set, probe every requested row, write the report; returns rows, paths, table."""
-    if not requests:
-        raise ConfigError("nothing to probe: pass --checkpoint PATH (repeatable), --random-init and/or --supervised")
-    requests = named(requests)
-    if cfg.baseline is not None and not any(cfg.baseline in (r.name, r.kind) for r in requests):
-        raise ConfigError(f"baseline={cfg.baseline!r} is not one of the rows {[r.name for r in requests]}")
-    loaded = _load_checkpoints(requests, cfg.encoder)
-    _check_sizes(cfg, loaded)
-    spec = _built_spec(cfg, loaded)
-    data = ensure_probe_dataset(cfg.data, must_match=data_must_match, progress=progress)
-    out = Path(cfg.out)
-    save_config(cfg, out / "config.yaml")
-    start = time.perf_counter()
-    rows = [_probe_row(r, cfg, data, loaded, spec, progress) for r in requests]
-    baseline = pick_baseline(rows, cfg.baseline)
-    extra = {"seconds": time.perf_counter() - start, "dataset": str(data.root)}
-    paths = write_probe_report(out, rows, baseline, data.meta, extra)
-    log_tensorboard(out, rows)
-    return rows, paths, table_markdown(rows, baseline, data.meta)
-
-
-def log_tensorboard(out: Path, rows: list[ProbeRow]) -> None:
-    """Each row's training curve as TensorBoard events under ``out/tb/<row>``, keyed by epoch (the probe's own
-    clock, the same for every row), beside train's and relpose's events; report.json keeps the same numbers."""
-    from pipeline.checkpoints.run_folder import tensorboard
-    from pipeline.filenames import slug
-
-    for row in rows:
-        writer = tensorboard(out, f"tb/{slug(row.name)}")
-        if writer is None:
-            return
-        for record in row.result.history:
-            for key, value in record.items():
-                if key != "epoch":
-                    writer.add_scalar(f"probe/{key}", value, int(record["epoch"]))
-        writer.close()
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_LAZY[name]), name)

@@ -28,18 +28,18 @@ import json
 import math
 import os
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any
 
 import numpy as np
 
-from pipeline.config import ConfigError, from_dict, to_dict
-from pipeline.envs.imagenav.apartment import Apartment, LayoutConfig
-from pipeline.envs.imagenav.config import ImageNavConfig
+from pipeline.config import ConfigError, from_dict
+from pipeline.envs.imagenav.apartment import Apartment
 from pipeline.envs.imagenav.env import ROOM_TYPES, Scene, load_apartment, ray_rooms, ray_steps
 from pipeline.errors import NavpipeError
-from pipeline.store import Episode, Feature, RolloutDataset, Schema, ShardInfo, StoreError, dataset_root
+from pipeline.store import Episode, Feature, RolloutDataset, Schema, ShardInfo, StoreError
+from probes.config import SCENE_SPLIT, ProbeDataConfig
 
 # What the manifest names as the source of the frames: v1 renders ImageNav-v1's 90-degree view 0. A set of another
 # version (v0: the 45-degree camera of ImageNav-v0) is refused on load, never mixed up with this one.
@@ -48,80 +48,8 @@ PROBE_FORMAT = "navpipe-probe-v1"
 PROBE_META = "probe.json"
 SPLITS = ("train", "val")
 SPLIT_CODES = {"train": 0, "val": 1}
-SCENE_SPLIT = {"train": "train", "val": "test"}  # probe split -> ImageNav scene split it is drawn from
 TRIES_PER_ROOM = 60  # pose draws before giving up on a room and drawing another
-RENDERERS = ("gl", "warp")
 WARP_BATCH = 256  # poses per Warp launch at most: bounds the per-world buffers of a scene with many views
-
-
-@dataclass(frozen=True)
-class ProbeDataConfig:
-    """What defines a probe set. Defaults fit the 2-core CPU: ~4000 + 1000 views at 64 px render in ~15 s."""
-
-    # Fields added after probe sets were first written, with the value that means what a config meant before the
-    # field existed: the stored config leaves them out at that value (:meth:`stored`), so the manifest, its
-    # compat hash and probe.json of a default set are the same bytes as before (as ImageNavConfig.LATER_FIELDS).
-    LATER_FIELDS: ClassVar[dict[str, Any]] = {"renderer": "gl"}
-
-    name: str = "imagenav-probe-v1"  # folder under ``root``; a path with a slash is used as is
-    root: str = "datasets"
-    seed: int = 0
-    resolution: int = 64  # ImageNav's CPU resolution (paper: 128)
-    train_images: int = 4000  # paper: 275k Places365 images (appendix E); sized for this machine
-    val_images: int = 1000  # paper: 5.5k
-    min_inside: float = 1.5  # metres the centre ray must travel inside the labelled room
-    eye_height: float = 1.25  # ImageNav's camera height
-    agent_radius: float = 0.18  # positions the ImageNav agent could stand at
-    scene_seed: int = 0  # the ImageNav scenes: same seed and counts as the env, so the same apartments
-    num_train_scenes: int = 72
-    num_test_scenes: int = 14
-    layout: LayoutConfig = field(default_factory=LayoutConfig)
-    renderer: Literal["gl", "warp"] = "gl"  # RENDERERS; last, so stored configs keep their key order
-
-    def __post_init__(self) -> None:
-        checks = [
-            (8 <= self.resolution <= 512, f"data.resolution={self.resolution} must be in [8, 512] pixels"),
-            (self.train_images >= 1, f"data.train_images={self.train_images} must be at least 1"),
-            (self.val_images >= 1, f"data.val_images={self.val_images} must be at least 1"),
-            (0.2 <= self.min_inside <= 5.0, f"data.min_inside={self.min_inside} m must be in [0.2, 5]"),
-            (0.2 <= self.eye_height < self.layout.wall_height, f"data.eye_height={self.eye_height} m is off"),
-            (self.num_train_scenes >= 1, f"data.num_train_scenes={self.num_train_scenes} must be at least 1"),
-            (self.num_test_scenes >= 1, f"data.num_test_scenes={self.num_test_scenes} must be at least 1"),
-            (bool(self.name.strip()), "data.name must not be empty"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ConfigError(message)
-        if self.renderer not in RENDERERS:
-            raise ConfigError(f"data.renderer={self.renderer!r} is not one of {list(RENDERERS)}")
-
-    def stored(self) -> dict[str, Any]:
-        """The config as the manifest and probe.json record it: :attr:`LATER_FIELDS` at their old value left
-        out, so a set built before such a field existed keeps its config, hash and name."""
-        full = to_dict(self)
-        return {k: v for k, v in full.items() if k not in self.LATER_FIELDS or v != self.LATER_FIELDS[k]}
-
-    def imagenav(self) -> ImageNavConfig:
-        """The ImageNav config whose scenes we draw from (its train/test scene ids are disjoint)."""
-        return ImageNavConfig(
-            resolution=self.resolution,
-            eye_height=self.eye_height,
-            agent_radius=self.agent_radius,
-            scene_seed=self.scene_seed,
-            num_train_scenes=self.num_train_scenes,
-            num_test_scenes=self.num_test_scenes,
-            layout=self.layout,
-            renderer=self.renderer,
-        )
-
-    def scene_ids(self, split: str) -> list[int]:
-        return list(self.imagenav().scene_ids(SCENE_SPLIT[split]))
-
-    def images(self, split: str) -> int:
-        return self.train_images if split == "train" else self.val_images
-
-    def path(self) -> Path:
-        return dataset_root(self.name, self.root)
 
 
 @dataclass

@@ -26,41 +26,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from pipeline.algos.augment import crop_boxes
-from pipeline.config import ConfigError
+from probes.config import ProbeConfig
 from probes.dataset import ProbeDataset, ProbeSplit
-
-
-@dataclass(frozen=True)
-class ProbeConfig:
-    """How one probe (or the supervised reference) is trained; defaults are appendix D's."""
-
-    epochs: int = 60  # appendix D
-    lr: float = 1e-3  # appendix D, Adam
-    batch_size: int = 256
-    weight_decay: float = 0.0
-    crop_scale: tuple[float, float] = (0.08, 1.0)  # torchvision's RandomResizedCrop defaults (appendix D)
-    crop_ratio: tuple[float, float] = (3 / 4, 4 / 3)
-    flip_prob: float = 0.5  # torchvision's RandomHorizontalFlip default
-    patience: int = 15  # epochs without a better validation top-1 before stopping; 0 runs every epoch
-    trials: int = 1  # the paper averages 3 evaluation trials (Table 2); 1 on this CPU
-    seed: int = 0
-    threads: int = 2  # the development machines have 2 cores, shared
-
-    def __post_init__(self) -> None:
-        checks = [
-            (self.epochs >= 1, f"probe.epochs={self.epochs} must be at least 1 (paper: 60)"),
-            (self.lr > 0, f"probe.lr={self.lr} must be positive (paper: 1e-3)"),
-            (self.batch_size >= 1, f"probe.batch_size={self.batch_size} must be at least 1"),
-            (0 < self.crop_scale[0] <= self.crop_scale[1] <= 1, f"probe.crop_scale={self.crop_scale} is off"),
-            (0 < self.crop_ratio[0] <= self.crop_ratio[1], f"probe.crop_ratio={self.crop_ratio} is off"),
-            (0 <= self.flip_prob <= 1, f"probe.flip_prob={self.flip_prob} must be in [0, 1]"),
-            (self.patience >= 0, f"probe.patience={self.patience} must be 0 (off) or more"),
-            (self.trials >= 1, f"probe.trials={self.trials} must be at least 1"),
-            (self.threads >= 1, f"probe.threads={self.threads} must be at least 1"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ConfigError(message)
 
 
 @dataclass

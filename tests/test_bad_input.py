@@ -20,7 +20,8 @@ from test_store import make_dataset  # tests/ is on sys.path (rootdir conftest, 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.algos.imitation import open_label_datasets
 from pipeline.checkpoints import files as checkpoint_module
-from pipeline.checkpoints.files import latest_checkpoint, load_agent, save_checkpoint
+from pipeline.checkpoints.files import load_agent, save_checkpoint
+from pipeline.checkpoints.folders import latest_checkpoint
 from pipeline.cli import main
 from pipeline.config import ConfigError, load_config
 from pipeline.errors import NavpipeError

@@ -5,7 +5,8 @@ import json
 import pytest
 import torch
 
-from pipeline.checkpoints.files import latest_checkpoint, load_agent, load_encoder, load_trainer_state, save_checkpoint
+from pipeline.checkpoints.files import load_agent, load_encoder, load_trainer_state, save_checkpoint
+from pipeline.checkpoints.folders import latest_checkpoint
 from pipeline.errors import NavpipeError
 from pipeline.models import ImageNavAgent
 

@@ -12,8 +12,8 @@ import torch
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.policies import MixturePolicy, PolicyOutput
+from pipeline.algos.configs import DaggerConfig
 from pipeline.algos.imitation import (
-    DaggerConfig,
     EpisodeCache,
     ImitationConfig,
     imitation_batches,

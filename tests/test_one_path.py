@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.algos.imitation import DaggerConfig
+from pipeline.algos.configs import DaggerConfig
 
 
 def test_every_dagger_loop_reads_one_schedule():
@@ -222,3 +222,21 @@ def test_the_synthetic_stand_in_is_an_env_that_plays_by_imagenavs_rules():
         assert info["success"] and info["spl"] > 0.9, reward
         np.testing.assert_array_equal(rewards, expected)
         assert env.rules.forward_step == 0.25 and env.rules.turn_degrees == 10.0
+
+
+def test_train_eval_and_probe_refuse_bad_input_before_torch_loads():
+    """A misspelled key or a bad value is refused from torch-free configs (``algos/configs.py``,
+    ``checkpoints/folders.py``, ``probes/config.py``): the command exits 2 without having imported torch."""
+    import subprocess
+    import sys
+
+    code = "import sys; from pipeline.cli import main; rc = main(sys.argv[1:]); print(rc, 'torch' in sys.modules)"
+    cases = [
+        ["train", "ppo.learning_rat=1e-4"],
+        ["train", "ppo.learning_rate=-1"],
+        ["eval", "--checkpoint", "models/imagenav", "max_steps=100"],  # a task field under the standard protocol
+        ["probe", "--random-init", "probe.epochs=0"],
+    ]
+    for argv in cases:
+        out = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=120)
+        assert out.stdout.split() == ["2", "False"], (argv, out.stdout, out.stderr[-500:])

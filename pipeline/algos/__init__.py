@@ -6,38 +6,40 @@ Functions and classes over stored episodes and tensors, with no actor, checkpoin
 ``rewards.py`` recomputes rewards from stored info; ``imitation.py`` builds behaviour-cloning batches from
 stored oracle labels; ``trainer.py`` holds the :class:`~pipeline.algos.trainer.Learner`, which collates stored
 episodes (``pipeline.store.batches``) and updates on them. The loop that runs them is ``pipeline/training/``
-(docs/ARCHITECTURE.md, sections 2 and 4).
+(docs/ARCHITECTURE.md, sections 2 and 4). The configs (``configs.py``) import no torch.
+
+The names below load their module (and torch) on first use, so importing :mod:`.configs` to check a config
+does not.
 """
 
-from pipeline.algos.augment import AugParams, ImageAugment, StrongAugment, WeakAugment
-from pipeline.algos.ppo import (
-    PPOConfig,
-    compute_gae,
-    explained_variance,
-    head_value_loss,
-    masked_mean,
-    policy_loss,
-    total_loss,
-    value_loss,
-)
-from pipeline.algos.ssl import MomentumContrast, SSLConfig, ema_update, info_nce, ssl_loss
+from __future__ import annotations
 
-__all__ = [
-    "AugParams",
-    "ImageAugment",
-    "MomentumContrast",
-    "PPOConfig",
-    "SSLConfig",
-    "StrongAugment",
-    "WeakAugment",
-    "compute_gae",
-    "ema_update",
-    "explained_variance",
-    "head_value_loss",
-    "info_nce",
-    "masked_mean",
-    "policy_loss",
-    "ssl_loss",
-    "total_loss",
-    "value_loss",
-]
+import importlib
+from typing import Any
+
+_LAZY = {
+    "AugParams": "pipeline.algos.augment",
+    "ImageAugment": "pipeline.algos.augment",
+    "StrongAugment": "pipeline.algos.augment",
+    "WeakAugment": "pipeline.algos.augment",
+    "PPOConfig": "pipeline.algos.configs",
+    "SSLConfig": "pipeline.algos.configs",
+    "compute_gae": "pipeline.algos.ppo",
+    "explained_variance": "pipeline.algos.ppo",
+    "head_value_loss": "pipeline.algos.ppo",
+    "masked_mean": "pipeline.algos.ppo",
+    "policy_loss": "pipeline.algos.ppo",
+    "total_loss": "pipeline.algos.ppo",
+    "value_loss": "pipeline.algos.ppo",
+    "MomentumContrast": "pipeline.algos.ssl",
+    "ema_update": "pipeline.algos.ssl",
+    "info_nce": "pipeline.algos.ssl",
+    "ssl_loss": "pipeline.algos.ssl",
+}
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_LAZY[name]), name)

@@ -38,12 +38,12 @@ from kornia.enhance import (
 from kornia.filters import gaussian_blur2d
 from torch.nn import functional as F
 
+from pipeline.algos.configs import AUG_MODES
 from pipeline.config import ConfigError
 from pipeline.models.encoders import to_float_image
 from pipeline.threads import fine_grained_ops
 
 AugMode = Literal["episodic", "inconsistent", "none"]
-AUG_MODES = ("episodic", "inconsistent", "none")
 PIXEL_CHUNK = 32  # images per chunk of pixel ops: ~1.5 MB at 64 px, stays in L2/L3 cache
 RRC_TRIES = 10  # torchvision's RandomResizedCrop tries 10 times before falling back to a centre crop
 # Uniforms per draw, in column order: crop area and ratio per try, crop position (top, left), colour factors,

@@ -35,54 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.algos.configs import ImitationConfig
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav.oracle import goal_in_agent_frame
 from pipeline.errors import NavpipeError
 from pipeline.store import Episode, RolloutDataset, dataset_root
 from pipeline.store.batches import shuffled
 from pipeline.store.manifest import ShardRecord
-
-
-@dataclass(frozen=True)
-class ImitationConfig:
-    """Behaviour cloning from stored datasets (``algo: bc``)."""
-
-    datasets: tuple[str, ...] = ()  # dataset folders (or bare names under datasets/) whose actions are the labels
-    steps_per_iteration: int = 20  # gradient steps between two checkpoints
-    batch_episodes: int = 8  # whole episodes per gradient step
-    shuffle_buffer: int = 64  # episodes held for shuffling (bounded memory)
-    # The stored field the agent imitates: "action" (what the behaviour policy did: an oracle's episodes), or
-    # "info.oracle_action" (ImageNav's oracle label at every step, whatever policy acted: any episodes, DAgger's).
-    label: str = "action"
-    frames_per_episode: int = 0  # 0: whole episodes; k: k random frames of each (needs model.memory: none)
-    action_weight: float = 1.0  # weight of the action NLL; 0 with pairs_per_episode is a pair pretraining
-    aux_weight: float = 0.0  # weight of the goal distance/bearing regression (needs model.aux_head: true)
-    pairs_per_episode: int = 0  # panorama pairs per batch episode for the distance/bearing head (needs aux_weight)
-    # Held-out labelled episodes (e.g. the oracle on the test split): their label accuracy and NLL are logged
-    # every iteration as bc/val_accuracy and bc/val_nll, a signal far cheaper and less noisy than playing SR.
-    validation_dataset: str | None = None
-    validation_episodes: int = 100
-    # Decode every labelled episode once and keep it in memory (EpisodeCache) instead of streaming the shards
-    # each pass: no decoding in the training loop, and frames_per_episode draws no longer waste the rest of
-    # each decoded episode. Costs the dataset's decoded size in RAM (64 px panoramas: ~50 kB a frame).
-    in_memory: bool = False
-    # Read only the first whole shards of ``datasets`` (in dataset, shard id order) whose episodes add up to at
-    # most this many; 0 reads every shard. The size of the labelled set, for curves of SR against labelled frames.
-    max_episodes: int = 0
-
-    def __post_init__(self) -> None:
-        for name in ("steps_per_iteration", "batch_episodes", "shuffle_buffer"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"imitation.{name}={getattr(self, name)} must be >= 1")
-        if self.label not in ("action", "info.oracle_action"):
-            raise ConfigError(f"imitation.label={self.label!r} must be 'action' or 'info.oracle_action'")
-        for name in ("frames_per_episode", "action_weight", "aux_weight", "pairs_per_episode", "max_episodes"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"imitation.{name}={getattr(self, name)} must be >= 0")
-        if self.pairs_per_episode and not self.aux_weight:
-            raise ConfigError("imitation.pairs_per_episode trains the distance/bearing head: set aux_weight > 0")
-        if not self.action_weight and not self.aux_weight:
-            raise ConfigError("imitation.action_weight and aux_weight are both 0: nothing would be learned")
 
 
 def with_prev_actions(episodes: list[Episode]) -> list[Episode]:
@@ -362,23 +321,3 @@ def shard_batches(
         if cfg.frames_per_episode:
             episodes = subsample_frames(episodes, cfg.frames_per_episode, rng)
         yield ImitationBatch(episodes, pairs)
-
-
-@dataclass(frozen=True)
-class DaggerConfig:
-    """DAgger's schedule (Ross et al. 2011), the one every DAgger loop uses: episodes played by checkpoint k let
-    the oracle act with probability ``beta_k = max(beta_min, beta0 * decay**k)`` at each step, else checkpoint k."""
-
-    beta0: float = 1.0
-    decay: float = 0.5
-    beta_min: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (0.0 <= self.beta_min <= 1.0 and 0.0 <= self.beta0 <= 1.0 and 0.0 <= self.decay <= 1.0):
-            raise ConfigError(
-                f"dagger.beta0={self.beta0}, decay={self.decay} and beta_min={self.beta_min} must lie in [0, 1]"
-            )
-
-    def beta(self, player: int) -> float:
-        """The oracle's share of actions in the episodes checkpoint ``player`` plays (0, 1, ...)."""
-        return max(self.beta_min, self.beta0 * self.decay**player)

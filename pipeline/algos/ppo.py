@@ -7,62 +7,12 @@ true on real steps. Losses are means over real steps only. Defaults are the pape
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, fields
 
 import torch
 
+from pipeline.algos.configs import PPOConfig
 from pipeline.config import ConfigError
 from pipeline.models.value_heads import HLGaussValueHead, ScalarValueHead
-
-
-@dataclass
-class PPOConfig:
-    """PPO hyperparameters; the defaults are Table 3 of the paper."""
-
-    clip_coef: float = 0.2  # PPO clip
-    update_epochs: int = 4  # PPO epochs
-    num_minibatches: int = 2  # number of batches per epoch
-    learning_rate: float = 1.25e-4  # Adam
-    adam_eps: float = 1e-5  # epsilon
-    gamma: float = 0.99
-    gae_lambda: float = 0.95  # Table 3's tau
-    vf_coef: float = 0.5  # value loss coefficient
-    ent_coef: float = 0.01  # entropy loss coefficient
-    max_grad_norm: float = 0.5
-    normalize_advantages: bool = False  # Table 3: "normalized False"
-    # Value clipping as in habitat and CleanRL, by clip_coef, around the values of the update's first forward pass
-    # (not the stored policy.value); the scalar head only, HL-Gauss is never clipped. See value_loss.
-    clip_value_loss: bool = True
-    target_kl: float | None = None  # early stop of the epoch loop; None (off) as in the paper
-    # Fine-tuning a cloned policy (TrainConfig.init_from): a smaller rate for everything but the value head, so
-    # early, noisy advantages do not undo the cloning (PIRLNav). None: one rate for all.
-    policy_learning_rate: float | None = None
-
-    def __post_init__(self) -> None:
-        rules = {
-            "clip_coef": (self.clip_coef > 0, "must be > 0"),
-            "update_epochs": (self.update_epochs >= 1, "must be >= 1"),
-            "num_minibatches": (self.num_minibatches >= 1, "must be >= 1"),
-            "learning_rate": (self.learning_rate > 0, "must be > 0"),
-            "adam_eps": (self.adam_eps > 0, "must be > 0"),
-            "gamma": (0.0 <= self.gamma <= 1.0, "must be in [0, 1]"),
-            "gae_lambda": (0.0 <= self.gae_lambda <= 1.0, "must be in [0, 1]"),
-            "vf_coef": (self.vf_coef >= 0, "must be >= 0"),
-            "ent_coef": (self.ent_coef >= 0, "must be >= 0"),
-            "max_grad_norm": (self.max_grad_norm > 0, "must be > 0"),
-            "target_kl": (
-                self.target_kl is None or self.target_kl > 0,
-                "must be > 0, or null for no early stop",
-            ),
-            "policy_learning_rate": (
-                self.policy_learning_rate is None or self.policy_learning_rate > 0,
-                "must be > 0, or null for one rate",
-            ),
-        }
-        defaults = {f.name: f.default for f in fields(PPOConfig)}
-        for name, (ok, rule) in rules.items():
-            if not ok:
-                raise ConfigError(f"ppo.{name}={getattr(self, name)} {rule}; the default is {defaults[name]}")
 
 
 def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -12,7 +12,6 @@ MoCo v2 is Chen et al. 2020b.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import torch
@@ -20,31 +19,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from pipeline.algos.augment import AugParams, ImageAugment
-from pipeline.config import ConfigError
-
-
-@dataclass
-class SSLConfig:
-    """SSL hyperparameters; temperature and momentum are Table 3's, the projection is MoCo v2's."""
-
-    weight: float = 1.0  # coefficient of L_SSL added to the PPO loss (the paper does not give one: our choice)
-    temperature: float = 0.07  # Table 3
-    momentum: float = 0.999  # Table 3
-    projection_dim: int = 128  # MoCo v2's output width
-    projection_hidden: int = 0  # 0: the encoder's feature width d, as MoCo v2's MLP head
-
-    def __post_init__(self) -> None:
-        rules = {
-            "weight": (self.weight >= 0, "must be >= 0"),
-            "temperature": (self.temperature > 0, "must be > 0"),
-            "momentum": (0.0 <= self.momentum <= 1.0, "must be in [0, 1]"),
-            "projection_dim": (self.projection_dim >= 1, "must be >= 1"),
-            "projection_hidden": (self.projection_hidden >= 0, "must be >= 0 (0 means the encoder width)"),
-        }
-        defaults = {f.name: f.default for f in fields(SSLConfig)}
-        for name, (ok, rule) in rules.items():
-            if not ok:
-                raise ConfigError(f"ssl.{name}={getattr(self, name)} {rule}; the default is {defaults[name]}")
+from pipeline.algos.configs import SSLConfig
 
 
 class InfoNCEOutput(NamedTuple):

@@ -8,16 +8,20 @@ episode start -> PPO loss + SSL loss -> clip, step, EMA.
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 
-from pipeline.algos.augment import AUG_MODES, StrongAugment
+from pipeline.algos.augment import StrongAugment
+from pipeline.algos.configs import (
+    DEVICE_FIX,
+    PRECISION_NAMES,
+    LearnerConfig,
+    check_device,
+)
 from pipeline.algos.ppo import (
-    PPOConfig,
     compute_gae,
     episode_minibatches,
     explained_variance,
@@ -29,73 +33,20 @@ from pipeline.algos.ppo import (
     total_loss,
 )
 from pipeline.algos.rewards import episode_rewards
-from pipeline.algos.ssl import MomentumContrast, SSLConfig, ssl_loss
+from pipeline.algos.ssl import MomentumContrast, ssl_loss
 from pipeline.algos.tasks import ImageNavTask, episode_frames, make_task
 from pipeline.config import ConfigError
 from pipeline.models.encoders import Encoder, to_float_image
 from pipeline.store import Episode
 from pipeline.store.batches import collate
-from pipeline.threads import AUGMENT_THREADS, AugmentThreads, augment_threads
+from pipeline.threads import augment_threads
 
 # The losses one PPO step reports, in the order _step returns them.
 PPO_STATS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
 
 
-@dataclass(frozen=True)
-class ModelConfig:
-    encoder: str = "small_cnn"  # the CPU default; "resnet18_half" is the paper's (section 5.1)
-    hidden_size: int = 512
-    blind: bool = False  # no vision input: the no-vision baseline
-    value_head: str = "scalar"  # or "hl_gauss" (the IceMaze seed's proposed fix)
-    critic: str = "state_value"  # IceMaze only: or "seed" (goal heuristic, heading and action only)
-    stop_logit_bias: float = 0.0  # ImageNav only: initial STOP logit; < 0 makes the first random walks longer
-    init_log_std: float = 0.0  # IceMaze only: initial log std of the Gaussian command head
-    # The recurrent core: None is each agent's own (IceMaze an LSTM, ImageNav the paper's GRU); "none" is a
-    # feed-forward layer (IceMaze's ablation of memory; ImageNav's frame-level behaviour cloning).
-    memory: str | None = None
-    # ImageNav only (pipeline/models/imagenav_agent.py): "late" is the paper's goal fusion, "mid" adds a
-    # mid-level fusion of goal and observation feature maps; aux_head predicts the goal's distance and bearing.
-    goal_fusion: str = "late"
-    aux_head: bool = False
-    prev_action: bool = False  # ImageNav only: habitat's previous-action embedding as a core input
-    # IceMaze only (see pipeline/models/icemaze_agent.py): "bounded" squashes the mean into the command box with
-    # one state-independent log std; obs_norm keeps running statistics of goal delta and IMU in the checkpoint;
-    # use_images=false drops the rgb/depth branches.
-    action_head: str = "seed"
-    obs_norm: bool = False
-    use_images: bool = True
-
-
-@dataclass(frozen=True)
-class AugmentConfig:
-    mode: Literal["episodic", "inconsistent", "none"] = "episodic"  # Table 1 rows 4 (inconsistent) vs 5-8
-    strong_in_rl: bool = False  # Figure 5: strong augmentation in the RL pipeline instead of weak
-
-    def __post_init__(self) -> None:
-        if self.mode not in AUG_MODES:
-            raise ConfigError(f"augment.mode={self.mode!r} is not one of {list(AUG_MODES)}")
-
-
-@dataclass
-class SSLTrainConfig(SSLConfig):
-    enabled: bool = False  # Table 1 rows 6 and 8
-    batch_size: int = 32  # panoramas per SSL step, drawn from the minibatch's frames
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.batch_size < 2:
-            raise ConfigError(f"ssl.batch_size={self.batch_size} must be >= 2: the other panoramas are negatives")
-
-
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}  # the encoder's compute dtype for each (None: float32)
-DEVICE_FIX = 'set device to "cpu", "cuda", "cuda:N" (a GPU index) or "auto" (CUDA when present, else the CPU)'
-
-
-def check_device(spec: str) -> None:
-    """Refuse a ``device`` that names no device. Only the spelling: a config naming CUDA must still load on a
-    machine without it (to read a GPU run's config); :func:`resolve_device` checks that CUDA is there."""
-    if spec not in ("cpu", "cuda", "auto") and re.fullmatch(r"cuda:\d+", spec) is None:
-        raise ConfigError(f"device={spec!r} is not a device; {DEVICE_FIX}")
+assert tuple(PRECISIONS) == PRECISION_NAMES
 
 
 def resolve_device(spec: str) -> torch.device:
@@ -110,34 +61,6 @@ def resolve_device(spec: str) -> torch.device:
     if device.type == "cuda" and device.index is not None and device.index >= torch.cuda.device_count():
         raise ConfigError(f"device={spec} but this machine has {torch.cuda.device_count()} GPU(s); {DEVICE_FIX}")
     return device
-
-
-@dataclass(frozen=True)
-class LearnerConfig:
-    reward: str = "dense"
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    model: ModelConfig = field(default_factory=ModelConfig)
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
-    ssl: SSLTrainConfig = field(default_factory=SSLTrainConfig)
-    seed: int = 0
-    # Where the learner's agent and tensors live; actors always act on the CPU. "auto": CUDA when present.
-    device: str = "cpu"
-    # The dtype of the learner's encoder convolutions: "bf16" runs them under autocast (1.10-1.27x the update's
-    # frames/s on a 2-core AMX CPU with one thread or 2 actively waiting ones, nothing with 2 passive ones; see
-    # docs/BENCHMARKS.md). Actors act in float32, so the learner's log-probs then differ from the stored ones by
-    # bf16 rounding (docs/ARCHITECTURE.md section 5); fp32 reproduces them.
-    precision: Literal["fp32", "bf16"] = "fp32"
-    # Intra-op threads of the augmentation's chains of small ops (pipeline/threads.py): "one", what navpipe's
-    # OMP_WAIT_POLICY=PASSIVE wants (each op would pay a thread wake-up); "all" pays off where idle threads spin
-    # (OMP_WAIT_POLICY=ACTIVE). This setting, not the environment, decides, in a notebook as under navpipe.
-    augment_threads: AugmentThreads = "one"
-
-    def __post_init__(self) -> None:
-        check_device(self.device)
-        if self.precision not in PRECISIONS:
-            raise ConfigError(f"precision={self.precision!r} is not one of {list(PRECISIONS)}; fp32 is the default")
-        if self.augment_threads not in AUGMENT_THREADS:
-            raise ConfigError(f"augment_threads={self.augment_threads!r} is not one of {list(AUGMENT_THREADS)}")
 
 
 @dataclass

@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from pipeline.checkpoints.files import latest_checkpoint, read_meta, remove_checkpoint_temps
+from pipeline.checkpoints.folders import latest_checkpoint, read_meta, remove_checkpoint_temps
 from pipeline.errors import NavpipeError
 
 LOG_FILE = "logs.jsonl"

@@ -122,10 +122,10 @@ def run(args: argparse.Namespace) -> int:
     if args.checkpoint is not None:
         if args.env is not None:
             raise NavpipeError("--env is for a named --policy; a checkpoint plays the env its run trained on")
-        from pipeline.checkpoints.files import load_checkpoint, resolve_checkpoint
+        from pipeline.checkpoints.folders import read_meta, resolve_checkpoint
 
         policy = resolve_checkpoint(args.checkpoint)
-        run_config = load_checkpoint(policy).meta.get("config", {})
+        run_config = read_meta(policy).get("config", {})  # without torch: bad input is refused in a moment
         entry = env_entry(run_config.get("env", "imagenav"))
         run_env_config = dict(run_config.get("env_config", {}))
     else:
@@ -135,6 +135,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_eval_config(args, entry.name)
     env_config = played_env_config(entry, cfg, run_env_config)
     out = Path(cfg.out or default_out(str(policy), cfg))
+    if args.checkpoint is not None:
+        from pipeline.checkpoints.files import load_checkpoint
+
+        load_checkpoint(policy)  # the weights against their recorded checksum, before anything is written
     from pipeline.training.evaluate import evaluate_policy
 
     result = evaluate_policy(

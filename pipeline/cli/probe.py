@@ -45,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_sections() -> list[tuple[str, str, type]]:
     """The probe job config (data.*, probe.*), for --help."""
-    from probes import ProbeJobConfig
+    from probes.config import ProbeJobConfig
 
     return [("Probe job config fields (ProbeJobConfig)", "", ProbeJobConfig)]
 
@@ -53,7 +53,7 @@ def config_sections() -> list[tuple[str, str, type]]:
 def _overrides(args: argparse.Namespace) -> list[str]:
     """The flags given, then the trailing key=value pairs, as overrides of ProbeJobConfig."""
     from pipeline.config import route_overrides
-    from probes import ProbeJobConfig
+    from probes.config import ProbeJobConfig
 
     out = []
     if args.data is not None:
@@ -79,9 +79,11 @@ def _asks_for_data_settings(args: argparse.Namespace) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from pipeline.config import load_config
-    from probes import ProbeJobConfig, RowRequest, checkpoint_request, run_probes
+    from probes.config import ProbeJobConfig
 
-    cfg = load_config(ProbeJobConfig, args.config, _overrides(args))
+    cfg = load_config(ProbeJobConfig, args.config, _overrides(args))  # checked before torch loads
+    from probes import RowRequest, checkpoint_request, run_probes
+
     requests = [checkpoint_request(c) for c in args.checkpoint]
     if args.random_init:
         requests.append(RowRequest("random-init"))

@@ -47,7 +47,7 @@ def config_sections() -> list[tuple[str, str, type]]:
     from typing import get_args, get_type_hints
 
     from pipeline.cli import env_sections
-    from pipeline.training.loop import TrainConfig
+    from pipeline.training.config import TrainConfig
 
     envs = get_args(get_type_hints(TrainConfig)["env"])
     return [("Train config fields (TrainConfig)", "", TrainConfig), *env_sections(envs)]
@@ -57,7 +57,7 @@ def _overrides(args: argparse.Namespace) -> list[str]:
     """--ray, then the trailing key=value pairs, as overrides of TrainConfig."""
     from pipeline.cli import chosen_env, env_config_class
     from pipeline.config import route_overrides
-    from pipeline.training.loop import TrainConfig
+    from pipeline.training.config import TrainConfig
 
     env_cls = env_config_class(chosen_env(TrainConfig, args.config, args.overrides))
     return [*([f"ray={args.ray}"] if args.ray else []), *route_overrides(args.overrides, TrainConfig, env_cls)]
@@ -67,7 +67,7 @@ def complete_line(root: Path) -> str | None:
     """What ``--resume`` says of a run with nothing left to do, else None: every iteration is checkpointed and
     logged (a kill between the last checkpoint and its log line leaves that line, and its evaluation, to do).
     Said before the run is opened, so a finished run's folder gets no new file (a TensorBoard events file)."""
-    from pipeline.checkpoints.files import latest_checkpoint
+    from pipeline.checkpoints.folders import latest_checkpoint
     from pipeline.checkpoints.run_folder import unlogged_record
     from pipeline.training.loop import Run
 
@@ -83,12 +83,11 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
     import os
 
-    from pipeline.actors.ray_actors import ray_cluster
     from pipeline.config import load_config
     from pipeline.errors import NavpipeError
-    from pipeline.training.loop import Run, TrainConfig
-    from pipeline.training.ranks import torchrun_world_size
+    from pipeline.training.config import TrainConfig
 
+    # The config is checked first, from torch-free modules: bad input is refused before a network loads.
     if args.resume:
         if args.config or args.overrides:
             raise NavpipeError("--resume continues a run with its saved config; drop --config and overrides")
@@ -100,6 +99,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         cfg = load_config(TrainConfig, args.config, _overrides(args))
         root = Path(args.run or f"runs/{Path(args.config).stem if args.config else 'train'}")
+    from pipeline.actors.ray_actors import ray_cluster
+    from pipeline.training.loop import Run
+    from pipeline.training.ranks import torchrun_world_size
+
     if torchrun_world_size() > 1:
         from pipeline.training.distributed_run import train_on_ranks
 

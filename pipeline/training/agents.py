@@ -8,7 +8,7 @@ from collections.abc import Callable
 import torch
 
 from pipeline.actors.envs import env_entry
-from pipeline.algos.trainer import ModelConfig
+from pipeline.algos.configs import ModelConfig
 from pipeline.errors import NavpipeError
 from pipeline.training.config import TrainConfig
 

@@ -7,8 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from pipeline.actors.envs import env_entry
-from pipeline.algos.imitation import DaggerConfig, ImitationConfig
-from pipeline.algos.trainer import LearnerConfig
+from pipeline.algos.configs import DaggerConfig, ImitationConfig, LearnerConfig
 from pipeline.config import ConfigError
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 
 from pipeline.actors.ray_actors import ray_cluster
-from pipeline.checkpoints.files import remove_checkpoint_temps
+from pipeline.checkpoints.folders import remove_checkpoint_temps
 from pipeline.checkpoints.run_folder import run_lock
 from pipeline.config import ConfigError, from_dict, read_yaml_mapping, to_dict
 from pipeline.store import RolloutDataset

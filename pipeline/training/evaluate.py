@@ -161,7 +161,7 @@ def evaluate_checkpoint(
     """A checkpoint on ``episodes`` drawn episodes of its run's own env config (the training protocol): what a
     training run's held-out evaluation follows, on the task it learns."""
     from pipeline.actors.envs import env_entry
-    from pipeline.checkpoints.files import resolve_checkpoint
+    from pipeline.checkpoints.folders import resolve_checkpoint
 
     checkpoint = resolve_checkpoint(checkpoint)
     return evaluate_policy(

@@ -46,13 +46,8 @@ from pipeline.algos.imitation import (
 )
 from pipeline.algos.tasks import IMAGENAV_VIEWS
 from pipeline.algos.trainer import Learner
-from pipeline.checkpoints.files import (
-    checkpoint_dir,
-    latest_checkpoint,
-    load_agent,
-    load_trainer_state,
-    save_checkpoint,
-)
+from pipeline.checkpoints.files import checkpoint_dir, load_agent, load_trainer_state, save_checkpoint
+from pipeline.checkpoints.folders import latest_checkpoint
 from pipeline.checkpoints.run_folder import append_log, held_run, tensorboard, unlogged_record
 from pipeline.config import from_dict, read_yaml_mapping, save_config, to_dict
 from pipeline.errors import NavpipeError

@@ -32,12 +32,8 @@ import torch
 from tqdm import tqdm
 
 from pipeline.allocator import keep_freed_blocks
-from pipeline.checkpoints.files import (
-    latest_checkpoint,
-    load_checkpoint,
-    read_meta,
-    save_checkpoint,
-)
+from pipeline.checkpoints.files import load_checkpoint, save_checkpoint
+from pipeline.checkpoints.folders import latest_checkpoint, read_meta
 from pipeline.checkpoints.run_folder import (
     append_log,
     check_new_run,

@@ -41,17 +41,11 @@ from tqdm import tqdm
 
 from pipeline.actors.actor import contiguous_runs
 from pipeline.actors.collect import CollectConfig, collect
-from pipeline.algos.imitation import DaggerConfig
+from pipeline.algos.configs import DaggerConfig
 from pipeline.algos.ppo import PPOConfig
 from pipeline.allocator import keep_freed_blocks
-from pipeline.checkpoints.files import (
-    checkpoint_dir,
-    latest_checkpoint,
-    load_agent,
-    load_checkpoint,
-    read_meta,
-    save_checkpoint,
-)
+from pipeline.checkpoints.files import checkpoint_dir, load_agent, load_checkpoint, save_checkpoint
+from pipeline.checkpoints.folders import latest_checkpoint, read_meta
 from pipeline.checkpoints.run_folder import (
     append_log,
     check_new_run,
