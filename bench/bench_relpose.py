@@ -65,7 +65,7 @@ def render_rate(frames: int = 64) -> float:
     """Panoramas per second from the GL renderer (64 px, 4 views) in one scene: the price of a fresh frame."""
     cfg = ImageNavConfig(resolution=64, geom_detail="low")
     scene = Scene(0, load_apartment(cfg.scene_seed, 0, cfg.layout), cfg)
-    poses = random_poses(scene.navigable, scene.apartment.resolution, frames, np.random.default_rng(0))
+    poses = random_poses(scene.navigable, scene.apartment.cell_size, frames, np.random.default_rng(0))
     scene.render_poses(poses[:4], cfg.eye_height)
     t0 = time.perf_counter()
     scene.render_poses(poses, cfg.eye_height)

@@ -55,7 +55,7 @@ def _render_case(renderer: str, n: int, seconds: float, device: str, resolution:
     cfg = from_dict(ImageNavConfig, _env_values(renderer, resolution, rooms))
     scene = Scene(0, load_apartment(cfg.scene_seed, 0, cfg.layout), cfg, device=device)
     rng = np.random.default_rng(0)
-    poses = random_poses(scene.navigable, scene.apartment.resolution, n, rng)
+    poses = random_poses(scene.navigable, scene.apartment.cell_size, n, rng)
     scene.render_poses(poses, cfg.eye_height)  # warm-up: GL context or Warp kernels and buffers
     count, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:

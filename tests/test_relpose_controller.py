@@ -7,6 +7,7 @@ import numpy as np
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pipeline.envs.imagenav.env import ImageNavEnv
 from pipeline.relpose.controller import ControllerConfig, PoseController, TruePosePolicy
+from pipeline.relpose.memory import Motion
 
 TINY = {"resolution": 8, "difficulty": "easy", "max_steps": 60, "layout": {"min_rooms": 1, "max_rooms": 1}}
 
@@ -56,13 +57,13 @@ def test_the_true_pose_controller_is_a_policy_collect_stores(tmp_path):
 
 
 def test_memory_keeps_the_goal_through_a_bad_estimate_and_follows_the_agents_own_turns():
-    c = PoseController(ControllerConfig(turn_threshold_deg=15, memory=0.9, turn_degrees=10, forward_step=0.25))
+    c = PoseController(ControllerConfig(turn_threshold_deg=15, memory=0.9), Motion(turn_degrees=10, forward_step=0.25))
     assert c.act(math.radians(40), 2.0, False) == TURN_LEFT
     assert c.act(math.radians(30), 2.0, False) == TURN_LEFT  # the same goal, seen after the turn
     # One estimate pointing behind the agent does not turn it around: the fused goal is still ahead-left.
     assert c.act(math.radians(-170), 2.0, False) == TURN_LEFT
     # Dead reckoning: estimates that agree with the agent's own turns keep the fused goal where it was.
-    c2 = PoseController(ControllerConfig(turn_threshold_deg=15, memory=0.9, turn_degrees=10))
+    c2 = PoseController(ControllerConfig(turn_threshold_deg=15, memory=0.9), Motion(turn_degrees=10))
     c2.act(math.radians(40), 2.0, False)  # turns left 10 degrees
     first = c2.memory.goal.copy()
     c2.act(math.radians(30), 2.0, False)  # the same goal, 10 degrees less to the left

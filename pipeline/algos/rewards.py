@@ -8,6 +8,7 @@ IceMaze's seed functions, from ``pipeline.envs.icemaze.rewards``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -20,14 +21,18 @@ from pipeline.store import Episode
 def imagenav_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) -> np.ndarray:
     """(T,) float32 rewards of an ImageNav episode under ``reward``, with ``env_config``'s reward constants."""
     from pipeline.envs.imagenav import rules
-    from pipeline.envs.imagenav.config import REWARDS, make_config
+    from pipeline.envs.imagenav.config import REWARDS, ImageNavConfig, make_config
 
     if reward not in REWARDS:
         raise NavpipeError(f"reward={reward!r} is not an ImageNav reward; use one of {list(REWARDS)}")
     success = episode.next_info("success").astype(bool).reshape(-1)
     before = episode.data["info.geodesic_distance"].astype(np.float64).reshape(-1)
     after = episode.next_info("geodesic_distance").astype(np.float64).reshape(-1)
-    return rules.rewards(make_config(env_config), success, before, after, kind=reward).astype(np.float32)
+    # The reward constants are ImageNav's fields; a config of ImageNav's stand-in (pipeline/envs/synthetic.py,
+    # which plays by the same rules) also holds fields of its own (step_seconds), which no reward reads.
+    names = {f.name for f in dataclasses.fields(ImageNavConfig)}
+    cfg = make_config({k: v for k, v in env_config.items() if k in names})
+    return rules.rewards(cfg, success, before, after, kind=reward).astype(np.float32)
 
 
 def icemaze_rewards(episode: Episode, reward: str, env_config: dict[str, Any]) -> np.ndarray:
