@@ -7,7 +7,9 @@
 #   STEP=agent bash experiments/imagenav_full_task.sh  # one step: collect, bands, agent, eval, privileged, ppo,
 #                                                      # relpose (the network retrained on the full task),
 #                                                      # agent_relpose (the agent over that network), swap,
-#                                                      # ppo_long (16 more sparse PPO iterations)
+#                                                      # ppo_long (16 more sparse PPO iterations), ppo_big
+#                                                      # (20 larger, faster ones), true_sampled (the
+#                                                      # privileged agent playing sampled actions)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -57,6 +59,17 @@ if step ppo_long; then  # 16 more sparse-reward PPO iterations from the sparse r
     --run runs/agent_full_ppo_sparse_long --quiet \
     || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_long --quiet
   bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_long
+fi
+if step ppo_big; then  # 20 more sparse iterations from the same checkpoint: 64 episodes each, learning rate 3e-4
+  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_big.yaml \
+    --run runs/agent_full_ppo_sparse_big --quiet \
+    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_big --quiet
+  bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_big
+fi
+if step true_sampled; then  # the privileged agent's last checkpoint repackaged to play sampled actions
+  [ -d runs/agent_full_true_sampled ] || "${NAVPIPE[@]}" relpose-agent \
+    --config configs/relpose/agent_full_true_sampled.yaml --run runs/agent_full_true_sampled --quiet
+  bash experiments/standard_protocol.sh runs/agent_full_true_sampled
 fi
 if step relpose; then  # the network retrained on pairs up to 10 m of the full task, played by the shipped controller
   [ -f runs/relpose_full/logs.jsonl ] || "${NAVPIPE[@]}" relpose --config configs/relpose/correlation_full.yaml \
