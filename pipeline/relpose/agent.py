@@ -183,9 +183,7 @@ class RelPoseAgentPolicy:
 
     def bind_env(self, env_config: dict[str, Any]) -> None:
         """Dead-reckon with the motion of the env played (the actors call this before the first episode)."""
-        motion = Motion.of(env_config)
-        if self.memory > 0:
-            motion.check_dead_reckoning(f"the agent of {self.name}")
+        motion = Motion.for_memory(env_config, self.memory, f"the agent of {self.name}")
         self.memories = [GoalMemory(self.memory, motion) for _ in self.memories]
 
     def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:

@@ -42,14 +42,18 @@ class Motion:
         return cls(float(get("turn_degrees", cls.turn_degrees)), float(get("forward_step", cls.forward_step)),
                    bool(get("slide", cls.slide)))  # fmt: skip
 
-    def check_dead_reckoning(self, who: str) -> None:
-        """Refuse an env whose blocked steps move: a step's displacement along the wall is not known from the
-        action, so the kept goal would drift without a word."""
-        if self.slide:
+    @classmethod
+    def for_memory(cls, env_config: dict[str, Any] | None, memory: float, who: str) -> Motion:
+        """The motion a goal memory of weight ``memory`` dead-reckons with in this env. With memory > 0 an env
+        whose blocked steps move is refused: a step's displacement along the wall is not known from the action,
+        so the kept goal would drift without a word."""
+        motion = cls.of(env_config)
+        if memory > 0 and motion.slide:
             raise NavpipeError(
                 f"{who} keeps the goal by dead reckoning, which needs a blocked step to stay put, but the env "
                 "slides along walls (slide=true): play it with slide=false, or with memory=0 (no dead reckoning)"
             )
+        return motion
 
 
 class GoalMemory:

@@ -180,7 +180,7 @@ def dataset_steps(
     # In seed order: a DAgger iteration a kill interrupted is refilled into other shards, and the passes' order
     # must not depend on how its block was split (one actor writes its seed indices in order).
     shards = sorted(ds.shards(**filters), key=lambda r: (r.seed, r.seed_index_start))
-    motion = replay_motion(ds.manifest.env_config, memory)
+    motion = Motion.for_memory(ds.manifest.env_config, memory, REPLAYED)
     path, key = None, None
     if cache is not None:
         key = {
@@ -206,15 +206,6 @@ def dataset_steps(
     if path is not None:
         _save_steps(steps, path, key)
     return steps
-
-
-def replay_motion(env_config: dict[str, Any], memory: float) -> Motion:
-    """The motion stored episodes were played with (their env config's), which the replayed memory follows as
-    the live one did; an env the memory cannot dead-reckon is refused."""
-    motion = Motion.of(env_config)
-    if memory > 0:
-        motion.check_dead_reckoning("the relpose agent's memory")
-    return motion
 
 
 def _network_digest(net: RelPoseNet) -> str:
@@ -312,6 +303,7 @@ def label_metrics(agent: RelPoseAgent, steps: LabelledSteps | None) -> dict[str,
 
 
 STAGE = "relpose-agent"
+REPLAYED = "the relpose agent's memory"  # who dead-reckons stored episodes (Motion.for_memory)
 DAGGER_SEED_OFFSET = 1000  # DAgger's episodes are seeded cfg.seed + this: never the oracle datasets' seeds
 
 
@@ -328,7 +320,7 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
         missing = [f for f in fields_for(cfg.goal) if f not in ds.schema.names]
         if missing:
             raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
-        replay_motion(ds.manifest.env_config, cfg.memory)
+        Motion.for_memory(ds.manifest.env_config, cfg.memory, REPLAYED)
         stored = int(ds.manifest.env_config.get("resolution", size))
         if stored != size:
             raise NavpipeError(f"dataset {root} holds {stored} px views but the estimator reads {size} px ones; "
@@ -523,7 +515,7 @@ def _train(
         played = _play(cfg, run, k, "ppo", show_progress)
         t1 = time.monotonic()
         episodes = _ppo_episodes(run, cfg, k)
-        motion = replay_motion(cfg.env_config, cfg.memory)
+        motion = Motion.for_memory(cfg.env_config, cfg.memory, REPLAYED)
         steps = labelled_steps(net, episodes, cfg.memory, goal=cfg.goal, motion=motion)
         r = rollout(steps, episodes, cfg.reward, cfg.env_config)
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
