@@ -17,6 +17,7 @@ goal's side first, and away from the side the previous escape took after a secon
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -100,9 +101,7 @@ class PoseController:
 
 def bind_controllers(cfg: ControllerConfig, env_config: dict[str, Any], n: int, who: str) -> list[PoseController]:
     """``n`` fresh controllers that dead-reckon with the env's motion; an env they cannot dead-reckon is refused."""
-    motion = Motion.of(env_config)
-    if cfg.memory > 0:
-        motion.check_dead_reckoning(f"the controller of {who}")
+    motion = Motion.for_memory(env_config, cfg.memory, f"the controller of {who}")
     return [PoseController(cfg, motion) for _ in range(n)]
 
 
@@ -110,58 +109,62 @@ def blocked_steps(infos: list[dict[str, Any]], n: int) -> list[bool]:
     return [bool(infos[i].get("collided", False)) if i < len(infos) else False for i in range(n)]
 
 
-class TruePosePolicy:
+class ControllerPolicy:
+    """What both controller policies share: one :class:`PoseController` per sub-env, bound to the env played,
+    steered by a bearing and distance per sub-env."""
+
+    name: str
+
+    def __init__(self, cfg: ControllerConfig, num_envs: int):
+        self.cfg = cfg
+        self.controllers = [PoseController(cfg) for _ in range(num_envs)]
+
+    def bind_env(self, env_config: dict[str, Any]) -> None:
+        """Dead-reckon with the motion of the env played (the actors call this before the first episode)."""
+        self.controllers = bind_controllers(self.cfg, env_config, len(self.controllers), self.name)
+
+    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
+        self.controllers[env_index].reset()
+
+    def steer(self, bearing: Sequence[float], distance: Sequence[float], infos: list[dict[str, Any]]) -> PolicyOutput:
+        """Each sub-env's controller's action on its goal bearing and distance and whether its last step was
+        blocked."""
+        n = len(self.controllers)
+        hit = blocked_steps(infos, n)
+        actions = np.array(
+            [c.act(float(bearing[i]), float(distance[i]), hit[i]) for i, c in enumerate(self.controllers)]
+        )
+        return PolicyOutput(actions, np.zeros(n, np.float32), np.zeros(n, np.float32))
+
+
+class TruePosePolicy(ControllerPolicy):
     """The controller on the true goal bearing and distance from ``info`` (privileged; the ceiling)."""
 
     name = "pose-controller"
     version = 0
 
     def __init__(self, num_envs: int, cfg: ControllerConfig | None = None):
-        self.cfg = cfg or ControllerConfig()
-        self.controllers = [PoseController(self.cfg) for _ in range(num_envs)]
-
-    def bind_env(self, env_config: dict[str, Any]) -> None:
-        """Dead-reckon with the motion of the env played (the actors call this before the first episode)."""
-        self.controllers = bind_controllers(self.cfg, env_config, len(self.controllers), self.name)
-
-    def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
-        self.controllers[env_index].reset()
+        super().__init__(cfg or ControllerConfig(), num_envs)
 
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
-        n = len(self.controllers)
-        hit = blocked_steps(infos, n)
-        actions = np.array(
-            [c.act(float(infos[i]["goal_bearing"]), float(infos[i]["goal_distance"]), hit[i])
-             for i, c in enumerate(self.controllers)]
-        )  # fmt: skip
-        return PolicyOutput(actions, np.zeros(n, np.float32), np.zeros(n, np.float32))
+        return self.steer([i["goal_bearing"] for i in infos], [i["goal_distance"] for i in infos], infos)
 
 
-class RelPosePolicy:
+class RelPosePolicy(ControllerPolicy):
     """The controller on the relative-pose network's estimate of where the goal panorama was taken."""
 
     def __init__(self, net: RelPoseNet, ckpt, path: Path, num_envs: int, deterministic: bool = True):
         self.net = net.eval()
         self.name = str(path)
         self.version = ckpt.version
-        self.cfg = from_dict(ControllerConfig, ckpt.meta.get("config", {}).get("controller", {}), prefix="controller.")
-        self.controllers = [PoseController(self.cfg) for _ in range(num_envs)]
+        cfg = from_dict(ControllerConfig, ckpt.meta.get("config", {}).get("controller", {}), prefix="controller.")
+        super().__init__(cfg, num_envs)
         self.reader = GoalReader(net, num_envs)
 
-    def bind_env(self, env_config: dict[str, Any]) -> None:
-        """Dead-reckon with the motion of the env played (the actors call this before the first episode)."""
-        self.controllers = bind_controllers(self.cfg, env_config, len(self.controllers), self.name)
-
     def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
-        self.controllers[env_index].reset()
+        super().reset(env_index, seed, augmentation_seed)
         self.reader.reset(env_index)
 
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
-        n = len(self.controllers)
         estimate = self.reader.read(obs)[1]
-        hit = blocked_steps(infos, n)
-        actions = np.array(
-            [c.act(float(estimate.bearing[i]), float(estimate.distance[i]), hit[i])
-             for i, c in enumerate(self.controllers)]
-        )  # fmt: skip
-        return PolicyOutput(actions, np.zeros(n, np.float32), np.zeros(n, np.float32))
+        return self.steer(estimate.bearing, estimate.distance, infos)
