@@ -23,6 +23,7 @@ from pipeline.actors.policies import (
     MixturePolicy,
     OraclePolicy,
     RandomPolicy,
+    bind_to_env,
 )
 from pipeline.config import from_dict, to_dict
 from pipeline.envs import SYNTHETIC_ID
@@ -303,8 +304,7 @@ def make_policy(
         return make_oracle(entry, envs)
     elif spec in named:
         policy = _load(named[spec], f"the {spec} policy of env {entry.name}")(envs.num_envs)
-        if hasattr(policy, "bind_env"):
-            policy.bind_env(dict(env_config or {}))
+        bind_to_env(policy, env_config or {})
     elif is_named_policy(spec):
         raise NavpipeError(f"--policy {spec} is not a policy of env {entry.name}")
     else:

@@ -176,6 +176,12 @@ def _resolve_loader() -> CheckpointLoader:
         ) from None
 
 
+def bind_to_env(policy: Any, env_config: dict[str, Any]) -> None:
+    """Give a policy that has the optional ``bind_env`` hook (pipeline/policy.py) the config its envs play."""
+    if hasattr(policy, "bind_env"):
+        policy.bind_env(dict(env_config))
+
+
 class CheckpointPolicy:
     """A trained policy loaded from a checkpoint path the first time it is used (lazily, in the actor)."""
 
@@ -199,8 +205,7 @@ class CheckpointPolicy:
     def policy(self) -> Policy:
         if self._policy is None:
             policy = _resolve_loader()(self.path, *self._args)
-            if hasattr(policy, "bind_env"):
-                policy.bind_env(self._env_config)
+            bind_to_env(policy, self._env_config)
             self._policy = policy
         return self._policy
 
