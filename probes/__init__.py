@@ -13,8 +13,7 @@ first use, so importing the configs to check one loads no network.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pipeline.lazy import lazy_exports
 
 _LAZY = {
     "ProbeConfig": "probes.config",
@@ -35,10 +34,4 @@ _LAZY = {
     "checkpoint_request": "probes.job",
     "run_probes": "probes.job",
 }
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_LAZY[name]), name)
+__all__, __getattr__ = lazy_exports(__name__, _LAZY)

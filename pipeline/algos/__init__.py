@@ -14,8 +14,7 @@ does not.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pipeline.lazy import lazy_exports
 
 _LAZY = {
     "AugParams": "pipeline.algos.augment",
@@ -36,10 +35,4 @@ _LAZY = {
     "info_nce": "pipeline.algos.ssl",
     "ssl_loss": "pipeline.algos.ssl",
 }
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_LAZY[name]), name)
+__all__, __getattr__ = lazy_exports(__name__, _LAZY)

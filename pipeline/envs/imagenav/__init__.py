@@ -6,8 +6,7 @@ The names below load the env (and MuJoCo) on first use, so importing a light sub
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pipeline.lazy import lazy_exports
 
 _LAZY = {
     "ACTION_NAMES": "pipeline.envs.imagenav.actions",
@@ -17,10 +16,4 @@ _LAZY = {
     "DIFFICULTIES": "pipeline.envs.imagenav.episodes",
     "EpisodeSpec": "pipeline.envs.imagenav.episodes",
 }
-__all__ = sorted(_LAZY)
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(_LAZY[name]), name)
+__all__, __getattr__ = lazy_exports(__name__, _LAZY)
