@@ -21,14 +21,15 @@ import tempfile
 from pathlib import Path
 
 
-def run_short(init: str, iterations: int, episodes: int, actors: int) -> Path:
+def run_short(init: str, iterations: int, episodes: int, actors: int, envs_per_actor: int = 1) -> Path:
     """A PPO run of ``iterations`` from ``init`` on the full task, in a temporary folder."""
     from pipeline.training.relpose_agent import AgentConfig, train_agent
 
     root = Path(tempfile.mkdtemp(prefix="bench_agent_rl-")) / "run"
     cfg = AgentConfig(
         init_from=init, datasets=(), validation_dataset="", dagger_iterations=0, ppo_iterations=iterations,
-        ppo_episodes=episodes, critic_warmup=0, sample_actions=True, actors=actors, steps_cache=None,
+        ppo_episodes=episodes, critic_warmup=0, sample_actions=True, actors=actors, envs_per_actor=envs_per_actor,
+        steps_cache=None,
         env_config={"resolution": 64, "difficulty": "any", "max_steps": 500, "scene_split": "v2"},
     )  # fmt: skip
     train_agent(cfg, root, show_progress=False)
@@ -65,8 +66,13 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=2)
     parser.add_argument("--episodes", type=int, default=16)
     parser.add_argument("--actors", type=int, default=2)
+    parser.add_argument("--envs-per-actor", type=int, default=1, help="sub-envs of each actor's vector env")
     args = parser.parse_args()
-    run = Path(args.run) if args.run else run_short(args.init, args.iterations, args.episodes, args.actors)
+    run = (
+        Path(args.run)
+        if args.run
+        else run_short(args.init, args.iterations, args.episodes, args.actors, args.envs_per_actor)
+    )
     print(f"PPO fine-tuning over the frozen network, {run}\n")
     print(table(run))
 

@@ -13,19 +13,27 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
 NAVPIPE=(.venv/bin/python -m pipeline.cli)
+# Each stage's start and the minutes since the script started, so a run's log gives every stage's wall time.
+stage() { echo "[recipe] $(date -u +%H:%M:%S) +$((SECONDS / 60)) min: $*"; }
 
+stage "1. collect"
 # 1. the data: oracle episodes in training apartments (labels, frames) and in the test scenes (held-out figures)
 STEP=collect bash experiments/imagenav_full_task.sh
+stage "2. relative-pose network"
 # 2. the relative-pose network on pairs up to 10 m of those episodes
 "${NAVPIPE[@]}" relpose --config configs/relpose/correlation_full.yaml --run runs/relpose_full --quiet \
   || "${NAVPIPE[@]}" relpose --resume runs/relpose_full --quiet
+stage "3. BC + DAgger"
 # 3. the agent over it: behaviour cloning on the oracle's labels, then DAgger
 "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_relpose_full.yaml \
   --run runs/agent_full_relpose_full --quiet \
   || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_relpose_full --quiet
+stage "4. PPO"
 # 4. PPO fine-tuning from the last imitation checkpoint, the paper's sparse reward
 "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_relpose_full_ppo.yaml \
   --run runs/agent_full_relpose_full_ppo --quiet \
   || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_relpose_full_ppo --quiet
+stage "5. standard protocol"
 # 5. the standard protocol (test-v1, 420 episodes)
 bash experiments/standard_protocol.sh runs/agent_full_relpose_full_ppo
+stage "done"

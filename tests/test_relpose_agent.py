@@ -292,3 +292,8 @@ def test_ppo_fine_tuning_from_an_imitation_checkpoint_resumes_exactly(tmp_path, 
 def test_ppo_without_sampled_actions_is_refused():
     with pytest.raises(ConfigError, match="needs sample_actions=true"):
         AgentConfig(ppo_iterations=1)
+
+
+def test_a_vector_env_of_no_sub_envs_is_refused():
+    with pytest.raises(ConfigError, match="envs_per_actor=0 must be at least 1"):
+        AgentConfig(envs_per_actor=0)

@@ -109,6 +109,9 @@ class AgentConfig:
     # what was sampled). Required with ppo_iterations > 0.
     sample_actions: bool = False
     actors: int = 2
+    # Sub-envs of each actor's vector env (DAgger's and PPO's episodes): one batched forward of the frozen network
+    # and the agent covers them, the same episodes played.
+    envs_per_actor: int = 1
     seed: int = 0
     threads: int = 2
     env: str = "imagenav"
@@ -142,6 +145,7 @@ class AgentConfig:
             (self.dagger_epochs >= 1, f"dagger_epochs={self.dagger_epochs} must be at least 1"),
             (self.threads >= 1, f"threads={self.threads} must be at least 1"),
             (self.actors >= 1, f"actors={self.actors} must be at least 1 (DAgger's actor processes)"),
+            (self.envs_per_actor >= 1, f"envs_per_actor={self.envs_per_actor} must be at least 1"),
         ]
         for ok, message in checks:
             if not ok:
@@ -444,7 +448,8 @@ def _play(cfg: AgentConfig, run: Path, k: int, phase: str, show_progress: bool) 
         collect(
             CollectConfig(
                 env=cfg.env, policy=str(checkpoint_dir(run, k - 1)), episodes=count, first_index=first,
-                actors=min(cfg.actors, count), formats=("mcap",), out=str(root), split="train", seed=seed,
+                actors=min(cfg.actors, count), envs_per_actor=cfg.envs_per_actor, formats=("mcap",),
+                out=str(root), split="train", seed=seed,
                 episodes_per_shard=per_shard, env_config=dict(cfg.env_config), oracle_mix=mix,
             ),
             show_progress=show_progress,
