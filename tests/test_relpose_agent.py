@@ -12,11 +12,13 @@ import torch
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.checkpoints.files import load_agent, save_checkpoint
 from pipeline.config import ConfigError
+from pipeline.envs.imagenav.actions import MOVE_FORWARD, TURN_LEFT
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.agent import FIELDS, context_dim, fields_for, labelled_steps
 from pipeline.relpose.geometry import angle_to_column
+from pipeline.relpose.memory import TRAIL_DIM
 from pipeline.store import RolloutDataset
 from pipeline.training.relpose_agent import AgentConfig, train_agent
 
@@ -36,17 +38,20 @@ def _collect(out, policy: str, episodes: int, seed: int = 0, oracle_mix: float =
     return RolloutDataset.open(out)
 
 
-@pytest.mark.parametrize("goal", ["estimate", "true"])
-def test_the_inputs_computed_at_stored_steps_are_the_ones_the_agent_acted_on_live(tmp_path, goal):
+@pytest.mark.parametrize(("goal", "trail"), [("estimate", False), ("true", False), ("estimate", True)])
+def test_the_inputs_computed_at_stored_steps_are_the_ones_the_agent_acted_on_live(tmp_path, goal, trail):
     torch.manual_seed(0)
     net = RelPoseNet(**NET)
-    agent = RelPoseAgent(NET, context_dim(net), view_channels=4, hidden=16)
+    agent = RelPoseAgent(NET, context_dim(net, trail), view_channels=4, hidden=16)
     agent.relpose.load_state_dict(net.state_dict())
-    ckpt = save_checkpoint(tmp_path / "agent", 0, agent, config={"memory": 0.9, "goal": goal})
+    ckpt = save_checkpoint(tmp_path / "agent", 0, agent, config={"memory": 0.9, "goal": goal, "trail": trail})
     # The agent plays (argmax) half its steps, the oracle the others: the memory must follow the executed action.
     ds = _collect(tmp_path / "played", str(ckpt), episodes=3, oracle_mix=0.5)
     episodes = list(ds.episodes(fields=[*fields_for(goal), "policy.log_prob"]))
-    steps = labelled_steps(agent.relpose, episodes, memory=0.9, goal=goal)
+    steps = labelled_steps(agent.relpose, episodes, memory=0.9, goal=goal, trail=trail)
+    assert steps.context.shape[1] == context_dim(net, trail)
+    if trail:  # the trail's features vary along the episodes (else the check below would not see them)
+        assert np.ptp(steps.context[:, context_dim(net) :], axis=0).max() > 0.1
     if goal == "true":  # the privileged read-out is one-hot at the stored true bearing's column
         bearing = np.concatenate([ep.data["info.goal_bearing"].reshape(-1) for ep in episodes])
         column = np.floor(angle_to_column(bearing, net.columns) + 0.5).astype(int) % net.columns
@@ -81,13 +86,35 @@ def test_the_context_holds_the_previous_action_and_the_blocked_flag_of_each_step
                                                                 for ep in episodes]))  # fmt: skip
 
 
-def test_training_clones_the_oracle_then_plays_dagger_into_the_runs_own_dataset(tmp_path):
+def test_the_trail_counts_where_the_agent_has_been_around_it_and_how_often_it_was_blocked():
+    from pipeline.relpose.memory import Trail
+
+    trail, scale = Trail(), np.log1p(Trail.CAP)
+    np.testing.assert_array_equal(trail.step(-1, False), np.zeros(TRAIL_DIM))  # the first step: nothing yet
+    for _ in range(4):
+        features = trail.step(MOVE_FORWARD, False)  # 1 m straight ahead, past 0, 0.25, 0.5 and 0.75 m
+    sectors, here, blocked, actions = features[:8], features[8], features[9], features[10:]
+    np.testing.assert_allclose(sectors, np.eye(8)[4] * np.log1p(3) / scale, rtol=1e-6)  # behind it: 0 to 0.5 m
+    np.testing.assert_allclose(here, np.log1p(1) / scale, rtol=1e-6)  # 0.75 m: within half a metre
+    assert blocked == 0 and actions[MOVE_FORWARD] == pytest.approx(1 - 0.8**4) and actions.sum() == actions[1]
+    features = trail.step(MOVE_FORWARD, True)  # blocked: stays at 1 m, beside its last position
+    np.testing.assert_allclose(features[8], np.log1p(2) / scale, rtol=1e-6)
+    assert features[9] == pytest.approx(0.2)
+    for _ in range(18):  # a half turn: what lay behind now lies ahead
+        features = trail.step(TURN_LEFT, False)
+    assert features[:8].argmax() == 0 and features[TRAIL_DIM - 4 + TURN_LEFT] > 0.9
+    trail.reset()
+    np.testing.assert_array_equal(trail.step(-1, False), np.zeros(TRAIL_DIM))
+
+
+@pytest.mark.parametrize("trail", [False, True])
+def test_training_clones_the_oracle_then_plays_dagger_into_the_runs_own_dataset(tmp_path, trail):
     _collect(tmp_path / "oracle", "oracle", episodes=6)
     _collect(tmp_path / "held_out", "oracle", episodes=2, seed=5)
     cfg = AgentConfig(estimator=_estimator(tmp_path / "estimator"), datasets=(str(tmp_path / "oracle"),),
                       validation_dataset=str(tmp_path / "held_out"), epochs=30, batch_size=32, hidden=32,
                       dagger_iterations=1, dagger_episodes=2, actors=1, threads=1, env_config=TINY,
-                      steps_cache=str(tmp_path / "cache"))  # fmt: skip
+                      steps_cache=str(tmp_path / "cache"), trail=trail)  # fmt: skip
     last = train_agent(cfg, tmp_path / "run", show_progress=False)
     lines = [json.loads(x) for x in (tmp_path / "run" / "logs.jsonl").read_text().splitlines()]
     assert [line["version"] for line in lines] == [0, 1]
@@ -101,6 +128,11 @@ def test_training_clones_the_oracle_then_plays_dagger_into_the_runs_own_dataset(
     assert type(agent) is RelPoseAgent
     frozen = load_agent(cfg.estimator)[0].state_dict()
     assert all(torch.equal(frozen[k], v) for k, v in agent.relpose.state_dict().items())  # the network stays frozen
+    assert agent.mlp[0].in_features == cfg.view_channels * agent.relpose.columns + context_dim(agent.relpose, trail)
+    other = dataclasses.replace(cfg, init_from=str(last), datasets=(), dagger_iterations=0)
+    with pytest.raises(NavpipeError, match=f"trained with trail={str(trail).lower()}"):
+        train_agent(dataclasses.replace(other, trail=not trail), tmp_path / "refused", show_progress=False)
+    assert not (tmp_path / "refused").exists()
 
 
 def test_stored_steps_are_encoded_once_and_read_back_for_the_same_shards_and_network(tmp_path, monkeypatch):

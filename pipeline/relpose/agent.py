@@ -28,7 +28,7 @@ from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.policy import PolicyOutput
 from pipeline.relpose.controller import blocked_steps
 from pipeline.relpose.geometry import to_strip
-from pipeline.relpose.memory import GoalMemory, Motion
+from pipeline.relpose.memory import TRAIL_DIM, GoalMemory, Motion, Trail, replay_trail
 from pipeline.relpose.pairs import GOAL_VIEWS, VIEWS
 from pipeline.relpose.readout import GoalReader, GoalReadout, read_out, true_readout
 from pipeline.store import Episode
@@ -37,9 +37,9 @@ LABEL = "info.oracle_action"  # the oracle's action at every stored step, whoeve
 COLLIDED = "info.collided"  # whether the step before this one was blocked
 
 
-def context_dim(net: RelPoseNet) -> int:
-    """The context vector's length for ``net``'s bins."""
-    return net.columns + net.distance_bins + 6 + (NUM_ACTIONS + 1) + 1
+def context_dim(net: RelPoseNet, trail: bool = False) -> int:
+    """The context vector's length for ``net``'s bins, with the trail's features after it or not."""
+    return net.columns + net.distance_bins + 6 + (NUM_ACTIONS + 1) + 1 + (TRAIL_DIM if trail else 0)
 
 
 def context_vector(
@@ -56,6 +56,25 @@ def context_vector(
         [readout.bearing_probs, readout.distance_probs, np.stack(estimate + memory, axis=1), previous,
          np.asarray(collided, np.float32)[:, None]], axis=1,
     ).astype(np.float32)  # fmt: skip
+
+
+def previous_and_blocked(net: RelPoseNet, context: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The previous action (-1: none) and the blocked flag that :func:`context_vector` wrote into ``context``."""
+    first = net.columns + net.distance_bins + 6
+    previous = np.argmax(context[:, first : first + NUM_ACTIONS + 1], axis=1) - 1
+    return previous.astype(np.int64), context[:, first + NUM_ACTIONS + 1] > 0.5
+
+
+def with_trail(net: RelPoseNet, steps: LabelledSteps, motion: Motion | None = None) -> LabelledSteps:
+    """``steps`` with each step's :class:`Trail` features after its context, replayed per episode from the
+    previous actions and blocked flags the context holds: what the policy computes live from the same two."""
+    trail, parts = Trail(motion), []
+    bounds = np.flatnonzero(np.diff(steps.episode)) + 1
+    for rows in np.split(np.arange(len(steps)), bounds):
+        parts.append(replay_trail(trail, *previous_and_blocked(net, steps.context[rows])))
+    features = np.concatenate(parts) if parts else np.zeros((0, TRAIL_DIM), np.float32)
+    context = np.concatenate([steps.context, features], axis=1).astype(np.float32)
+    return LabelledSteps(steps.columns, context, steps.labels, steps.episode)
 
 
 def replay_memory(
@@ -111,10 +130,12 @@ def labelled_steps(
     chunk: int = 16,
     goal: str = "estimate",
     motion: Motion | None = None,
+    trail: bool = False,
 ) -> LabelledSteps:
     """The agent's inputs and labels at every step of ``episodes`` (read with ``fields_for(goal)``), ``chunk``
     episodes encoded at a time. ``goal="true"``: the goal's read-out is the true one (:func:`true_readout`).
-    ``motion``: that of the env that played them (its config's), which the memory dead-reckons with."""
+    ``motion``: that of the env that played them (its config's), which the memory dead-reckons with.
+    ``trail``: the :class:`Trail` features after the context (:func:`with_trail`)."""
     net.eval()
     parts, batch, count = [], [], 0
     gm = GoalMemory(memory, motion)
@@ -160,7 +181,8 @@ def labelled_steps(
             count += chunk
     if batch:
         flush()
-    return LabelledSteps.join(parts)
+    steps = LabelledSteps.join(parts)
+    return with_trail(net, steps, motion) if trail else steps
 
 
 class RelPoseAgentPolicy:
@@ -175,6 +197,8 @@ class RelPoseAgentPolicy:
         memory = float(ckpt.meta.get("config", {}).get("memory", 0.9))
         self.goal = str(ckpt.meta.get("config", {}).get("goal", "estimate"))  # "true": the privileged agent
         self.sample = bool(ckpt.meta.get("config", {}).get("sample_actions", False))
+        self.trail = bool(ckpt.meta.get("config", {}).get("trail", False))  # the Trail's features as inputs
+        self.trails = [Trail() for _ in range(num_envs)]
         self.generators = [torch.Generator().manual_seed(k) for k in range(num_envs)]
         self.memory = memory
         self.memories = [GoalMemory(memory) for _ in range(num_envs)]
@@ -185,9 +209,11 @@ class RelPoseAgentPolicy:
         """Dead-reckon with the motion of the env played (the actors call this before the first episode)."""
         motion = Motion.for_memory(env_config, self.memory, f"the agent of {self.name}")
         self.memories = [GoalMemory(self.memory, motion) for _ in self.memories]
+        self.trails = [Trail(motion) for _ in self.trails]
 
     def reset(self, env_index: int, seed: int, augmentation_seed: int = 0) -> None:
         self.memories[env_index].reset()
+        self.trails[env_index].reset()
         self.reader.reset(env_index)
         self.prev[env_index] = -1
         self.generators[env_index].manual_seed(int(seed))
@@ -211,6 +237,9 @@ class RelPoseAgentPolicy:
              for i, m in enumerate(self.memories)]
         ).reshape(n, 2)  # fmt: skip
         context = context_vector(self.agent.relpose, readout, fused, self.prev, hit)
+        if self.trail:
+            trail = np.stack([t.step(int(self.prev[i]), bool(hit[i])) for i, t in enumerate(self.trails)])
+            context = np.concatenate([context, trail], axis=1)
         columns, context = columns.half(), torch.from_numpy(context)
         logits = self.agent(columns, context)
         if self.sample:

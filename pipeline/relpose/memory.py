@@ -9,7 +9,8 @@ distance is placed in the frame and fused into the kept position as a running av
 and one bad estimate does not turn the agent around.
 
 The controller steers by it (:mod:`pipeline.relpose.controller`), and the learned agent reads it as an input
-(:mod:`pipeline.relpose.agent`); both replay it identically over stored episodes and live ones.
+(:mod:`pipeline.relpose.agent`); both replay it identically over stored episodes and live ones. The agent may
+also read its :class:`Trail`, the places it has been and its recent actions, kept in the same odometry.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.envs.angles import wrap_angle
-from pipeline.envs.imagenav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from pipeline.envs.imagenav.actions import MOVE_FORWARD, NUM_ACTIONS, TURN_LEFT, TURN_RIGHT
 from pipeline.envs.imagenav.config import ImageNavConfig
 from pipeline.errors import NavpipeError
 
@@ -56,18 +57,16 @@ class Motion:
         return motion
 
 
-class GoalMemory:
-    """One episode's odometry pose and fused goal position."""
+class Odometry:
+    """The agent's pose from its episode's start, dead-reckoned from the actions it took."""
 
-    def __init__(self, memory: float, motion: Motion | None = None):
+    def __init__(self, motion: Motion | None = None):
         motion = motion or Motion()
-        self.memory, self.turn, self.forward_step = memory, math.radians(motion.turn_degrees), motion.forward_step
+        self.turn, self.forward_step = math.radians(motion.turn_degrees), motion.forward_step
         self.reset()
 
     def reset(self) -> None:
         self.pose = np.zeros(3)  # odometry (x, y, yaw) from the episode's start
-        self.goal: np.ndarray | None = None  # the fused goal position in the odometry frame
-        self.weight = 0.0
 
     def move(self, action: int | None, collided: bool) -> None:
         """Dead-reckon the action taken last (None at the episode's start), blocked or not."""
@@ -75,6 +74,19 @@ class GoalMemory:
             self.pose[:2] += self.forward_step * np.array([math.cos(self.pose[2]), math.sin(self.pose[2])])
         elif action in (TURN_LEFT, TURN_RIGHT):
             self.pose[2] += self.turn if action == TURN_LEFT else -self.turn
+
+
+class GoalMemory(Odometry):
+    """One episode's odometry pose and fused goal position."""
+
+    def __init__(self, memory: float, motion: Motion | None = None):
+        self.memory = memory
+        super().__init__(motion)
+
+    def reset(self) -> None:
+        super().reset()
+        self.goal: np.ndarray | None = None  # the fused goal position in the odometry frame
+        self.weight = 0.0
 
     def fuse(self, bearing: float, distance: float) -> tuple[float, float]:
         """Fuse an estimate (bearing radians CCW from the heading, distance metres) and return the fused goal's
@@ -94,3 +106,58 @@ class GoalMemory:
         first step: none), then :meth:`fuse` this step's estimate."""
         self.move(None if action is None or action < 0 else int(action), bool(collided))
         return self.fuse(float(bearing), float(distance))
+
+
+class Trail(Odometry):
+    """Where the agent has been and what it did lately, kept by the same odometry: what a policy needs to tell
+    that it is stuck against a wall, turning on the spot or walking a loop, none of which one step shows.
+
+    Each step gives :data:`TRAIL_DIM` numbers: for each of :data:`SECTORS` equal sectors around the agent
+    (sector 0 straight ahead, counter-clockwise), how many of its earlier positions lie in that direction within
+    ``RADIUS`` metres, then how many lie within ``HERE`` metres of where it stands (both log-scaled to [0, 1]),
+    the share of recent steps that were blocked and the recent share of each action (running averages at rate
+    ``RATE``)."""
+
+    SECTORS, RADIUS, HERE, RATE, CAP = 8, 2.0, 0.5, 0.8, 64
+
+    def reset(self) -> None:
+        super().reset()
+        self.visited: list[tuple[float, float]] = []
+        self.blocked = 0.0
+        self.actions = np.zeros(NUM_ACTIONS)
+
+    def step(self, action: int | None, collided: bool) -> np.ndarray:
+        """Move by the action taken last (None, or a negative id: none, at an episode's first step), then the
+        trail's features at the pose reached (the position reached is added after they are read)."""
+        action = None if action is None or action < 0 else int(action)
+        self.move(action, bool(collided))
+        self.blocked = self.RATE * self.blocked + (1 - self.RATE) * float(collided)
+        if action is not None:
+            self.actions *= self.RATE
+            self.actions[action] += 1 - self.RATE
+        x, y, yaw = self.pose
+        sectors, here = np.zeros(self.SECTORS), 0
+        if self.visited:
+            offset = np.asarray(self.visited) - (x, y)
+            distance = np.hypot(offset[:, 0], offset[:, 1])
+            here = int((distance < self.HERE).sum())
+            around = (distance >= self.HERE) & (distance < self.RADIUS)
+            width = 2 * math.pi / self.SECTORS
+            bearing = np.arctan2(offset[around, 1], offset[around, 0]) - yaw
+            sector = np.floor(np.mod(bearing + width / 2, 2 * math.pi) / width).astype(np.int64) % self.SECTORS
+            sectors = np.bincount(sector, minlength=self.SECTORS).astype(np.float64)
+        self.visited.append((float(x), float(y)))
+        scale = math.log1p(self.CAP)
+        counts = np.minimum(np.log1p(np.append(sectors, here)) / scale, 1.0)
+        return np.concatenate([counts, [self.blocked], self.actions]).astype(np.float32)
+
+
+TRAIL_DIM = Trail.SECTORS + 1 + 1 + NUM_ACTIONS
+
+
+def replay_trail(trail: Trail, prev_action: np.ndarray, collided: np.ndarray) -> np.ndarray:
+    """(T, TRAIL_DIM) the trail's features over one episode's steps, from its start."""
+    trail.reset()
+    if len(prev_action) == 0:
+        return np.zeros((0, TRAIL_DIM), np.float32)
+    return np.stack([trail.step(int(a), bool(h)) for a, h in zip(prev_action, collided, strict=True)])

@@ -60,7 +60,7 @@ from pipeline.config import ConfigError, save_config, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
-from pipeline.relpose.agent import GOALS, LabelledSteps, context_dim, fields_for, labelled_steps
+from pipeline.relpose.agent import GOALS, LabelledSteps, context_dim, fields_for, labelled_steps, with_trail
 from pipeline.relpose.memory import Motion
 from pipeline.store import RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.manifest import is_dataset
@@ -84,6 +84,9 @@ class AgentConfig:
     # Where the agent's goal comes from: "estimate", the frozen network's read-out; "true", the env's true
     # bearing and distance (privileged, like PointNav's GPS and compass: separates estimation from navigation).
     goal: str = "estimate"
+    # Read the Trail too (pipeline/relpose/memory.py): where the agent has been, how often it was blocked and what
+    # it did lately, the memory that tells a wall it keeps walking into or a loop it keeps walking.
+    trail: bool = False
     view_channels: int = 8  # column features kept per column
     hidden: int = 256
     epochs: int = 6  # behaviour cloning: passes over the oracle's steps
@@ -171,11 +174,13 @@ def dataset_steps(
     show_progress: bool = False,
     cache: str | Path | None = None,
     goal: str = "estimate",
+    trail: bool = False,
     **filters: Any,
 ) -> LabelledSteps:
     """The labelled steps of a dataset's episodes (the first ``max_episodes`` in seed order; 0: all), streamed:
     decoded panoramas are held a few episodes at a time. With ``cache``, read from there when the same steps were
-    computed before (the same shards, network, memory and goal source), else computed and written there."""
+    computed before (the same shards, network, memory and goal source), else computed and written there. The
+    cache holds the inputs without the trail, which ``trail`` adds from them (:func:`with_trail`)."""
     ds = RolloutDataset.open(dataset_root(root))
     fields = fields_for(goal)
     missing = [f for f in fields if f not in ds.schema.names]
@@ -196,7 +201,7 @@ def dataset_steps(
         path = Path(cache) / f"{Path(root).name}-{digest}.safetensors"
         cached = _load_steps(path, key) if path.exists() else None
         if cached is not None:
-            return cached
+            return with_trail(net, cached, motion) if trail else cached
     episodes = (ep for record in shards for ep in read_record(ds.root, record, ds.schema, fields))
     episodes = itertools.islice(episodes, max_episodes or None)
     total = min(max_episodes or math.inf, sum(r.episodes for r in shards))
@@ -209,7 +214,7 @@ def dataset_steps(
     steps = labelled_steps(net, itertools.chain([first], episodes), memory, goal=goal, motion=motion)
     if path is not None:
         _save_steps(steps, path, key)
-    return steps
+    return with_trail(net, steps, motion) if trail else steps
 
 
 def _network_digest(net: RelPoseNet) -> str:
@@ -337,6 +342,10 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
         if any(not torch.equal(frozen[k], v) for k, v in net.state_dict().items() if k in frozen):
             raise NavpipeError(f"init_from={cfg.init_from} was trained over another network than "
                                f"estimator={cfg.estimator}; pass the estimator it was trained over")  # fmt: skip
+        if bool(init.meta.get("config", {}).get("trail", False)) != cfg.trail:
+            raise NavpipeError(f"init_from={cfg.init_from} was trained with trail="
+                               f"{str(bool(init.meta.get('config', {}).get('trail', False))).lower()}; "
+                               "set trail to match (its inputs are another length)")  # fmt: skip
         for key in ("view_channels", "hidden"):
             if init.meta["agent_kwargs"].get(key) != getattr(cfg, key):
                 raise NavpipeError(f"init_from={cfg.init_from} has {key}={init.meta['agent_kwargs'].get(key)}; "
@@ -373,7 +382,7 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
         torch.set_num_threads(cfg.threads)
         keep_freed_blocks()  # encoding chunks of a few hundred panoramas: reuse the blocks, do not remap them
         oracle = LabelledSteps.join(
-            [dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache, cfg.goal)
+            [dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache, cfg.goal, cfg.trail)
              for root in cfg.datasets]
         ) if cfg.datasets and (cfg.init_from is None or cfg.dagger_iterations) else None  # fmt: skip
         held_out = (
@@ -384,6 +393,7 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
                 show_progress=show_progress,
                 cache=cfg.steps_cache,
                 goal=cfg.goal,
+                trail=cfg.trail,
             )
             if cfg.validation_dataset
             else None
@@ -399,7 +409,9 @@ def _start(
     """A new agent, optimizer and generator, or those of the latest checkpoint; its version (-1: none yet) and
     the run's wall time so far."""
     torch.manual_seed(cfg.seed)
-    agent = RelPoseAgent(relpose_kwargs, context_dim(net), cfg.view_channels, cfg.hidden, critic=cfg.ppo_iterations > 0)
+    agent = RelPoseAgent(
+        relpose_kwargs, context_dim(net, cfg.trail), cfg.view_channels, cfg.hidden, critic=cfg.ppo_iterations > 0
+    )
     agent.relpose.load_state_dict(net.state_dict())
     if cfg.init_from is not None:  # the imitation run's actor; a critic it lacks starts fresh
         agent.load_state_dict(load_checkpoint(cfg.init_from).state_dict, strict=False)
@@ -521,7 +533,7 @@ def _train(
         t1 = time.monotonic()
         episodes = _ppo_episodes(run, cfg, k)
         motion = Motion.for_memory(cfg.env_config, cfg.memory, REPLAYED)
-        steps = labelled_steps(net, episodes, cfg.memory, goal=cfg.goal, motion=motion)
+        steps = labelled_steps(net, episodes, cfg.memory, goal=cfg.goal, motion=motion, trail=cfg.trail)
         r = rollout(steps, episodes, cfg.reward, cfg.env_config)
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         warmup = k - cfg.dagger_iterations <= cfg.critic_warmup
@@ -544,4 +556,4 @@ def _train(
 
 def _played(net: RelPoseNet, run: Path, cfg: AgentConfig, k: int) -> LabelledSteps:
     """The labelled steps DAgger iteration ``k`` played (checkpoint k-1's episodes), in seed order."""
-    return dataset_steps(net, run / "dagger", cfg.memory, goal=cfg.goal, policy_version=[k - 1])
+    return dataset_steps(net, run / "dagger", cfg.memory, goal=cfg.goal, trail=cfg.trail, policy_version=[k - 1])
