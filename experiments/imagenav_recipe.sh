@@ -7,8 +7,8 @@
 #   bash experiments/imagenav_recipe.sh
 #
 # Stage times measured on the 2-core CPU (docs/RESULTS.md, "ImageNav under the standard protocol"; collect,
-# network and imitation with other runs on the cores, PPO idle): collect 9 + 1 min, network 25 min (its configured
-# budget), BC + DAgger 7-13 min, PPO 7 min, evaluation 15-25 min: about 75 minutes.
+# network and imitation with other runs on the cores, PPO idle): collect 9 + 1 min, network 25 min (900 steps,
+# its step budget), BC + DAgger 7-13 min, PPO 7 min, evaluation 15-25 min: about 75 minutes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE

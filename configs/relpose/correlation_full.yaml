@@ -13,7 +13,8 @@ max_distance: 10.0
 distance_bins: 40
 eval_band: [1.0, 10.0]
 eval_pairs: 3000
-minutes: 25
+minutes: 0  # no wall-clock budget: a step budget gives the same network on any machine and under any load
+max_steps: 900  # what 25 minutes gave on the 2 idle cores
 eval_every: 100
 learning_rate: 1.0e-3
 threads: 1
