@@ -4,8 +4,9 @@ The agent (:class:`pipeline.models.relpose_agent.RelPoseAgent`) sees, each step,
 features of the current panorama and a context vector (:func:`context_vector`): the network's bearing and
 distance distributions for the goal panorama, their point estimates, the goal fused over the episode by dead
 reckoning (:class:`pipeline.relpose.memory.GoalMemory`, the controller's memory), the previous action and
-whether it was blocked. It learns the oracle's action from them: behaviour cloning on stored oracle episodes,
-then DAgger (:mod:`pipeline.training.relpose_agent`).
+whether it was blocked, and for an agent trained with ``trail=true`` its :class:`pipeline.relpose.memory.Trail`
+(where it has been around it, how often it was blocked, what it did lately). It learns the oracle's action from
+them: behaviour cloning on stored oracle episodes, then DAgger (:mod:`pipeline.training.relpose_agent`).
 
 The network is frozen, so the inputs of every stored step can be computed once (:func:`labelled_steps`), and the
 same code computes them live (:class:`RelPoseAgentPolicy`): a stored episode replays the memory exactly as the
