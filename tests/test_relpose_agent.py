@@ -26,6 +26,11 @@ TINY = {"resolution": 16, "difficulty": "easy", "max_steps": 12, "layout": {"min
 NET = {"image_size": 16, "dim": 16, "width": 8, "hidden": 8, "distance_bins": 8}
 
 
+def net_dim(agent: RelPoseAgent) -> int:
+    """The frozen network's feature channels (the agent's column input)."""
+    return agent.view.in_channels
+
+
 def _estimator(root) -> str:
     torch.manual_seed(0)
     return str(save_checkpoint(root, 0, RelPoseNet(**NET), config={}))
@@ -129,10 +134,18 @@ def test_training_clones_the_oracle_then_plays_dagger_into_the_runs_own_dataset(
     frozen = load_agent(cfg.estimator)[0].state_dict()
     assert all(torch.equal(frozen[k], v) for k, v in agent.relpose.state_dict().items())  # the network stays frozen
     assert agent.mlp[0].in_features == cfg.view_channels * agent.relpose.columns + context_dim(agent.relpose, trail)
-    other = dataclasses.replace(cfg, init_from=str(last), datasets=(), dagger_iterations=0)
-    with pytest.raises(NavpipeError, match=f"trained with trail={str(trail).lower()}"):
-        train_agent(dataclasses.replace(other, trail=not trail), tmp_path / "refused", show_progress=False)
-    assert not (tmp_path / "refused").exists()
+    other = dataclasses.replace(cfg, init_from=str(last), datasets=(), dagger_iterations=0, trail=not trail)
+    if trail:  # an agent that reads the trail cannot start one that does not
+        with pytest.raises(NavpipeError, match="trained with trail=true"):
+            train_agent(other, tmp_path / "other", show_progress=False)
+        assert not (tmp_path / "other").exists()
+        return
+    # One that does not may start one that does: the trail's inputs start at zero weight, the same actions.
+    widened, _ = load_agent(train_agent(other, tmp_path / "other", show_progress=False))
+    columns, context = torch.randn(5, net_dim(agent), agent.relpose.columns), torch.rand(5, context_dim(agent.relpose))
+    trail_inputs = torch.rand(5, TRAIL_DIM)
+    with torch.no_grad():
+        torch.testing.assert_close(widened(columns, torch.cat([context, trail_inputs], 1)), agent(columns, context))
 
 
 def test_stored_steps_are_encoded_once_and_read_back_for_the_same_shards_and_network(tmp_path, monkeypatch):

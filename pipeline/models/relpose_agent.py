@@ -70,6 +70,16 @@ class RelPoseAgent(nn.Module):
             raise ValueError("this RelPoseAgent has no critic (built with critic=False)")
         return self.critic(self.inputs(columns, context).detach())[:, 0]
 
+    def load_actor(self, state: dict[str, torch.Tensor]) -> None:
+        """Load another agent's actor (and frozen network), whose context may be shorter than this one's: the
+        inputs it lacked, at the context's end, get zero weight, so this agent acts exactly as that one did
+        until training gives them weight. A critic it lacks is left as built."""
+        state = dict(state)
+        w, own = state.get("mlp.0.weight"), self.mlp[0].weight
+        if w is not None and w.shape[1] < own.shape[1]:
+            state["mlp.0.weight"] = torch.cat([w, w.new_zeros(w.shape[0], own.shape[1] - w.shape[1])], dim=1)
+        self.load_state_dict(state, strict=False)
+
     def actor_parameters(self) -> list[nn.Parameter]:
         """What imitation and the actor's PPO step train: everything but the frozen network and the critic."""
         return [p for name, p in self.named_parameters() if p.requires_grad and not name.startswith("critic.")]

@@ -100,6 +100,8 @@ class AgentConfig:
     dagger: DaggerConfig = field(default_factory=lambda: DaggerConfig(beta0=0.5, decay=0.5))
     # Start from this RelPoseAgent checkpoint (an imitation run's) instead of behaviour cloning: checkpoint 0
     # holds its weights, and the run goes on with DAgger and/or PPO. Its frozen network must be ``estimator``.
+    # One trained without the trail may start a run with trail=true: the trail's inputs start at zero weight, so
+    # checkpoint 0 acts as it did, and only the run's own training (PPO's reward) teaches the agent to use them.
     init_from: str | None = None
     # PPO fine-tuning after DAgger: each iteration plays ppo_episodes with the latest checkpoint (sampled
     # actions) into <run>/ppo, then one PPO update on them with rewards recomputed from stored info.
@@ -342,10 +344,9 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
         if any(not torch.equal(frozen[k], v) for k, v in net.state_dict().items() if k in frozen):
             raise NavpipeError(f"init_from={cfg.init_from} was trained over another network than "
                                f"estimator={cfg.estimator}; pass the estimator it was trained over")  # fmt: skip
-        if bool(init.meta.get("config", {}).get("trail", False)) != cfg.trail:
-            raise NavpipeError(f"init_from={cfg.init_from} was trained with trail="
-                               f"{str(bool(init.meta.get('config', {}).get('trail', False))).lower()}; "
-                               "set trail to match (its inputs are another length)")  # fmt: skip
+        if bool(init.meta.get("config", {}).get("trail", False)) and not cfg.trail:
+            raise NavpipeError(f"init_from={cfg.init_from} was trained with trail=true, which this run's agent "
+                               "would not read; set trail=true")  # fmt: skip
         for key in ("view_channels", "hidden"):
             if init.meta["agent_kwargs"].get(key) != getattr(cfg, key):
                 raise NavpipeError(f"init_from={cfg.init_from} has {key}={init.meta['agent_kwargs'].get(key)}; "
@@ -414,7 +415,7 @@ def _start(
     )
     agent.relpose.load_state_dict(net.state_dict())
     if cfg.init_from is not None:  # the imitation run's actor; a critic it lacks starts fresh
-        agent.load_state_dict(load_checkpoint(cfg.init_from).state_dict, strict=False)
+        agent.load_actor(load_checkpoint(cfg.init_from).state_dict)
     rng = np.random.default_rng(cfg.seed)
     last = latest_checkpoint(run)
     if last is None:
