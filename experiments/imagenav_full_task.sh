@@ -9,7 +9,9 @@
 #                                                      # agent_relpose (the agent over that network), swap,
 #                                                      # ppo_long (16 more sparse PPO iterations), ppo_big
 #                                                      # (20 larger, faster ones), true_sampled (the
-#                                                      # privileged agent playing sampled actions)
+#                                                      # privileged agent playing sampled actions), trail
+#                                                      # (the trail as an input), strict (a 0.75 m training
+#                                                      # success radius)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -92,4 +94,17 @@ if step swap; then  # the goal-swap control of the shipped policy and the contro
     --out runs/protocol/shipped_goal_swap --quiet goal_swap=210
   [ -f runs/protocol/controller_goal_swap/results.json ] || "${NAVPIPE[@]}" eval \
     --checkpoint models/imagenav_relpose --out runs/protocol/controller_goal_swap --quiet goal_swap=210
+fi
+if step trail; then  # the trail as an input: learned from imitation on, and given to PPO alone (zero weights)
+  for run in agent_full_trail agent_full_trail_ppo agent_full_ppo_sparse_trail; do
+    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/$run.yaml" --run "runs/$run" --quiet \
+      || "${NAVPIPE[@]}" relpose-agent --resume "runs/$run" --quiet
+  done
+  bash experiments/standard_protocol.sh runs/agent_full_trail_ppo runs/agent_full_ppo_sparse_trail
+fi
+if step strict; then  # sparse PPO with success judged at 0.75 m in training (the test keeps 1 m)
+  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_strict.yaml \
+    --run runs/agent_full_ppo_sparse_strict --quiet \
+    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_strict --quiet
+  bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_strict
 fi

@@ -6,9 +6,9 @@
 #
 #   bash experiments/imagenav_recipe.sh
 #
-# Stage times measured on the 2-core CPU (docs/RESULTS.md, "ImageNav under the standard protocol"; collect,
-# network and imitation with other runs on the cores, PPO idle): collect 9 + 1 min, network 25 min (900 steps,
-# its step budget), BC + DAgger 7-13 min, PPO 7 min, evaluation 15-25 min: about 75 minutes.
+# Stage times, the script run end to end from an empty datasets/ on the 2-core CPU with 1-3 other runs on the
+# cores (docs/RESULTS.md, "ImageNav under the standard protocol"): collect 4 min, network 19 min (900 steps), BC +
+# DAgger 22 min, PPO 24 min, evaluation 10 min: about 80 minutes. It ended at SR 0.66 / SPL 0.56.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
