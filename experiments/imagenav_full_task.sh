@@ -11,7 +11,8 @@
 #                                                      # (20 larger, faster ones), true_sampled (the
 #                                                      # privileged agent playing sampled actions), trail
 #                                                      # (the trail as an input), strict (a 0.75 m training
-#                                                      # success radius)
+#                                                      # success radius), onpolicy (the network trained on
+#                                                      # the agent's own frames too)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -107,4 +108,13 @@ if step strict; then  # sparse PPO with success judged at 0.75 m in training (th
     --run runs/agent_full_ppo_sparse_strict --quiet \
     || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_strict --quiet
   bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_strict
+fi
+if step onpolicy; then  # the network trained on the agent's own frames too, the agent over it, its sparse PPO
+  "${NAVPIPE[@]}" relpose --config configs/relpose/correlation_onpolicy.yaml --run runs/relpose_onpolicy --quiet \
+    || "${NAVPIPE[@]}" relpose --resume runs/relpose_onpolicy --quiet
+  for run in agent_full_onpolicy agent_full_onpolicy_ppo; do
+    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/$run.yaml" --run "runs/$run" --quiet \
+      || "${NAVPIPE[@]}" relpose-agent --resume "runs/$run" --quiet
+  done
+  bash experiments/standard_protocol.sh runs/agent_full_onpolicy_ppo
 fi
