@@ -50,3 +50,15 @@ def test_train_configs_load():
     for path in sorted((ROOT / "configs" / "train").glob("*.yaml")):
         cfg = load_config(TrainConfig, path)
         Run(ROOT / "runs" / "never-created", cfg)  # resolves and validates the env config too
+
+
+def test_relpose_configs_load():
+    """Every configs/relpose file is a config of its stage: the networks' (relpose) or the agents' (relpose-agent)."""
+    from pipeline.config import load_config
+    from pipeline.training.relpose import RelPoseConfig
+    from pipeline.training.relpose_agent import AgentConfig
+
+    paths = sorted((ROOT / "configs" / "relpose").glob("*.yaml"))
+    assert len(paths) > 10
+    for path in paths:
+        load_config(AgentConfig if path.name.startswith("agent") else RelPoseConfig, path)
