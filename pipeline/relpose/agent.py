@@ -38,9 +38,15 @@ LABEL = "info.oracle_action"  # the oracle's action at every stored step, whoeve
 COLLIDED = "info.collided"  # whether the step before this one was blocked
 
 
+def previous_slot(net: RelPoseNet) -> int:
+    """Where the previous action's one-hot begins in :func:`context_vector`'s layout (after the two distributions
+    and the six numbers of the estimate and the fused goal); the blocked flag follows it."""
+    return net.columns + net.distance_bins + 6
+
+
 def context_dim(net: RelPoseNet, trail: bool = False) -> int:
     """The context vector's length for ``net``'s bins, with the trail's features after it or not."""
-    return net.columns + net.distance_bins + 6 + (NUM_ACTIONS + 1) + 1 + (TRAIL_DIM if trail else 0)
+    return previous_slot(net) + (NUM_ACTIONS + 1) + 1 + (TRAIL_DIM if trail else 0)
 
 
 def context_vector(
@@ -61,7 +67,7 @@ def context_vector(
 
 def previous_and_blocked(net: RelPoseNet, context: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The previous action (-1: none) and the blocked flag that :func:`context_vector` wrote into ``context``."""
-    first = net.columns + net.distance_bins + 6
+    first = previous_slot(net)
     previous = np.argmax(context[:, first : first + NUM_ACTIONS + 1], axis=1) - 1
     return previous.astype(np.int64), context[:, first + NUM_ACTIONS + 1] > 0.5
 
@@ -73,8 +79,7 @@ def with_trail(net: RelPoseNet, steps: LabelledSteps, motion: Motion | None = No
     bounds = np.flatnonzero(np.diff(steps.episode)) + 1
     for rows in np.split(np.arange(len(steps)), bounds):
         parts.append(replay_trail(trail, *previous_and_blocked(net, steps.context[rows])))
-    features = np.concatenate(parts) if parts else np.zeros((0, TRAIL_DIM), np.float32)
-    context = np.concatenate([steps.context, features], axis=1).astype(np.float32)
+    context = np.concatenate([steps.context, np.concatenate(parts)], axis=1).astype(np.float32)
     return LabelledSteps(steps.columns, context, steps.labels, steps.episode)
 
 

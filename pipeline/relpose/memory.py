@@ -57,6 +57,12 @@ class Motion:
         return motion
 
 
+def taken(action: int | None) -> int | None:
+    """The action taken last as :meth:`Odometry.move` reads it: None, or a negative id as stored for an episode's
+    first step, is none."""
+    return None if action is None or action < 0 else int(action)
+
+
 class Odometry:
     """The agent's pose from its episode's start, dead-reckoned from the actions it took."""
 
@@ -104,7 +110,7 @@ class GoalMemory(Odometry):
     def step(self, action: int | None, collided: bool, bearing: float, distance: float) -> tuple[float, float]:
         """One step: :meth:`move` by the action taken last (None, or a negative id as stored for an episode's
         first step: none), then :meth:`fuse` this step's estimate."""
-        self.move(None if action is None or action < 0 else int(action), bool(collided))
+        self.move(taken(action), bool(collided))
         return self.fuse(float(bearing), float(distance))
 
 
@@ -129,7 +135,7 @@ class Trail(Odometry):
     def step(self, action: int | None, collided: bool) -> np.ndarray:
         """Move by the action taken last (None, or a negative id: none, at an episode's first step), then the
         trail's features at the pose reached (the position reached is added after they are read)."""
-        action = None if action is None or action < 0 else int(action)
+        action = taken(action)
         self.move(action, bool(collided))
         self.blocked = self.RATE * self.blocked + (1 - self.RATE) * float(collided)
         if action is not None:
