@@ -12,7 +12,8 @@
 #                                                      # privileged agent playing sampled actions), trail
 #                                                      # (the trail as an input), strict (a 0.75 m training
 #                                                      # success radius), onpolicy (the network trained on
-#                                                      # the agent's own frames too)
+#                                                      # the agent's own frames too), ssl (sparse and dense
+#                                                      # PPO with the self-supervised loss: Table 1 rows 8, 6)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -55,6 +56,14 @@ if step ppo; then  # PPO fine-tuning from the imitation agent, sparse and dense 
       --run "runs/agent_full_ppo_$reward" --quiet \
       || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_$reward" --quiet
     bash experiments/standard_protocol.sh "runs/agent_full_ppo_$reward"
+  done
+fi
+if step ssl; then  # the same PPO with the self-supervised loss beside it: Table 1 rows 8 and 6, equal frames
+  for reward in sparse dense; do
+    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/agent_full_ppo_${reward}_ssl.yaml" \
+      --run "runs/agent_full_ppo_${reward}_ssl" --quiet \
+      || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_${reward}_ssl" --quiet
+    bash experiments/standard_protocol.sh "runs/agent_full_ppo_${reward}_ssl"
   done
 fi
 if step ppo_long; then  # 16 more sparse-reward PPO iterations from the sparse run's last checkpoint

@@ -4,12 +4,14 @@ it acts on live, its memory is the controller's, and its training stage clones a
 import dataclasses
 import json
 import os
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
 
 from pipeline.actors.collect import CollectConfig, collect
+from pipeline.algos.configs import SSLTrainConfig
 from pipeline.checkpoints.files import load_agent, save_checkpoint
 from pipeline.config import ConfigError
 from pipeline.envs.imagenav.actions import MOVE_FORWARD, TURN_LEFT
@@ -19,6 +21,7 @@ from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.agent import FIELDS, context_dim, fields_for, labelled_steps
 from pipeline.relpose.geometry import angle_to_column
 from pipeline.relpose.memory import TRAIL_DIM
+from pipeline.relpose.pairs import VIEWS
 from pipeline.store import RolloutDataset
 from pipeline.training.relpose_agent import AgentConfig, train_agent
 
@@ -342,3 +345,72 @@ def test_ppo_without_sampled_actions_is_refused():
 def test_a_vector_env_of_no_sub_envs_is_refused():
     with pytest.raises(ConfigError, match="envs_per_actor=0 must be at least 1"):
         AgentConfig(envs_per_actor=0)
+
+
+# ------------------------------------------------------------------------------------------ SSL beside PPO
+def test_ssl_strips_are_laid_out_as_the_network_reads_them_and_train_only_the_column_map():
+    """The augmented views go back into the strip the policy's features come from, and the loss's gradient
+    reaches the agent's column map and the projection, never the frozen network or the action MLP."""
+    from pipeline.relpose.geometry import to_strip
+    from pipeline.training.relpose_agent_ssl import ColumnContrast, column_ssl, strips
+
+    views = np.random.default_rng(0).integers(0, 255, (3, 16, 16, 4, 3), dtype=np.uint8)  # (B, H, W, 4, 3)
+    views = np.moveaxis(views, 3, 1)  # (B, 4, H, W, 3)
+    expected = to_strip(views)  # (B, H, 4W, 3)
+    got = strips(torch.from_numpy(views).permute(0, 1, 4, 2, 3))
+    np.testing.assert_array_equal(got.permute(0, 2, 3, 1).numpy(), expected)
+
+    torch.manual_seed(0)
+    net = RelPoseNet(**NET)
+    agent = RelPoseAgent(NET, context_dim(net), view_channels=4, hidden=8, critic=True)
+    agent.relpose.load_state_dict(net.state_dict())
+    cfg = SSLTrainConfig(enabled=True, batch_size=4)
+    contrast = ColumnContrast(agent, cfg)
+    episodes = [SimpleNamespace(data={v: views[:, k] for k, v in enumerate(VIEWS)})]
+    ssl = column_ssl(contrast, net, episodes, cfg, image_size=16)
+    out = ssl.loss(agent, torch.arange(3), torch.Generator().manual_seed(0))
+    out.loss.backward()
+    grads = {name for name, p in [*agent.named_parameters(), *contrast.named_parameters()] if p.grad is not None}
+    assert grads == {"view.weight", "view.bias", *(f"projection.net.{i}.{w}" for i in (0, 2) for w in ("weight",
+                     "bias"))}  # fmt: skip
+    before = contrast.target_view.weight.clone()
+    with torch.no_grad():
+        agent.view.weight.add_(1.0)
+    contrast.update_target(agent)
+    moved = contrast.target_view.weight - before
+    torch.testing.assert_close(moved, torch.full_like(moved, 1.0 - cfg.momentum))  # the EMA step, m = 0.999
+
+
+def test_ppo_with_ssl_logs_the_contrast_after_the_warm_up_and_resumes_exactly(tmp_path, monkeypatch):
+    """SSL runs in the updates that move the actor, its projection and EMA branch are in the trainer state, and a
+    run killed after an SSL update resumes to the unkilled run's checkpoints."""
+    import pipeline.training.relpose_agent as stage
+    from pipeline.cli import main
+
+    imitation = train_agent(_agent_cfg(tmp_path, dagger_iterations=0), tmp_path / "bc", show_progress=False)
+    cfg = _agent_cfg(tmp_path, init_from=str(imitation), dagger_iterations=0, datasets=(), ppo_iterations=3,
+                     ppo_episodes=2, sample_actions=True, critic_warmup=1, reward="sparse",
+                     ssl=SSLTrainConfig(enabled=True, batch_size=4))  # fmt: skip
+    train_agent(cfg, tmp_path / "unkilled", show_progress=False)
+    lines = [json.loads(x) for x in (tmp_path / "unkilled" / "logs.jsonl").read_text().splitlines()]
+    assert "ppo/ssl_loss" not in lines[1] and all(0 < line["ppo/ssl_loss"] < 10 for line in lines[2:])
+    start, last = (load_agent(tmp_path / "unkilled" / "checkpoints" / f"ckpt_00000{i}")[0] for i in (1, 3))
+    assert not torch.equal(start.view.weight, last.view.weight), "neither PPO nor SSL moved the column map"
+    real = stage.collect
+
+    def kill_in_the_third_ppo_block(c, show_progress=False):
+        if c.first_index == 4:
+            raise KeyboardInterrupt
+        real(c, show_progress)
+
+    monkeypatch.setattr(stage, "collect", kill_in_the_third_ppo_block)
+    with pytest.raises(KeyboardInterrupt):
+        train_agent(cfg, tmp_path / "killed", show_progress=False)
+    monkeypatch.undo()
+    assert main(["relpose-agent", "--resume", str(tmp_path / "killed"), "--quiet"]) == 0
+    assert _weights(tmp_path / "killed") == _weights(tmp_path / "unkilled")
+
+
+def test_ssl_without_ppo_is_refused():
+    with pytest.raises(ConfigError, match="ssl.enabled=true needs ppo_iterations > 0"):
+        AgentConfig(ssl=SSLTrainConfig(enabled=True))

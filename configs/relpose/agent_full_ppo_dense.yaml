@@ -1,6 +1,6 @@
 # PPO fine-tuning of the imitation agent (configs/relpose/agent_full.yaml, its last DAgger checkpoint) on the
-# full task with the paper's dense reward, recomputed from stored info. The frozen network has no SSL loss to
-# add (its encoder does not learn here), so the paper's rows 5-8 reduce to dense against sparse.
+# full task with the paper's dense reward, recomputed from stored info: Table 1 row 5 at this scale
+# (agent_full_ppo_dense_ssl.yaml adds the self-supervised loss).
 estimator: models/imagenav_relpose
 init_from: runs/agent_full/checkpoints/ckpt_000003
 datasets: []

@@ -41,7 +41,7 @@ from tqdm import tqdm
 
 from pipeline.actors.actor import contiguous_runs
 from pipeline.actors.collect import CollectConfig, collect
-from pipeline.algos.configs import DaggerConfig
+from pipeline.algos.configs import DaggerConfig, SSLTrainConfig
 from pipeline.algos.ppo import PPOConfig
 from pipeline.allocator import keep_freed_blocks
 from pipeline.checkpoints.files import checkpoint_dir, load_agent, load_checkpoint, save_checkpoint
@@ -67,6 +67,7 @@ from pipeline.store.manifest import is_dataset
 from pipeline.store.readers import read_record
 from pipeline.training.relpose import CPU_TASK
 from pipeline.training.relpose_agent_ppo import RL_FIELDS, ppo_update, rollout
+from pipeline.training.relpose_agent_ssl import ColumnContrast, column_ssl
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,9 @@ class AgentConfig:
     reward: str = "sparse"  # ImageNav's dense (eq. 2) or sparse (eq. 3) reward, recomputed from stored info
     critic_warmup: int = 1  # the first PPO iterations update the critic only, so early advantages are sane
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(learning_rate=3e-4, num_minibatches=4))
+    # The paper's self-supervised loss beside PPO (Table 1 rows 6 and 8), on the agent's column map, the one visual
+    # layer it trains (pipeline/training/relpose_agent_ssl.py); off by default.
+    ssl: SSLTrainConfig = field(default_factory=SSLTrainConfig)
     # Play sampled actions instead of the argmax: PPO's behaviour policy (its ratio needs the probabilities of
     # what was sampled). Required with ppo_iterations > 0.
     sample_actions: bool = False
@@ -132,6 +136,10 @@ class AgentConfig:
             (self.ppo_episodes >= 1, f"ppo_episodes={self.ppo_episodes} must be at least 1"),
             (self.critic_warmup >= 0, f"critic_warmup={self.critic_warmup} must be >= 0"),
             (self.reward in ("dense", "sparse"), f"reward={self.reward!r} is not one of ['dense', 'sparse']"),
+            (
+                not self.ssl.enabled or self.ppo_iterations > 0,
+                "ssl.enabled=true needs ppo_iterations > 0: the self-supervised loss runs beside PPO's updates",
+            ),
             (
                 self.sample_actions or not self.ppo_iterations,
                 "ppo_iterations > 0 needs sample_actions=true: PPO learns from the probabilities of sampled actions",
@@ -406,9 +414,9 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
 
 def _start(
     cfg: AgentConfig, run: Path, net: RelPoseNet, relpose_kwargs: dict[str, Any]
-) -> tuple[RelPoseAgent, torch.optim.Optimizer, np.random.Generator, int, float]:
-    """A new agent, optimizer and generator, or those of the latest checkpoint; its version (-1: none yet) and
-    the run's wall time so far."""
+) -> tuple[RelPoseAgent, ColumnContrast | None, torch.optim.Optimizer, np.random.Generator, int, float]:
+    """A new agent, its SSL modules (None without ``ssl.enabled``), optimizer and generator, or those of the
+    latest checkpoint; its version (-1: none yet) and the run's wall time so far."""
     torch.manual_seed(cfg.seed)
     agent = RelPoseAgent(
         relpose_kwargs, context_dim(net, cfg.trail), cfg.view_channels, cfg.hidden, critic=cfg.ppo_iterations > 0
@@ -416,24 +424,29 @@ def _start(
     agent.relpose.load_state_dict(net.state_dict())
     if cfg.init_from is not None:  # the imitation run's actor; a critic it lacks starts fresh
         agent.load_actor(load_checkpoint(cfg.init_from).state_dict)
+    contrast = ColumnContrast(agent, cfg.ssl) if cfg.ssl.enabled else None  # its EMA branch: the init's map
     rng = np.random.default_rng(cfg.seed)
     last = latest_checkpoint(run)
     if last is None:
-        return agent, optimizer(agent, cfg, 0), rng, -1, 0.0
+        return agent, contrast, optimizer(agent, cfg, 0, contrast), rng, -1, 0.0
     version = int(read_meta(last)["version"])
-    opt = optimizer(agent, cfg, version)
+    opt = optimizer(agent, cfg, version, contrast)
     saved = restore_state(last, agent, opt, rng)
-    return agent, opt, rng, version, float(saved["wall_s"])
+    if contrast is not None:
+        contrast.load_state_dict(saved["ssl"])
+    return agent, contrast, opt, rng, version, float(saved["wall_s"])
 
 
-def optimizer(agent: RelPoseAgent, cfg: AgentConfig, version: int) -> torch.optim.Optimizer:
+def optimizer(
+    agent: RelPoseAgent, cfg: AgentConfig, version: int, contrast: ColumnContrast | None = None
+) -> torch.optim.Optimizer:
     """The optimizer that wrote checkpoint ``version``: imitation's AdamW over the actor up to the last DAgger
-    checkpoint, PPO's Adam over actor and critic after it."""
+    checkpoint, PPO's Adam over actor and critic (and the SSL projection, with ``contrast``) after it."""
     if version <= cfg.dagger_iterations:
         return torch.optim.AdamW(agent.actor_parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
-    return torch.optim.Adam(
-        [p for p in agent.parameters() if p.requires_grad], lr=cfg.ppo.learning_rate, eps=cfg.ppo.adam_eps
-    )
+    params = [p for p in agent.parameters() if p.requires_grad]
+    params += list(contrast.projection.parameters()) if contrast is not None else []
+    return torch.optim.Adam(params, lr=cfg.ppo.learning_rate, eps=cfg.ppo.adam_eps)
 
 
 PPO_SEED_OFFSET = 2000  # PPO's episodes: seeds of their own, never DAgger's or the oracle datasets'
@@ -488,7 +501,7 @@ def _train(
     show_progress: bool,
 ) -> Path:
     """BC (checkpoint 0), then the DAgger iterations, from a fresh start or the latest checkpoint."""
-    agent, opt, rng, version, wall_before = _start(cfg, run, net, relpose_kwargs)
+    agent, contrast, opt, rng, version, wall_before = _start(cfg, run, net, relpose_kwargs)
     started = time.monotonic() - wall_before
     writer = tensorboard(run)
     recorded = unlogged_record(run)
@@ -506,6 +519,8 @@ def _train(
         line = {"version": k, "steps": steps, "loss": round(loss, 4), **label_metrics(agent, held_out),
                 **extra, "wall_s": round(time.monotonic() - started, 1)}  # fmt: skip
         state = {**exact_state(opt, rng), "wall_s": line["wall_s"]}
+        if contrast is not None:
+            state["ssl"] = contrast.state_dict()
         path = save_checkpoint(run, k, agent, config=to_dict(cfg), frames=steps, trainer_state=state,
                                extra={"metrics": line, "log": line})  # fmt: skip
         append_log(run, line, writer)
@@ -528,7 +543,7 @@ def _train(
     fresh_ppo_optimizer = version <= cfg.dagger_iterations  # the optimizer in hand is imitation's
     for k in range(max(version, cfg.dagger_iterations) + 1, cfg.dagger_iterations + cfg.ppo_iterations + 1):
         if fresh_ppo_optimizer:
-            opt, fresh_ppo_optimizer = optimizer(agent, cfg, k), False
+            opt, fresh_ppo_optimizer = optimizer(agent, cfg, k, contrast), False
         t0 = time.monotonic()
         played = _play(cfg, run, k, "ppo", show_progress)
         t1 = time.monotonic()
@@ -538,7 +553,9 @@ def _train(
         r = rollout(steps, episodes, cfg.reward, cfg.env_config)
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         warmup = k - cfg.dagger_iterations <= cfg.critic_warmup
-        stats = ppo_update(agent, opt, r, cfg.ppo, gen, value_only=warmup)
+        size = int(relpose_kwargs.get("image_size", 64))
+        ssl = None if contrast is None or warmup else column_ssl(contrast, net, episodes, cfg.ssl, size)
+        stats = ppo_update(agent, opt, r, cfg.ppo, gen, value_only=warmup, ssl=ssl)
         t2 = time.monotonic()
         frames = sum(r.lengths)
         success = np.mean([bool(ep.meta.get("success")) for ep in episodes])
@@ -548,7 +565,7 @@ def _train(
             rates.update(collect_fps=frames / max(t1 - t0, 1e-9), fps=frames / max(t2 - t0, 1e-9))
         last = checkpoint(k, stats["ppo/pg_loss"], {**stats, "ppo/frames": frames, "sr": float(success),
                           "spl": float(np.mean([ep.meta.get("spl", 0.0) for ep in episodes])), **rates})  # fmt: skip
-        del episodes, r
+        del episodes, r, ssl
     bar.close()
     if writer is not None:
         writer.close()

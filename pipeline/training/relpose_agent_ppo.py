@@ -22,6 +22,7 @@ from pipeline.algos.rewards import episode_rewards
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.agent import LabelledSteps
 from pipeline.store import Episode
+from pipeline.training.relpose_agent_ssl import ColumnSSL
 
 # What an update reads of each stored step beyond the agent's inputs: the behaviour log-prob and the reward's info.
 RL_FIELDS = ("policy.log_prob", "info.success", "info.geodesic_distance")
@@ -82,8 +83,10 @@ def ppo_update(
     ppo: PPOConfig,
     generator: torch.Generator,
     value_only: bool = False,
+    ssl: ColumnSSL | None = None,
 ) -> dict[str, float]:
-    """``ppo.update_epochs`` passes of ``ppo.num_minibatches`` minibatches of steps; the losses' means."""
+    """``ppo.update_epochs`` passes of ``ppo.num_minibatches`` minibatches of steps; the losses' means. With
+    ``ssl``, each minibatch that moves the actor adds the self-supervised loss on panoramas drawn from it."""
     columns, context = r.steps.columns, torch.from_numpy(r.steps.context)
     with torch.no_grad():
         values = agent.value(columns, context)
@@ -92,6 +95,8 @@ def ppo_update(
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
     params = [p for group in opt.param_groups for p in group["params"]]
     logs: dict[str, list[float]] = {"pg_loss": [], "v_loss": [], "entropy": [], "approx_kl": [], "clip_fraction": []}
+    if ssl is not None and not value_only:
+        logs.update({"ssl_loss": [], "ssl_accuracy": []})
     ones = torch.ones(1)
     for _ in range(ppo.update_epochs):
         order = torch.randperm(len(returns), generator=generator)
@@ -105,10 +110,17 @@ def ppo_update(
             v_loss = value_loss(agent.value(columns[batch], context[batch]), values[batch], returns[batch],
                                 ones.expand(len(batch)), ppo.clip_coef, ppo.clip_value_loss)  # fmt: skip
             loss = ppo.vf_coef * v_loss if value_only else pg + ppo.vf_coef * v_loss - ppo.ent_coef * entropy
+            contrast = ssl.loss(agent, batch, generator) if ssl is not None and not value_only else None
+            if contrast is not None:
+                loss = loss + ssl.cfg.weight * contrast.loss
+                logs["ssl_loss"].append(float(contrast.loss.detach()))
+                logs["ssl_accuracy"].append(float(contrast.accuracy))
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, ppo.max_grad_norm)
             opt.step()
+            if contrast is not None:
+                ssl.contrast.update_target(agent)
             for key, value in (("pg_loss", pg), ("v_loss", v_loss), ("entropy", entropy), ("approx_kl", kl),
                                ("clip_fraction", clipped)):  # fmt: skip
                 logs[key].append(float(value.detach()))

@@ -1,0 +1,103 @@
+"""The paper's self-supervised loss (section 4.4) beside the learned agent's PPO over the frozen network.
+
+The agent's visual pathway is the frozen network's column features of the current panorama, then its own column
+map (:attr:`pipeline.models.relpose_agent.RelPoseAgent.view`). The map is the one visual layer PPO trains, so it
+is the encoder the loss trains here, as the paper's loss trains the encoder its RL shares:
+
+    x1, x2 = strong_aug(x), strong_aug(x)             every view of every panorama drawn on its own (appendix C)
+    z1 = g_theta(mean_n relu(view(f(strip(x1)))))      f: the frozen strip encoder; view: the agent's column map
+    z2 = g_omega(mean_n relu(view_omega(f(strip(x2))))) the EMA copies of the map and the projection, no gradient
+    L_SSL = InfoNCE(z1, z2), in-batch negatives       equation 4, temperature 0.07, momentum 0.999 (Table 3)
+
+The augmented views are put back into the strip the network reads (:data:`pipeline.relpose.geometry.STRIP_ORDER`),
+so the loss sees the features the policy sees. The frozen network below the map does not learn, which bounds what
+the loss can change: it is reported beside PPO alone (Table 1 rows 6 and 8 against 5 and 7), not assumed to help.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from pipeline.algos.augment import AugParams, StrongAugment
+from pipeline.algos.configs import SSLTrainConfig
+from pipeline.algos.ssl import InfoNCEOutput, ProjectionHead, ema_update, info_nce
+from pipeline.models.relpose import RelPoseNet
+from pipeline.models.relpose_agent import RelPoseAgent
+from pipeline.relpose.geometry import STRIP_ORDER
+from pipeline.relpose.pairs import VIEWS
+from pipeline.store import Episode
+
+
+class ColumnContrast(nn.Module):
+    """What the loss adds to the agent: the online projection g_theta and the EMA branch (the column map's copy
+    and the projection's). The online column map is the agent's own, passed at call time, so the optimizer and
+    the checkpoint hold it once; the EMA branch starts as a copy of the online one."""
+
+    def __init__(self, agent: RelPoseAgent, cfg: SSLTrainConfig) -> None:
+        super().__init__()
+        width = agent.view.out_channels
+        self.projection = ProjectionHead(width, cfg.projection_hidden or width, cfg.projection_dim)
+        self.target_view = copy.deepcopy(agent.view).requires_grad_(False)
+        self.target_projection = copy.deepcopy(self.projection).requires_grad_(False)
+        self.momentum = cfg.momentum
+
+    def update_target(self, agent: RelPoseAgent) -> None:
+        """The EMA step for the map and the projection; called after every optimizer step the loss was in."""
+        ema_update(self.target_view, agent.view, self.momentum)
+        ema_update(self.target_projection, self.projection, self.momentum)
+
+
+def stored_views(episodes: list[Episode]) -> torch.Tensor:
+    """(sum T, 4, 3, H, W) uint8: every stored step's four views, in the order the steps are labelled."""
+    views = np.concatenate([np.stack([ep.data[v] for v in VIEWS], axis=1) for ep in episodes])
+    return torch.from_numpy(views).permute(0, 1, 4, 2, 3)
+
+
+def strips(views: torch.Tensor) -> torch.Tensor:
+    """(B, 4, 3, H, W) float views -> (B, 3, H, 4W) strips in STRIP_ORDER, as :func:`to_strip` lays them out."""
+    ordered = views[:, list(STRIP_ORDER)]
+    b, v, c, h, w = ordered.shape
+    return ordered.permute(0, 2, 3, 1, 4).reshape(b, c, h, v * w)
+
+
+def pooled(view: nn.Conv1d, features: torch.Tensor) -> torch.Tensor:
+    """(B, dim, N) column features -> (B, C): the column map's output averaged over the strip (section 4.4's
+    average pooling over the frames and their pixels)."""
+    return torch.relu(view(features)).mean(-1)
+
+
+@dataclass
+class ColumnSSL:
+    """One update's SSL: the loss's modules, the rollout's stored views (one per labelled step) and settings."""
+
+    contrast: ColumnContrast
+    net: RelPoseNet
+    views: torch.Tensor
+    cfg: SSLTrainConfig
+    augment: StrongAugment
+
+    def loss(self, agent: RelPoseAgent, batch: torch.Tensor, generator: torch.Generator) -> InfoNCEOutput:
+        """Equation 4 on ``cfg.batch_size`` panoramas drawn from the PPO minibatch ``batch`` (step indices)."""
+        pick = batch[torch.randperm(len(batch), generator=generator)[: self.cfg.batch_size]]
+        panoramas = self.views[pick]
+        draws = AugParams.stack([self.augment.sample(panoramas.shape[:2], generator) for _ in range(2)])
+        x1, x2 = self.augment.apply(panoramas.expand(2, *panoramas.shape), draws).unbind(0)
+        with torch.no_grad():  # the network below the column map is frozen
+            f1 = self.net.encoder.column_features(strips(x1))
+            f2 = self.net.encoder.column_features(strips(x2))
+            z2 = self.contrast.target_projection(pooled(self.contrast.target_view, f2))
+        z1 = self.contrast.projection(pooled(agent.view, f1))
+        return info_nce(z1, z2, self.cfg.temperature)
+
+
+def column_ssl(
+    contrast: ColumnContrast, net: RelPoseNet, episodes: list[Episode], cfg: SSLTrainConfig, image_size: int
+) -> ColumnSSL:
+    """The SSL of one PPO update over ``episodes`` (the rollout's, in its step order)."""
+    return ColumnSSL(contrast, net, stored_views(episodes), cfg, StrongAugment(mode="inconsistent",
+                     image_size=image_size))  # fmt: skip
