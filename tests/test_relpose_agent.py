@@ -373,29 +373,41 @@ def test_ssl_strips_are_laid_out_as_the_network_reads_them_and_train_only_the_co
     grads = {name for name, p in [*agent.named_parameters(), *contrast.named_parameters()] if p.grad is not None}
     assert grads == {"view.weight", "view.bias", *(f"projection.net.{i}.{w}" for i in (0, 2) for w in ("weight",
                      "bias"))}  # fmt: skip
-    before = contrast.target_view.weight.clone()
+    before = contrast.target_tuned.weight.clone()
     with torch.no_grad():
         agent.view.weight.add_(1.0)
     contrast.update_target(agent)
-    moved = contrast.target_view.weight - before
+    moved = contrast.target_tuned.weight - before
     torch.testing.assert_close(moved, torch.full_like(moved, 1.0 - cfg.momentum))  # the EMA step, m = 0.999
 
 
-def test_ppo_with_ssl_logs_the_contrast_after_the_warm_up_and_resumes_exactly(tmp_path, monkeypatch):
+@pytest.mark.parametrize("tune_top", [False, True])
+def test_ppo_with_ssl_logs_the_contrast_after_the_warm_up_and_resumes_exactly(tmp_path, monkeypatch, tune_top):
     """SSL runs in the updates that move the actor, its projection and EMA branch are in the trainer state, and a
-    run killed after an SSL update resumes to the unkilled run's checkpoints."""
+    run killed after an SSL update resumes to the unkilled run's checkpoints. With a tuned top, PPO and SSL move
+    it, and the learner's columns at stored steps are the ones the moved top acted on."""
     import pipeline.training.relpose_agent as stage
     from pipeline.cli import main
+    from pipeline.training.relpose_agent_ppo import rollout
 
     imitation = train_agent(_agent_cfg(tmp_path, dagger_iterations=0), tmp_path / "bc", show_progress=False)
     cfg = _agent_cfg(tmp_path, init_from=str(imitation), dagger_iterations=0, datasets=(), ppo_iterations=3,
-                     ppo_episodes=2, sample_actions=True, critic_warmup=1, reward="sparse",
+                     ppo_episodes=2, sample_actions=True, critic_warmup=1, reward="sparse", tune_top=tune_top,
                      ssl=SSLTrainConfig(enabled=True, batch_size=4))  # fmt: skip
     train_agent(cfg, tmp_path / "unkilled", show_progress=False)
     lines = [json.loads(x) for x in (tmp_path / "unkilled" / "logs.jsonl").read_text().splitlines()]
     assert "ppo/ssl_loss" not in lines[1] and all(0 < line["ppo/ssl_loss"] < 10 for line in lines[2:])
-    start, last = (load_agent(tmp_path / "unkilled" / "checkpoints" / f"ckpt_00000{i}")[0] for i in (1, 3))
+    start, moved, last = (load_agent(tmp_path / "unkilled" / "checkpoints" / f"ckpt_00000{i}")[0] for i in (1, 2, 3))
     assert not torch.equal(start.view.weight, last.view.weight), "neither PPO nor SSL moved the column map"
+    if tune_top:
+        assert not torch.equal(start.top.columns.weight, last.top.columns.weight), "the top was not tuned"
+        assert "agent/val_accuracy" not in lines[2]  # the held-out steps hold the frozen network's columns
+    episodes = stage._ppo_episodes(tmp_path / "unkilled", cfg, 3)  # played by checkpoint 2, after an update
+    r = rollout(labelled_steps(moved.relpose, episodes, 0.9), episodes, "sparse", cfg.env_config, moved)
+    with torch.no_grad():
+        logits = moved(r.columns(moved, torch.arange(len(r.actions))), torch.from_numpy(r.steps.context))
+    log_probs = torch.log_softmax(logits, -1).gather(1, r.actions[:, None])[:, 0]
+    np.testing.assert_allclose(log_probs, r.old_log_probs, atol=1e-3)
     real = stage.collect
 
     def kill_in_the_third_ppo_block(c, show_progress=False):
@@ -409,6 +421,11 @@ def test_ppo_with_ssl_logs_the_contrast_after_the_warm_up_and_resumes_exactly(tm
     monkeypatch.undo()
     assert main(["relpose-agent", "--resume", str(tmp_path / "killed"), "--quiet"]) == 0
     assert _weights(tmp_path / "killed") == _weights(tmp_path / "unkilled")
+
+
+def test_a_tuned_top_without_an_imitation_init_or_with_dagger_is_refused():
+    with pytest.raises(ConfigError, match="tune_top=true needs init_from, dagger_iterations=0"):
+        AgentConfig(tune_top=True, ppo_iterations=1, sample_actions=True)
 
 
 def test_ssl_without_ppo_is_refused():

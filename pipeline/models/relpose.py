@@ -103,9 +103,23 @@ class StripEncoder(nn.Module):
 
     def column_features(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) float images in [0, 1] -> (B, dim, W / 8)."""
-        x = self.convs(images - 0.5)  # (B, width, rows, N)
-        b, c, h, n = x.shape
-        return self.columns(x.reshape(b, c * h, n))
+        return self.top(self.trunk(images))
+
+    def trunk(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) float images in [0, 1] -> (B, 2 * width, rows, N): every conv block but the last."""
+        return self.convs[:-1](images - 0.5)
+
+    def top(self, trunk: torch.Tensor) -> torch.Tensor:
+        """The trunk's output -> (B, dim, N): the last conv block and the column map, the part an agent can tune
+        (:class:`pipeline.models.relpose_agent.TunedTop`)."""
+        return encoder_top(self.convs[-1], self.columns, trunk)
+
+
+def encoder_top(block: nn.Module, columns: nn.Conv1d, trunk: torch.Tensor) -> torch.Tensor:
+    """A strip encoder's last conv block then its column map (height folded into channels) on trunk features."""
+    x = block(trunk)  # (B, width, rows, N)
+    b, c, h, n = x.shape
+    return columns(x.reshape(b, c * h, n))
 
 
 class RelPoseViewEncoder(StripEncoder):

@@ -9,6 +9,10 @@ Its inputs, per step:
   their read-outs, the goal fused over the episode by dead reckoning, the previous action, whether it was
   blocked).
 
+With ``tuned_top`` the column features are the agent's own: a copy of the network's last encoder block and column
+map (:class:`TunedTop`) over the frozen trunk's features, which PPO (and the self-supervised loss) may tune while
+the goal's read-out stays the frozen network's. It starts as the network's, so it acts as the agent it starts from.
+
 A per-column linear map shrinks the column features (their direction kept: column k is always the same
 bearing), and an MLP turns both into action logits. The network stays frozen, so its direction and distance
 estimates, learned from millions of stored pairs, are not traded away by the far fewer action labels; and its
@@ -17,12 +21,32 @@ features can be computed once per stored frame.
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from torch import nn
 
 from pipeline.envs.imagenav.actions import NUM_ACTIONS
 from pipeline.models.recorded import records_kwargs
-from pipeline.models.relpose import RelPoseNet
+from pipeline.models.relpose import RelPoseNet, StripEncoder, encoder_top
+
+
+class TunedTop(nn.Module):
+    """A trainable copy of a strip encoder's last conv block and column map: frozen trunk features (float16, as
+    stored) -> (B, dim, N) column features."""
+
+    def __init__(self, encoder: StripEncoder):
+        super().__init__()
+        self.block = copy.deepcopy(encoder.convs[-1]).requires_grad_(True)
+        self.columns = copy.deepcopy(encoder.columns).requires_grad_(True)
+
+    def start_from(self, encoder: StripEncoder) -> None:
+        """Take the encoder's own weights: the agent then reads exactly the frozen network's column features."""
+        self.block.load_state_dict(encoder.convs[-1].state_dict())
+        self.columns.load_state_dict(encoder.columns.state_dict())
+
+    def forward(self, trunk: torch.Tensor) -> torch.Tensor:
+        return encoder_top(self.block, self.columns, trunk.float())
 
 
 class RelPoseAgent(nn.Module):
@@ -30,10 +54,17 @@ class RelPoseAgent(nn.Module):
 
     @records_kwargs
     def __init__(
-        self, relpose: dict, context_dim: int, view_channels: int = 8, hidden: int = 256, critic: bool = False
+        self,
+        relpose: dict,
+        context_dim: int,
+        view_channels: int = 8,
+        hidden: int = 256,
+        critic: bool = False,
+        tuned_top: bool = False,
     ):
         super().__init__()
         self.relpose = RelPoseNet(**relpose).requires_grad_(False).eval()
+        self.top = TunedTop(self.relpose.encoder) if tuned_top else None
         dim = int(relpose.get("dim", 64))
         self.view = nn.Conv1d(dim, view_channels, 1)
         self.mlp = nn.Sequential(
@@ -55,6 +86,11 @@ class RelPoseAgent(nn.Module):
         super().train(mode)
         self.relpose.eval()  # frozen: always in inference mode
         return self
+
+    @torch.no_grad()
+    def trunk(self, strips: torch.Tensor) -> torch.Tensor:
+        """(B, H, 4H, 3) uint8 strips -> the frozen trunk's features, float16 (what a stored step keeps)."""
+        return self.relpose.encoder.trunk(strips.permute(0, 3, 1, 2).float().div_(255.0)).half()
 
     def inputs(self, columns: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         """The MLPs' input: the shrunk column features beside the context."""
@@ -81,5 +117,6 @@ class RelPoseAgent(nn.Module):
         self.load_state_dict(state, strict=False)
 
     def actor_parameters(self) -> list[nn.Parameter]:
-        """What imitation and the actor's PPO step train: everything but the frozen network and the critic."""
+        """What imitation and the actor's PPO step train: everything but the frozen network and the critic (the
+        tuned top included)."""
         return [p for name, p in self.named_parameters() if p.requires_grad and not name.startswith("critic.")]

@@ -232,6 +232,8 @@ class RelPoseAgentPolicy:
     def act(self, obs: dict[str, np.ndarray], infos: list[dict[str, Any]]) -> PolicyOutput:
         n = len(self.memories)
         columns, readout = self.reader.read(obs)
+        if self.agent.top is not None:  # its own column features, over the frozen trunk's
+            columns = self.agent.top(self.agent.trunk(torch.from_numpy(to_strip(np.asarray(obs["rgb"])))))
         if self.goal == "true":
             bearing = [float(info["goal_bearing"]) for info in infos]
             readout = true_readout(

@@ -114,6 +114,10 @@ class AgentConfig:
     # The paper's self-supervised loss beside PPO (Table 1 rows 6 and 8), on the agent's column map, the one visual
     # layer it trains (pipeline/training/relpose_agent_ssl.py); off by default.
     ssl: SSLTrainConfig = field(default_factory=SSLTrainConfig)
+    # PPO (and the self-supervised loss) tune the agent's own copy of the network's last encoder block and column
+    # map, over the frozen trunk (pipeline/models/relpose_agent.py:TunedTop); the goal's read-out stays frozen.
+    # It starts as the network's, from an imitation agent (init_from), so only PPO's iterations train it.
+    tune_top: bool = False
     # Play sampled actions instead of the argmax: PPO's behaviour policy (its ratio needs the probabilities of
     # what was sampled). Required with ppo_iterations > 0.
     sample_actions: bool = False
@@ -136,6 +140,11 @@ class AgentConfig:
             (self.ppo_episodes >= 1, f"ppo_episodes={self.ppo_episodes} must be at least 1"),
             (self.critic_warmup >= 0, f"critic_warmup={self.critic_warmup} must be >= 0"),
             (self.reward in ("dense", "sparse"), f"reward={self.reward!r} is not one of ['dense', 'sparse']"),
+            (
+                not self.tune_top or bool(self.init_from and not self.dagger_iterations and self.ppo_iterations),
+                "tune_top=true needs init_from, dagger_iterations=0 and ppo_iterations > 0: PPO tunes the top of an "
+                "imitation agent",
+            ),
             (
                 not self.ssl.enabled or self.ppo_iterations > 0,
                 "ssl.enabled=true needs ppo_iterations > 0: the self-supervised loss runs beside PPO's updates",
@@ -308,8 +317,9 @@ def _passes(
 
 @torch.no_grad()
 def label_metrics(agent: RelPoseAgent, steps: LabelledSteps | None) -> dict[str, float]:
-    """Held-out label accuracy and NLL (``agent/val_accuracy``, ``agent/val_nll``)."""
-    if steps is None:
+    """Held-out label accuracy and NLL (``agent/val_accuracy``, ``agent/val_nll``); none for an agent with a tuned
+    top, which reads its own column features, not the frozen network's that the held-out steps hold."""
+    if steps is None or agent.top is not None:
         return {}
     agent.eval()
     logits = torch.cat([agent(steps.columns[i : i + 4096], torch.from_numpy(steps.context[i : i + 4096]))
@@ -352,6 +362,9 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
         if any(not torch.equal(frozen[k], v) for k, v in net.state_dict().items() if k in frozen):
             raise NavpipeError(f"init_from={cfg.init_from} was trained over another network than "
                                f"estimator={cfg.estimator}; pass the estimator it was trained over")  # fmt: skip
+        if bool(init.meta["agent_kwargs"].get("tuned_top", False)) and not cfg.tune_top:
+            raise NavpipeError(f"init_from={cfg.init_from} has a tuned encoder top, which this run's agent would "
+                               "not read; set tune_top=true")  # fmt: skip
         if bool(init.meta.get("config", {}).get("trail", False)) and not cfg.trail:
             raise NavpipeError(f"init_from={cfg.init_from} was trained with trail=true, which this run's agent "
                                "would not read; set trail=true")  # fmt: skip
@@ -418,10 +431,11 @@ def _start(
     """A new agent, its SSL modules (None without ``ssl.enabled``), optimizer and generator, or those of the
     latest checkpoint; its version (-1: none yet) and the run's wall time so far."""
     torch.manual_seed(cfg.seed)
-    agent = RelPoseAgent(
-        relpose_kwargs, context_dim(net, cfg.trail), cfg.view_channels, cfg.hidden, critic=cfg.ppo_iterations > 0
-    )
+    agent = RelPoseAgent(relpose_kwargs, context_dim(net, cfg.trail), cfg.view_channels, cfg.hidden,
+                         critic=cfg.ppo_iterations > 0, tuned_top=cfg.tune_top)  # fmt: skip
     agent.relpose.load_state_dict(net.state_dict())
+    if agent.top is not None:  # the network's own, until the init's (if it has one) or PPO's replace it
+        agent.top.start_from(net.encoder)
     if cfg.init_from is not None:  # the imitation run's actor; a critic it lacks starts fresh
         agent.load_actor(load_checkpoint(cfg.init_from).state_dict)
     contrast = ColumnContrast(agent, cfg.ssl) if cfg.ssl.enabled else None  # its EMA branch: the init's map
@@ -550,7 +564,7 @@ def _train(
         episodes = _ppo_episodes(run, cfg, k)
         motion = Motion.for_memory(cfg.env_config, cfg.memory, REPLAYED)
         steps = labelled_steps(net, episodes, cfg.memory, goal=cfg.goal, motion=motion, trail=cfg.trail)
-        r = rollout(steps, episodes, cfg.reward, cfg.env_config)
+        r = rollout(steps, episodes, cfg.reward, cfg.env_config, agent)
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         warmup = k - cfg.dagger_iterations <= cfg.critic_warmup
         size = int(relpose_kwargs.get("image_size", 64))

@@ -20,7 +20,9 @@ import torch
 from pipeline.algos.ppo import PPOConfig, compute_gae, policy_loss, value_loss
 from pipeline.algos.rewards import episode_rewards
 from pipeline.models.relpose_agent import RelPoseAgent
-from pipeline.relpose.agent import LabelledSteps
+from pipeline.relpose.agent import FRAMES_AT_ONCE, LabelledSteps
+from pipeline.relpose.geometry import to_strip
+from pipeline.relpose.pairs import VIEWS
 from pipeline.store import Episode
 from pipeline.training.relpose_agent_ssl import ColumnSSL
 
@@ -39,11 +41,31 @@ class Rollout:
     rewards: torch.Tensor
     lengths: list[int]
     truncated: list[bool]
+    trunk: torch.Tensor | None = None  # the frozen trunk's features per step, for an agent with a tuned top
+
+    def columns(self, agent: RelPoseAgent, index: torch.Tensor) -> torch.Tensor:
+        """The column features the agent read at steps ``index``: its tuned top's over the stored trunk (float16,
+        as it acted), or the frozen network's, labelled once."""
+        if self.trunk is None:
+            return self.steps.columns[index]
+        return agent.top(self.trunk[index]).half()
 
 
-def rollout(steps: LabelledSteps, episodes: list[Episode], reward: str, env_config: dict[str, Any]) -> Rollout:
-    """Pair the labelled steps of ``episodes`` (in the same order) with what PPO needs of them."""
+def stored_trunk(agent: RelPoseAgent, episodes: list[Episode]) -> torch.Tensor:
+    """(sum T, C, rows, N) float16: the frozen trunk's features of every stored step's panorama, in step order."""
+    out = []
+    for ep in episodes:
+        strips = torch.from_numpy(to_strip(np.stack([ep.data[v] for v in VIEWS], axis=1)))
+        out += [agent.trunk(strips[i : i + FRAMES_AT_ONCE]) for i in range(0, len(strips), FRAMES_AT_ONCE)]
+    return torch.cat(out)
+
+
+def rollout(steps: LabelledSteps, episodes: list[Episode], reward: str, env_config: dict[str, Any],
+            agent: RelPoseAgent | None = None) -> Rollout:  # fmt: skip
+    """Pair the labelled steps of ``episodes`` (in the same order) with what PPO needs of them; with an ``agent``
+    that has a tuned top, the trunk features its top reads."""
     cat = np.concatenate
+    trunk = stored_trunk(agent, episodes) if agent is not None and agent.top is not None else None
     return Rollout(
         steps,
         torch.from_numpy(cat([ep.data["action"].reshape(-1) for ep in episodes]).astype(np.int64)),
@@ -51,6 +73,7 @@ def rollout(steps: LabelledSteps, episodes: list[Episode], reward: str, env_conf
         torch.from_numpy(cat([episode_rewards("imagenav", ep, reward, env_config) for ep in episodes])),
         [len(ep) for ep in episodes],
         [bool(ep.meta.get("truncated")) for ep in episodes],
+        trunk,
     )
 
 
@@ -87,9 +110,9 @@ def ppo_update(
 ) -> dict[str, float]:
     """``ppo.update_epochs`` passes of ``ppo.num_minibatches`` minibatches of steps; the losses' means. With
     ``ssl``, each minibatch that moves the actor adds the self-supervised loss on panoramas drawn from it."""
-    columns, context = r.steps.columns, torch.from_numpy(r.steps.context)
+    context, everything = torch.from_numpy(r.steps.context), torch.arange(len(r.steps))
     with torch.no_grad():
-        values = agent.value(columns, context)
+        values = agent.value(r.columns(agent, everything), context)
     adv, returns = advantages_and_returns(values, r, ppo)
     if ppo.normalize_advantages:
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -101,13 +124,14 @@ def ppo_update(
     for _ in range(ppo.update_epochs):
         order = torch.randperm(len(returns), generator=generator)
         for batch in order.chunk(ppo.num_minibatches):
-            logits = agent(columns[batch], context[batch])
+            columns = r.columns(agent, batch)
+            logits = agent(columns, context[batch])
             log_probs = torch.log_softmax(logits, -1)
             new = log_probs.gather(1, r.actions[batch, None])[:, 0]
             entropy = -(log_probs.exp() * log_probs).sum(-1).mean()
             pg, kl, clipped = policy_loss(new, r.old_log_probs[batch], adv[batch], ones.expand(len(batch)),
                                           ppo.clip_coef)  # fmt: skip
-            v_loss = value_loss(agent.value(columns[batch], context[batch]), values[batch], returns[batch],
+            v_loss = value_loss(agent.value(columns, context[batch]), values[batch], returns[batch],
                                 ones.expand(len(batch)), ppo.clip_coef, ppo.clip_value_loss)  # fmt: skip
             loss = ppo.vf_coef * v_loss if value_only else pg + ppo.vf_coef * v_loss - ppo.ent_coef * entropy
             contrast = ssl.loss(agent, batch, generator) if ssl is not None and not value_only else None

@@ -1,17 +1,18 @@
 """The paper's self-supervised loss (section 4.4) beside the learned agent's PPO over the frozen network.
 
-The agent's visual pathway is the frozen network's column features of the current panorama, then its own column
-map (:attr:`pipeline.models.relpose_agent.RelPoseAgent.view`). The map is the one visual layer PPO trains, so it
-is the encoder the loss trains here, as the paper's loss trains the encoder its RL shares:
+The loss trains the visual layers PPO trains, as the paper's trains the encoder its RL shares. Those are the
+agent's column map (:attr:`pipeline.models.relpose_agent.RelPoseAgent.view`) over the frozen network's column
+features, or, for an agent with ``tuned_top``, its own copy of the network's last encoder block and column map
+(:class:`pipeline.models.relpose_agent.TunedTop`) over the frozen trunk's features:
 
-    x1, x2 = strong_aug(x), strong_aug(x)             every view of every panorama drawn on its own (appendix C)
-    z1 = g_theta(mean_n relu(view(f(strip(x1)))))      f: the frozen strip encoder; view: the agent's column map
-    z2 = g_omega(mean_n relu(view_omega(f(strip(x2))))) the EMA copies of the map and the projection, no gradient
-    L_SSL = InfoNCE(z1, z2), in-batch negatives       equation 4, temperature 0.07, momentum 0.999 (Table 3)
+    x1, x2 = strong_aug(x), strong_aug(x)        every view of every panorama drawn on its own (appendix C)
+    z1 = g_theta(mean_n h_theta(f(strip(x1))))    f: the frozen part; h: the tuned part (relu(view) or the top)
+    z2 = g_omega(mean_n h_omega(f(strip(x2))))    the EMA copies of h and of the projection, no gradient
+    L_SSL = InfoNCE(z1, z2), in-batch negatives  equation 4, temperature 0.07, momentum 0.999 (Table 3)
 
 The augmented views are put back into the strip the network reads (:data:`pipeline.relpose.geometry.STRIP_ORDER`),
-so the loss sees the features the policy sees. The frozen network below the map does not learn, which bounds what
-the loss can change: it is reported beside PPO alone (Table 1 rows 6 and 8 against 5 and 7), not assumed to help.
+so the loss sees the features the policy sees. The frozen part does not learn, which bounds what the loss can
+change: it is reported beside PPO alone (Table 1 rows 6 and 8 against 5 and 7), not assumed to help.
 """
 
 from __future__ import annotations
@@ -33,22 +34,28 @@ from pipeline.relpose.pairs import VIEWS
 from pipeline.store import Episode
 
 
+def tuned(agent: RelPoseAgent) -> nn.Module:
+    """The agent's visual layers that PPO trains, h_theta: its tuned top when it has one, else its column map."""
+    return agent.top if agent.top is not None else agent.view
+
+
 class ColumnContrast(nn.Module):
-    """What the loss adds to the agent: the online projection g_theta and the EMA branch (the column map's copy
-    and the projection's). The online column map is the agent's own, passed at call time, so the optimizer and
-    the checkpoint hold it once; the EMA branch starts as a copy of the online one."""
+    """What the loss adds to the agent: the online projection g_theta and the EMA branch (copies of the tuned
+    layers and of the projection). The tuned layers are the agent's own, passed at call time, so the optimizer
+    and the checkpoint hold them once; the EMA branch starts as a copy of the online one."""
 
     def __init__(self, agent: RelPoseAgent, cfg: SSLTrainConfig) -> None:
         super().__init__()
-        width = agent.view.out_channels
+        width = agent.view.in_channels if agent.top is not None else agent.view.out_channels
         self.projection = ProjectionHead(width, cfg.projection_hidden or width, cfg.projection_dim)
-        self.target_view = copy.deepcopy(agent.view).requires_grad_(False)
+        self.target_tuned = copy.deepcopy(tuned(agent)).requires_grad_(False)
         self.target_projection = copy.deepcopy(self.projection).requires_grad_(False)
         self.momentum = cfg.momentum
 
     def update_target(self, agent: RelPoseAgent) -> None:
-        """The EMA step for the map and the projection; called after every optimizer step the loss was in."""
-        ema_update(self.target_view, agent.view, self.momentum)
+        """The EMA step for the tuned layers and the projection; called after every optimizer step the loss was
+        in."""
+        ema_update(self.target_tuned, tuned(agent), self.momentum)
         ema_update(self.target_projection, self.projection, self.momentum)
 
 
@@ -65,10 +72,12 @@ def strips(views: torch.Tensor) -> torch.Tensor:
     return ordered.permute(0, 2, 3, 1, 4).reshape(b, c, h, v * w)
 
 
-def pooled(view: nn.Conv1d, features: torch.Tensor) -> torch.Tensor:
-    """(B, dim, N) column features -> (B, C): the column map's output averaged over the strip (section 4.4's
-    average pooling over the frames and their pixels)."""
-    return torch.relu(view(features)).mean(-1)
+def pooled(layers: nn.Module, frozen: torch.Tensor, rectify: bool) -> torch.Tensor:
+    """The tuned layers' output on the frozen part's features, averaged over the strip's columns (section 4.4's
+    average pooling over the frames and their pixels): (B, C) for the column map, rectified as the agent reads
+    it, or (B, dim) for the top."""
+    out = layers(frozen)
+    return (torch.relu(out) if rectify else out).mean(-1)
 
 
 @dataclass
@@ -87,11 +96,12 @@ class ColumnSSL:
         panoramas = self.views[pick]
         draws = AugParams.stack([self.augment.sample(panoramas.shape[:2], generator) for _ in range(2)])
         x1, x2 = self.augment.apply(panoramas.expand(2, *panoramas.shape), draws).unbind(0)
-        with torch.no_grad():  # the network below the column map is frozen
-            f1 = self.net.encoder.column_features(strips(x1))
-            f2 = self.net.encoder.column_features(strips(x2))
-            z2 = self.contrast.target_projection(pooled(self.contrast.target_view, f2))
-        z1 = self.contrast.projection(pooled(agent.view, f1))
+        top = agent.top is not None
+        frozen = self.net.encoder.trunk if top else self.net.encoder.column_features
+        with torch.no_grad():  # the network below the tuned layers is frozen
+            f1, f2 = frozen(strips(x1)), frozen(strips(x2))
+            z2 = self.contrast.target_projection(pooled(self.contrast.target_tuned, f2, rectify=not top))
+        z1 = self.contrast.projection(pooled(tuned(agent), f1, rectify=not top))
         return info_nce(z1, z2, self.cfg.temperature)
 
 
