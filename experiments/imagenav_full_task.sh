@@ -13,7 +13,9 @@
 #                                                      # (the trail as an input), strict (a 0.75 m training
 #                                                      # success radius), onpolicy (the network trained on
 #                                                      # the agent's own frames too), ssl (sparse and dense
-#                                                      # PPO with the self-supervised loss: Table 1 rows 8, 6)
+#                                                      # PPO with the self-supervised loss: Table 1 rows 8, 6),
+#                                                      # top (PPO tuning the encoder's last block, without and
+#                                                      # with the self-supervised loss)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -64,6 +66,14 @@ if step ssl; then  # the same PPO with the self-supervised loss beside it: Table
       --run "runs/agent_full_ppo_${reward}_ssl" --quiet \
       || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_${reward}_ssl" --quiet
     bash experiments/standard_protocol.sh "runs/agent_full_ppo_${reward}_ssl"
+  done
+fi
+if step top; then  # sparse PPO tuning the agent's copy of the encoder's last block, without and with SSL
+  for row in top top_ssl; do
+    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/agent_full_ppo_sparse_$row.yaml" \
+      --run "runs/agent_full_ppo_sparse_$row" --quiet \
+      || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_sparse_$row" --quiet
+    bash experiments/standard_protocol.sh "runs/agent_full_ppo_sparse_$row"
   done
 fi
 if step ppo_long; then  # 16 more sparse-reward PPO iterations from the sparse run's last checkpoint
