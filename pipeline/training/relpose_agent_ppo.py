@@ -3,7 +3,9 @@ checkpoint played (sampling its actions), rewards recomputed from their stored i
 
 The network is frozen, so a stored step's inputs are computed from the store as for imitation
 (:func:`pipeline.relpose.agent.labelled_steps`), and the agent is feedforward over them (its memory is in the
-context vector), so PPO's minibatches are of steps, not episodes. The returns and advantages follow the
+context vector), so PPO's minibatches are of steps, not episodes. An agent with a tuned top reads its own column
+features: the frozen trunk's features are computed once per update, and each minibatch runs the top on them with
+its gradient. The returns and advantages follow the
 pipeline's own GAE and clipped losses (:mod:`pipeline.algos.ppo`); a truncated episode (500 steps) bootstraps
 from the value of its last step, the next observation not being stored. With ``value_only`` (the critic's warm-up,
 as imitation-then-RL work on habitat does) the actor is left as cloned while the critic learns the returns.
