@@ -15,7 +15,8 @@
 #                                                      # the agent's own frames too), ssl (sparse and dense
 #                                                      # PPO with the self-supervised loss: Table 1 rows 8, 6),
 #                                                      # top (PPO tuning the encoder's last block, without and
-#                                                      # with the self-supervised loss)
+#                                                      # with the self-supervised loss), seed1 (the shipped
+#                                                      # sparse PPO again with another seed)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export MUJOCO_GL=egl OMP_WAIT_POLICY=PASSIVE
@@ -75,6 +76,12 @@ if step top; then  # sparse PPO tuning the agent's copy of the encoder's last bl
       || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_sparse_$row" --quiet
     bash experiments/standard_protocol.sh "runs/agent_full_ppo_sparse_$row"
   done
+fi
+if step seed1; then  # the shipped sparse PPO with another seed: the spread of one recipe over two runs
+  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_seed1.yaml \
+    --run runs/agent_full_ppo_sparse_seed1 --quiet \
+    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_seed1 --quiet
+  bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_seed1
 fi
 if step ppo_long; then  # 16 more sparse-reward PPO iterations from the sparse run's last checkpoint
   "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_long.yaml \
