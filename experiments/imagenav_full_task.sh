@@ -26,6 +26,11 @@ STEP=${STEP:-all}
 TRAIN_EPISODES=${TRAIN_EPISODES:-1500}
 
 step() { [[ $STEP == all || $STEP == "$1" ]]; }
+# relpose-agent run runs/NAME from configs/relpose/NAME.yaml, or its --resume when the folder already holds it
+agent_run() {
+  "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/$1.yaml" --run "runs/$1" --quiet \
+    || "${NAVPIPE[@]}" relpose-agent --resume "runs/$1" --quiet
+}
 
 if step collect; then
   # Oracle episodes in training apartments (labels and frames), and in the test scenes for held-out figures
@@ -42,57 +47,43 @@ if step bands; then  # the shipped network's error by true distance band and sam
     --dataset datasets/imagenav_oracle_full_test | tee docs/run-records/relpose_bands_full_task.md
 fi
 if step agent; then  # BC on the oracle's labels, then DAgger, over the frozen network, on the full task
-  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full.yaml --run runs/agent_full --quiet \
-    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full --quiet
+  agent_run agent_full
 fi
 if step eval; then
   bash experiments/standard_protocol.sh runs/agent_full
 fi
 if step privileged; then  # the same agent given the true goal vector: estimation against navigation
-  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_true.yaml --run runs/agent_full_true --quiet \
-    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_true --quiet
+  agent_run agent_full_true
   bash experiments/standard_protocol.sh runs/agent_full_true
 fi
 if step ppo; then  # PPO fine-tuning from the imitation agent, sparse and dense reward, equal frames
   for reward in sparse dense; do
-    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/agent_full_ppo_$reward.yaml" \
-      --run "runs/agent_full_ppo_$reward" --quiet \
-      || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_$reward" --quiet
+    agent_run "agent_full_ppo_$reward"
     bash experiments/standard_protocol.sh "runs/agent_full_ppo_$reward"
   done
 fi
 if step ssl; then  # the same PPO with the self-supervised loss beside it: Table 1 rows 8 and 6, equal frames
   for reward in sparse dense; do
-    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/agent_full_ppo_${reward}_ssl.yaml" \
-      --run "runs/agent_full_ppo_${reward}_ssl" --quiet \
-      || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_${reward}_ssl" --quiet
+    agent_run "agent_full_ppo_${reward}_ssl"
     bash experiments/standard_protocol.sh "runs/agent_full_ppo_${reward}_ssl"
   done
 fi
 if step top; then  # sparse PPO tuning the agent's copy of the encoder's last block, without and with SSL
   for row in top top_ssl; do
-    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/agent_full_ppo_sparse_$row.yaml" \
-      --run "runs/agent_full_ppo_sparse_$row" --quiet \
-      || "${NAVPIPE[@]}" relpose-agent --resume "runs/agent_full_ppo_sparse_$row" --quiet
+    agent_run "agent_full_ppo_sparse_$row"
     bash experiments/standard_protocol.sh "runs/agent_full_ppo_sparse_$row"
   done
 fi
 if step seed1; then  # the shipped sparse PPO with another seed: the spread of one recipe over two runs
-  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_seed1.yaml \
-    --run runs/agent_full_ppo_sparse_seed1 --quiet \
-    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_seed1 --quiet
+  agent_run agent_full_ppo_sparse_seed1
   bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_seed1
 fi
 if step ppo_long; then  # 16 more sparse-reward PPO iterations from the sparse run's last checkpoint
-  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_long.yaml \
-    --run runs/agent_full_ppo_sparse_long --quiet \
-    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_long --quiet
+  agent_run agent_full_ppo_sparse_long
   bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_long
 fi
 if step ppo_big; then  # 20 more sparse iterations from the same checkpoint: 64 episodes each, learning rate 3e-4
-  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_big.yaml \
-    --run runs/agent_full_ppo_sparse_big --quiet \
-    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_big --quiet
+  agent_run agent_full_ppo_sparse_big
   bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_big
 fi
 if step true_sampled; then  # the privileged agent's last checkpoint repackaged to play sampled actions
@@ -111,9 +102,7 @@ if step relpose; then  # the network retrained on pairs up to 10 m of the full t
   bash experiments/standard_protocol.sh runs/relpose_full_controller
 fi
 if step agent_relpose; then  # the agent of agent_full.yaml over the retrained network
-  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_relpose_full.yaml \
-    --run runs/agent_full_relpose_full --quiet \
-    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_relpose_full --quiet
+  agent_run agent_full_relpose_full
   bash experiments/standard_protocol.sh runs/agent_full_relpose_full
 fi
 if step swap; then  # the goal-swap control of the shipped policy and the controller: episode j shows j+210's goal
@@ -124,23 +113,19 @@ if step swap; then  # the goal-swap control of the shipped policy and the contro
 fi
 if step trail; then  # the trail as an input: learned from imitation on, and given to PPO alone (zero weights)
   for run in agent_full_trail agent_full_trail_ppo agent_full_ppo_sparse_trail; do
-    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/$run.yaml" --run "runs/$run" --quiet \
-      || "${NAVPIPE[@]}" relpose-agent --resume "runs/$run" --quiet
+    agent_run "$run"
   done
   bash experiments/standard_protocol.sh runs/agent_full_trail_ppo runs/agent_full_ppo_sparse_trail
 fi
 if step strict; then  # sparse PPO with success judged at 0.75 m in training (the test keeps 1 m)
-  "${NAVPIPE[@]}" relpose-agent --config configs/relpose/agent_full_ppo_sparse_strict.yaml \
-    --run runs/agent_full_ppo_sparse_strict --quiet \
-    || "${NAVPIPE[@]}" relpose-agent --resume runs/agent_full_ppo_sparse_strict --quiet
+  agent_run agent_full_ppo_sparse_strict
   bash experiments/standard_protocol.sh runs/agent_full_ppo_sparse_strict
 fi
 if step onpolicy; then  # the network trained on the agent's own frames too, the agent over it, its sparse PPO
   "${NAVPIPE[@]}" relpose --config configs/relpose/correlation_onpolicy.yaml --run runs/relpose_onpolicy --quiet \
     || "${NAVPIPE[@]}" relpose --resume runs/relpose_onpolicy --quiet
   for run in agent_full_onpolicy agent_full_onpolicy_ppo; do
-    "${NAVPIPE[@]}" relpose-agent --config "configs/relpose/$run.yaml" --run "runs/$run" --quiet \
-      || "${NAVPIPE[@]}" relpose-agent --resume "runs/$run" --quiet
+    agent_run "$run"
   done
   bash experiments/standard_protocol.sh runs/agent_full_onpolicy_ppo
 fi
