@@ -198,24 +198,32 @@ def _weights(run) -> dict[str, bytes]:
     return {p.name: (p / "model.safetensors").read_bytes() for p in sorted((run / "checkpoints").glob("ckpt_*"))}
 
 
-def test_an_agent_run_killed_during_dagger_resumes_to_the_unkilled_runs_checkpoints(tmp_path, monkeypatch):
+def _train_killed(monkeypatch, cfg: AgentConfig, run, first_index: int, store_one: bool = False) -> None:
+    """Train ``cfg`` into ``run``, killed when collection reaches the block of seed index ``first_index``: at
+    its start, or with ``store_one`` after it stored one of the block's episodes."""
     import pipeline.training.relpose_agent as stage
+
+    real = stage.collect
+
+    def kill(c, show_progress=False):
+        if c.first_index == first_index:
+            if store_one:
+                real(dataclasses.replace(c, episodes=1, episodes_per_shard=1), show_progress)
+            raise KeyboardInterrupt
+        real(c, show_progress)
+
+    monkeypatch.setattr(stage, "collect", kill)
+    with pytest.raises(KeyboardInterrupt):
+        train_agent(cfg, run, show_progress=False)
+    monkeypatch.undo()
+
+
+def test_an_agent_run_killed_during_dagger_resumes_to_the_unkilled_runs_checkpoints(tmp_path, monkeypatch):
     from pipeline.cli import main
 
     cfg = _agent_cfg(tmp_path)
     train_agent(cfg, tmp_path / "unkilled", show_progress=False)
-    real = stage.collect
-
-    def one_episode_then_kill(c, show_progress=False):  # iteration 2 stores one of its two episodes, then dies
-        if c.first_index == 2:
-            real(dataclasses.replace(c, episodes=1, episodes_per_shard=1), show_progress)
-            raise KeyboardInterrupt
-        real(c, show_progress)
-
-    monkeypatch.setattr(stage, "collect", one_episode_then_kill)
-    with pytest.raises(KeyboardInterrupt):
-        train_agent(cfg, tmp_path / "killed", show_progress=False)
-    monkeypatch.undo()
+    _train_killed(monkeypatch, cfg, tmp_path / "killed", 2, store_one=True)  # iteration 2 stores one of its two
     assert sorted(_weights(tmp_path / "killed")) == ["ckpt_000000", "ckpt_000001"]
     assert main(["relpose-agent", "--resume", str(tmp_path / "killed"), "--quiet"]) == 0
     assert _weights(tmp_path / "killed") == _weights(tmp_path / "unkilled")
@@ -321,18 +329,7 @@ def test_ppo_fine_tuning_from_an_imitation_checkpoint_resumes_exactly(tmp_path, 
         log_probs = torch.log_softmax(agent(r.steps.columns, torch.from_numpy(r.steps.context)), -1)
     np.testing.assert_allclose(log_probs.gather(1, r.actions[:, None])[:, 0], r.old_log_probs, atol=1e-3)
 
-    real = stage.collect
-
-    def kill_in_the_second_ppo_block(c, show_progress=False):
-        if c.first_index == 2:
-            real(dataclasses.replace(c, episodes=1, episodes_per_shard=1), show_progress)
-            raise KeyboardInterrupt
-        real(c, show_progress)
-
-    monkeypatch.setattr(stage, "collect", kill_in_the_second_ppo_block)
-    with pytest.raises(KeyboardInterrupt):
-        train_agent(cfg, tmp_path / "killed", show_progress=False)
-    monkeypatch.undo()
+    _train_killed(monkeypatch, cfg, tmp_path / "killed", 2, store_one=True)  # in the second PPO block
     assert main(["relpose-agent", "--resume", str(tmp_path / "killed"), "--quiet"]) == 0
     assert _weights(tmp_path / "killed") == w
 
@@ -408,17 +405,7 @@ def test_ppo_with_ssl_logs_the_contrast_after_the_warm_up_and_resumes_exactly(tm
         logits = moved(r.columns(moved, torch.arange(len(r.actions))), torch.from_numpy(r.steps.context))
     log_probs = torch.log_softmax(logits, -1).gather(1, r.actions[:, None])[:, 0]
     np.testing.assert_allclose(log_probs, r.old_log_probs, atol=1e-3)
-    real = stage.collect
-
-    def kill_in_the_third_ppo_block(c, show_progress=False):
-        if c.first_index == 4:
-            raise KeyboardInterrupt
-        real(c, show_progress)
-
-    monkeypatch.setattr(stage, "collect", kill_in_the_third_ppo_block)
-    with pytest.raises(KeyboardInterrupt):
-        train_agent(cfg, tmp_path / "killed", show_progress=False)
-    monkeypatch.undo()
+    _train_killed(monkeypatch, cfg, tmp_path / "killed", 4)  # at the third PPO block, after an SSL update
     assert main(["relpose-agent", "--resume", str(tmp_path / "killed"), "--quiet"]) == 0
     assert _weights(tmp_path / "killed") == _weights(tmp_path / "unkilled")
 
