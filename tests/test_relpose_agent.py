@@ -349,7 +349,7 @@ def test_ssl_strips_are_laid_out_as_the_network_reads_them_and_train_only_the_co
     """The augmented views go back into the strip the policy's features come from, and the loss's gradient
     reaches the agent's column map and the projection, never the frozen network or the action MLP."""
     from pipeline.relpose.geometry import to_strip
-    from pipeline.training.relpose_agent_ssl import ColumnContrast, column_ssl, strips
+    from pipeline.training.relpose_agent_ssl import column_contrast, column_ssl, strips, tuned
 
     views = np.random.default_rng(0).integers(0, 255, (3, 16, 16, 4, 3), dtype=np.uint8)  # (B, H, W, 4, 3)
     views = np.moveaxis(views, 3, 1)  # (B, 4, H, W, 3)
@@ -362,7 +362,7 @@ def test_ssl_strips_are_laid_out_as_the_network_reads_them_and_train_only_the_co
     agent = RelPoseAgent(NET, context_dim(net), view_channels=4, hidden=8, critic=True)
     agent.relpose.load_state_dict(net.state_dict())
     cfg = SSLTrainConfig(enabled=True, batch_size=4)
-    contrast = ColumnContrast(agent, cfg)
+    contrast = column_contrast(agent, cfg)
     episodes = [SimpleNamespace(data={v: views[:, k] for k, v in enumerate(VIEWS)})]
     ssl = column_ssl(contrast, net, episodes, cfg, image_size=16)
     out = ssl.loss(agent, torch.arange(3), torch.Generator().manual_seed(0))
@@ -370,11 +370,11 @@ def test_ssl_strips_are_laid_out_as_the_network_reads_them_and_train_only_the_co
     grads = {name for name, p in [*agent.named_parameters(), *contrast.named_parameters()] if p.grad is not None}
     assert grads == {"view.weight", "view.bias", *(f"projection.net.{i}.{w}" for i in (0, 2) for w in ("weight",
                      "bias"))}  # fmt: skip
-    before = contrast.target_tuned.weight.clone()
+    before = contrast.target_encoder.weight.clone()
     with torch.no_grad():
         agent.view.weight.add_(1.0)
-    contrast.update_target(agent)
-    moved = contrast.target_tuned.weight - before
+    contrast.update_target(tuned(agent))
+    moved = contrast.target_encoder.weight - before
     torch.testing.assert_close(moved, torch.full_like(moved, 1.0 - cfg.momentum))  # the EMA step, m = 0.999
 
 

@@ -66,12 +66,14 @@ class MomentumContrast(nn.Module):
 
     The online encoder f_theta is the agent's own, passed to :func:`ssl_loss` at call time and not registered
     here, so the optimiser and checkpoints hold it once. The EMA branch starts as a copy of the online one.
+    ``feature_dim`` is the pooled features' width, ``encoder.feature_dim`` unless given (for an encoder that is
+    a few layers with no such attribute).
     """
 
-    def __init__(self, encoder: nn.Module, cfg: SSLConfig | None = None) -> None:
+    def __init__(self, encoder: nn.Module, cfg: SSLConfig | None = None, feature_dim: int | None = None) -> None:
         super().__init__()
         cfg = cfg or SSLConfig()
-        feature_dim = int(encoder.feature_dim)
+        feature_dim = int(encoder.feature_dim if feature_dim is None else feature_dim)
         hidden = cfg.projection_hidden or feature_dim
         self.projection = ProjectionHead(feature_dim, hidden, cfg.projection_dim)
         self.target_encoder = copy.deepcopy(encoder).requires_grad_(False)

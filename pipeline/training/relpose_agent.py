@@ -43,6 +43,7 @@ from pipeline.actors.actor import contiguous_runs
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.algos.configs import DaggerConfig, SSLTrainConfig
 from pipeline.algos.ppo import PPOConfig
+from pipeline.algos.ssl import MomentumContrast
 from pipeline.allocator import keep_freed_blocks
 from pipeline.checkpoints.files import checkpoint_dir, load_agent, load_checkpoint, save_checkpoint
 from pipeline.checkpoints.folders import latest_checkpoint, read_meta
@@ -67,7 +68,7 @@ from pipeline.store.manifest import is_dataset
 from pipeline.store.readers import read_record
 from pipeline.training.relpose import CPU_TASK
 from pipeline.training.relpose_agent_ppo import RL_FIELDS, ppo_update, rollout
-from pipeline.training.relpose_agent_ssl import ColumnContrast, column_ssl
+from pipeline.training.relpose_agent_ssl import column_contrast, column_ssl
 
 
 @dataclass(frozen=True)
@@ -427,7 +428,7 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
 
 def _start(
     cfg: AgentConfig, run: Path, net: RelPoseNet, relpose_kwargs: dict[str, Any]
-) -> tuple[RelPoseAgent, ColumnContrast | None, torch.optim.Optimizer, np.random.Generator, int, float]:
+) -> tuple[RelPoseAgent, MomentumContrast | None, torch.optim.Optimizer, np.random.Generator, int, float]:
     """A new agent, its SSL modules (None without ``ssl.enabled``), optimizer and generator, or those of the
     latest checkpoint; its version (-1: none yet) and the run's wall time so far."""
     torch.manual_seed(cfg.seed)
@@ -438,7 +439,7 @@ def _start(
         agent.top.start_from(net.encoder)
     if cfg.init_from is not None:  # the imitation run's actor; a critic it lacks starts fresh
         agent.load_actor(load_checkpoint(cfg.init_from).state_dict)
-    contrast = ColumnContrast(agent, cfg.ssl) if cfg.ssl.enabled else None  # its EMA branch: the init's map
+    contrast = column_contrast(agent, cfg.ssl) if cfg.ssl.enabled else None  # its EMA branch: the init's map
     rng = np.random.default_rng(cfg.seed)
     last = latest_checkpoint(run)
     if last is None:
@@ -452,7 +453,7 @@ def _start(
 
 
 def optimizer(
-    agent: RelPoseAgent, cfg: AgentConfig, version: int, contrast: ColumnContrast | None = None
+    agent: RelPoseAgent, cfg: AgentConfig, version: int, contrast: MomentumContrast | None = None
 ) -> torch.optim.Optimizer:
     """The optimizer that wrote checkpoint ``version``: imitation's AdamW over the actor up to the last DAgger
     checkpoint, PPO's Adam over actor and critic (and the SSL projection, with ``contrast``) after it."""

@@ -26,7 +26,7 @@ from pipeline.relpose.agent import FRAMES_AT_ONCE, LabelledSteps
 from pipeline.relpose.geometry import to_strip
 from pipeline.relpose.pairs import VIEWS
 from pipeline.store import Episode
-from pipeline.training.relpose_agent_ssl import ColumnSSL
+from pipeline.training.relpose_agent_ssl import ColumnSSL, tuned
 
 # What an update reads of each stored step beyond the agent's inputs: the behaviour log-prob and the reward's info.
 RL_FIELDS = ("policy.log_prob", "info.success", "info.geodesic_distance")
@@ -146,7 +146,7 @@ def ppo_update(
             torch.nn.utils.clip_grad_norm_(params, ppo.max_grad_norm)
             opt.step()
             if contrast is not None:
-                ssl.contrast.update_target(agent)
+                ssl.contrast.update_target(tuned(agent))
             for key, value in (("pg_loss", pg), ("v_loss", v_loss), ("entropy", entropy), ("approx_kl", kl),
                                ("clip_fraction", clipped)):  # fmt: skip
                 logs[key].append(float(value.detach()))

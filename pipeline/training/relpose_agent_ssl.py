@@ -17,7 +17,6 @@ change: it is reported beside PPO alone (Table 1 rows 6 and 8 against 5 and 7), 
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +25,7 @@ from torch import nn
 
 from pipeline.algos.augment import AugParams, StrongAugment
 from pipeline.algos.configs import SSLTrainConfig
-from pipeline.algos.ssl import InfoNCEOutput, ProjectionHead, ema_update, info_nce
+from pipeline.algos.ssl import InfoNCEOutput, MomentumContrast, info_nce
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
 from pipeline.relpose.geometry import STRIP_ORDER
@@ -39,24 +38,11 @@ def tuned(agent: RelPoseAgent) -> nn.Module:
     return agent.top if agent.top is not None else agent.view
 
 
-class ColumnContrast(nn.Module):
-    """What the loss adds to the agent: the online projection g_theta and the EMA branch (copies of the tuned
-    layers and of the projection). The tuned layers are the agent's own, passed at call time, so the optimizer
-    and the checkpoint hold them once; the EMA branch starts as a copy of the online one."""
-
-    def __init__(self, agent: RelPoseAgent, cfg: SSLTrainConfig) -> None:
-        super().__init__()
-        width = agent.view.in_channels if agent.top is not None else agent.view.out_channels
-        self.projection = ProjectionHead(width, cfg.projection_hidden or width, cfg.projection_dim)
-        self.target_tuned = copy.deepcopy(tuned(agent)).requires_grad_(False)
-        self.target_projection = copy.deepcopy(self.projection).requires_grad_(False)
-        self.momentum = cfg.momentum
-
-    def update_target(self, agent: RelPoseAgent) -> None:
-        """The EMA step for the tuned layers and the projection; called after every optimizer step the loss was
-        in."""
-        ema_update(self.target_tuned, tuned(agent), self.momentum)
-        ema_update(self.target_projection, self.projection, self.momentum)
+def column_contrast(agent: RelPoseAgent, cfg: SSLTrainConfig) -> MomentumContrast:
+    """What the loss adds to the agent: the online projection g_theta and the EMA branch, copies of the tuned
+    layers and of the projection (:class:`pipeline.algos.ssl.MomentumContrast`, as the learner's own SSL)."""
+    width = agent.view.in_channels if agent.top is not None else agent.view.out_channels
+    return MomentumContrast(tuned(agent), cfg, feature_dim=width)
 
 
 def stored_views(episodes: list[Episode]) -> torch.Tensor:
@@ -84,7 +70,7 @@ def pooled(layers: nn.Module, frozen: torch.Tensor, rectify: bool) -> torch.Tens
 class ColumnSSL:
     """One update's SSL: the loss's modules, the rollout's stored views (one per labelled step) and settings."""
 
-    contrast: ColumnContrast
+    contrast: MomentumContrast
     net: RelPoseNet
     views: torch.Tensor
     cfg: SSLTrainConfig
@@ -100,13 +86,13 @@ class ColumnSSL:
         frozen = self.net.encoder.trunk if top else self.net.encoder.column_features
         with torch.no_grad():  # the network below the tuned layers is frozen
             f1, f2 = frozen(strips(x1)), frozen(strips(x2))
-            z2 = self.contrast.target_projection(pooled(self.contrast.target_tuned, f2, rectify=not top))
+            z2 = self.contrast.target_projection(pooled(self.contrast.target_encoder, f2, rectify=not top))
         z1 = self.contrast.projection(pooled(tuned(agent), f1, rectify=not top))
         return info_nce(z1, z2, self.cfg.temperature)
 
 
 def column_ssl(
-    contrast: ColumnContrast, net: RelPoseNet, episodes: list[Episode], cfg: SSLTrainConfig, image_size: int
+    contrast: MomentumContrast, net: RelPoseNet, episodes: list[Episode], cfg: SSLTrainConfig, image_size: int
 ) -> ColumnSSL:
     """The SSL of one PPO update over ``episodes`` (the rollout's, in its step order)."""
     return ColumnSSL(contrast, net, stored_views(episodes), cfg, StrongAugment(mode="inconsistent",
