@@ -9,6 +9,12 @@ imitation checkpoint and tabulates them, or, with ``--run``, tabulates an existi
 
   MUJOCO_GL=egl .venv/bin/python bench/bench_agent_rl.py --init runs/agent_full/checkpoints/ckpt_000003
   MUJOCO_GL=egl .venv/bin/python bench/bench_agent_rl.py --run runs/agent_full_ppo_sparse
+  MUJOCO_GL=egl .venv/bin/python bench/bench_agent_rl.py --init models/imagenav --paths reference fast
+
+``--paths`` runs the same short run once per acting path, one after the other in this process, so their ratio is
+measured on one machine in one run: ``reference`` renders at full tessellation with llvmpipe's worker threads (one
+per core, Mesa's default), as actors did before; ``fast`` renders at ``geom_detail: low`` in the calling thread
+(``LP_NUM_THREADS=0``, navpipe's default now).
 
 """
 
@@ -16,21 +22,31 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import tempfile
 from pathlib import Path
 
+# What each acting path sets: the env's tessellation and llvmpipe's render threads (the actors inherit it).
+PATHS = {"reference": ("full", str(os.cpu_count() or 1)), "fast": ("low", "0")}
 
-def run_short(init: str, iterations: int, episodes: int, actors: int, envs_per_actor: int = 1) -> Path:
-    """A PPO run of ``iterations`` from ``init`` on the full task, in a temporary folder."""
+
+def run_short(
+    init: str, iterations: int, episodes: int, actors: int, envs_per_actor: int = 1, path: str = "fast"
+) -> Path:
+    """A PPO run of ``iterations`` from ``init`` on the full task, in a temporary folder, on acting ``path``."""
     from pipeline.training.relpose_agent import AgentConfig, train_agent
+
+    detail, threads = PATHS[path]
+    os.environ["LP_NUM_THREADS"] = threads
 
     root = Path(tempfile.mkdtemp(prefix="bench_agent_rl-")) / "run"
     cfg = AgentConfig(
         init_from=init, datasets=(), validation_dataset="", dagger_iterations=0, ppo_iterations=iterations,
         ppo_episodes=episodes, critic_warmup=0, sample_actions=True, actors=actors, envs_per_actor=envs_per_actor,
         steps_cache=None,
-        env_config={"resolution": 64, "difficulty": "any", "max_steps": 500, "scene_split": "v2"},
+        env_config={"resolution": 64, "difficulty": "any", "max_steps": 500, "scene_split": "v2",
+                    "geom_detail": detail},
     )  # fmt: skip
     train_agent(cfg, root, show_progress=False)
     return root
@@ -67,14 +83,19 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=16)
     parser.add_argument("--actors", type=int, default=2)
     parser.add_argument("--envs-per-actor", type=int, default=1, help="sub-envs of each actor's vector env")
+    parser.add_argument("--paths", nargs="+", choices=list(PATHS), default=["fast"], help="acting paths, in turn")
     args = parser.parse_args()
-    run = (
-        Path(args.run)
-        if args.run
-        else run_short(args.init, args.iterations, args.episodes, args.actors, args.envs_per_actor)
-    )
-    print(f"PPO fine-tuning over the frozen network, {run}\n")
-    print(table(run))
+    if args.run:
+        print(f"PPO fine-tuning over the frozen network, {args.run}\n")
+        print(table(Path(args.run)))
+        return
+    for path in args.paths:
+        run = run_short(args.init, args.iterations, args.episodes, args.actors, args.envs_per_actor, path)
+        print(
+            f"PPO fine-tuning over the frozen network, acting path {path} (geom_detail {PATHS[path][0]}, "
+            f"LP_NUM_THREADS={PATHS[path][1]}), {run}\n"
+        )
+        print(table(run), "\n", flush=True)
 
 
 if __name__ == "__main__":

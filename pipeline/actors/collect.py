@@ -113,8 +113,8 @@ class CollectConfig:
             raise ConfigError(f"oracle_mix={self.oracle_mix} must be a probability in [0, 1]")
         if self.oracle_mix and self.policy == "oracle":
             raise ConfigError("oracle_mix mixes the oracle into another policy; --policy oracle is the oracle alone")
-        if self.split not in (None, "train", "test"):
-            raise ConfigError(f"split={self.split!r} must be train or test")
+        if self.split not in (None, "train", "val", "test"):
+            raise ConfigError(f"split={self.split!r} must be train, val or test")
         if self.ray is not None and (self.in_process or not self.ray.strip()):
             raise ConfigError(f"ray={self.ray!r}: give local, auto or HOST:PORT, and no in_process=true with it")
         if self.ray_gpus < 0 or self.ray_replacements < 0:

@@ -13,7 +13,7 @@ HELP = "generate a fixed ImageNav evaluation episode set"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--split", choices=["train", "test"], default="test")
+    parser.add_argument("--split", choices=["train", "val", "test"], default="test")
     parser.add_argument("--per-difficulty", type=int, default=10, help="episodes per difficulty per scene")
     parser.add_argument("--seed", type=int, default=2022)
     parser.add_argument("--out", required=True, help="output file (.json or .json.gz)")

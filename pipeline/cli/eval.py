@@ -3,10 +3,13 @@ SR and SPL by difficulty with 95% intervals (table.md), and one row per episode 
 
 By default it plays the standard protocol: ImageNav's shipped test set test-v1 (420 episodes) under the task's own
 rules (500 steps, success within 1 m, 3-8 room apartments), whatever the checkpoint trained on.
-protocol=training plays the checkpoint's own training config instead (episodes drawn from the held-out scenes).
+protocol=validation plays the same rules on val-v1, 420 episodes in 14 scenes outside test-v1 and training: make
+every choice between runs and checkpoints there, and report on test-v1. protocol=training plays the checkpoint's
+own training config instead (episodes drawn from the held-out scenes).
 
 Examples:
   navpipe eval --checkpoint models/imagenav_relpose
+  navpipe eval --checkpoint runs/agent/checkpoints/ckpt_000004 protocol=validation
   navpipe eval --policy oracle --env imagenav
   navpipe eval --checkpoint runs/dense protocol=training --episodes 60 difficulty=medium
 Trailing key=value overrides set fields of the eval config (below); env_config.<field>, or the bare field, changes
@@ -21,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from pipeline.config import ConfigError
+from pipeline.training.evaluate import PROTOCOLS, protocol_split  # no torch: a bad flag is refused in a moment
 
 NAME = "eval"
 HELP = "evaluate a checkpoint: SR and SPL by difficulty on held-out episodes (the standard protocol by default)"
@@ -32,10 +36,11 @@ FLAGS = ("split", "episodes", "actors", "seed", "out", "protocol")
 class EvalConfig:
     """What ``navpipe eval`` plays; the checkpoint's run config gives the env and the config its policy sees."""
 
-    # "standard": the env's benchmark (ImageNav: test-v1 under the task's rules); "training": the checkpoint's
-    # own env config.
-    protocol: Literal["standard", "training"] = "standard"
-    split: Literal["train", "test"] = "test"  # the scenes played, for an env with a split (ImageNav)
+    # "standard": the env's benchmark (ImageNav: test-v1 under the task's rules); "validation": the same rules on
+    # its validation set (val-v1), for choosing between runs; "training": the checkpoint's own env config.
+    protocol: Literal["standard", "validation", "training"] = "standard"
+    # The scenes played, for an env with a split (ImageNav); None: the protocol's (test, or val for validation).
+    split: Literal["train", "val", "test"] | None = None
     episodes: int | None = None  # None: every episode of a fixed episode set (test-v1: 420), else 60
     actors: int = 2  # actor processes playing the episodes
     seed: int = 0  # the same seed plays the same episodes
@@ -44,8 +49,8 @@ class EvalConfig:
     env_config: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.protocol not in ("standard", "training"):
-            raise ConfigError(f"protocol={self.protocol!r} is not one of ['standard', 'training']")
+        if self.protocol not in PROTOCOLS:
+            raise ConfigError(f"protocol={self.protocol!r} is not one of {list(PROTOCOLS)}")
         if self.episodes is not None and self.episodes < 1:
             raise ConfigError(f"--episodes={self.episodes} must be at least 1")
         if self.actors < 1:
@@ -57,8 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     who.add_argument("--checkpoint", help="checkpoint folder, or a run folder (its latest)")
     who.add_argument("--policy", help="a named policy instead of a checkpoint: random, oracle, pose-controller")
     parser.add_argument("--env", help="the env a named --policy plays (default imagenav); a checkpoint names its own")
-    parser.add_argument("--protocol", choices=["standard", "training"], help="default standard")
-    parser.add_argument("--split", choices=["train", "test"], help="default test")
+    parser.add_argument("--protocol", choices=list(PROTOCOLS), help="default standard")
+    parser.add_argument("--split", choices=["train", "val", "test"], help="default: the protocol's (test; val)")
     parser.add_argument("--episodes", type=int, help="default: the whole test set (test-v1: 420), else 60")
     parser.add_argument("--actors", type=int, help="default 2")
     parser.add_argument("--seed", type=int, help="default 0")
@@ -91,9 +96,12 @@ def played_env_config(entry: Any, cfg: EvalConfig, run_env_config: dict[str, Any
     from pipeline.training.evaluate import protocol_env_config
 
     benchmark = entry.load_benchmark()
-    if cfg.protocol == "standard" and benchmark is not None:
-        if cfg.split != "test":
-            raise ConfigError(f"--split {cfg.split}: the standard protocol plays the test set; pass protocol=training")
+    if cfg.protocol in ("standard", "validation") and benchmark is not None:
+        if cfg.split not in (None, protocol_split(cfg.protocol)):
+            raise ConfigError(
+                f"--split {cfg.split}: the {cfg.protocol} protocol plays the {protocol_split(cfg.protocol)} scenes; "
+                "pass protocol=training to play other ones"
+            )
         fixed = sorted(set(cfg.env_config) & set(benchmark.TASK_FIELDS))
         if fixed:
             raise ConfigError(
@@ -150,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         protocol=cfg.protocol,
         actors=cfg.actors,
         seed=cfg.seed,
-        split=cfg.split if entry.has_split else None,
+        split=(cfg.split or protocol_split(cfg.protocol)) if entry.has_split else None,
         name=Path(str(policy)).name if args.checkpoint else str(policy),
         show_progress=not args.quiet,
     )

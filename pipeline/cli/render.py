@@ -16,7 +16,7 @@ HELP = "render ImageNav episodes for a look: top-down maps and panoramas as PNGs
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=3, help="number of episodes (default 3)")
     parser.add_argument("--policy", choices=["oracle", "random"], default="oracle")
-    parser.add_argument("--split", choices=["train", "test"], default="test")
+    parser.add_argument("--split", choices=["train", "val", "test"], default="test")
     parser.add_argument("--difficulty", choices=["easy", "medium", "hard", "any"], default="any")
     parser.add_argument("--resolution", type=int, default=64, help="pixels per view (default 64)")
     parser.add_argument("--seed", type=int, default=0)

@@ -8,6 +8,9 @@ distance is placed in the frame and fused into the kept position as a running av
 ``memory``. So a direction seen clearly from afar still points the way when the goal is hidden behind a wall,
 and one bad estimate does not turn the agent around.
 
+:class:`ConfidentGoalMemory` fuses by how sure each estimate is instead (a Kalman filter over the network's
+calibrated errors, :mod:`pipeline.relpose.confidence`), so that one clear sighting of the goal is kept across rooms.
+
 The controller steers by it (:mod:`pipeline.relpose.controller`), and the learned agent reads it as an input
 (:mod:`pipeline.relpose.agent`); both replay it identically over stored episodes and live ones. The agent may
 also read its :class:`Trail`, the places it has been and its recent actions, kept in the same odometry.
@@ -112,6 +115,78 @@ class GoalMemory(Odometry):
         first step: none), then :meth:`fuse` this step's estimate."""
         self.move(taken(action), bool(collided))
         return self.fuse(float(bearing), float(distance))
+
+
+class ConfidentGoalMemory(Odometry):
+    """One episode's odometry pose and the goal's position fused by how sure each estimate is: a Kalman filter of
+    a goal that does not move, over estimates whose errors the network's confidence predicts.
+
+    Each estimate (bearing, distance) and its expected errors (:class:`pipeline.relpose.confidence.ErrorModel`:
+    sigma_b radians, sigma_d metres) is a point in the odometry frame with a covariance that is long along the ray
+    (sigma_d) and wide across it (distance x sigma_b): a far estimate is uncertain across, a blurred one along.
+    The fused goal is the information-weighted mean of the estimates, so one confident sighting outweighs many
+    vague ones and keeps its weight across rooms, and a near, confident estimate takes over from a far one.
+
+    Two things keep it honest where the errors are not what the model says. Successive estimates of one place
+    err together (the same view, one step apart), so before each update the fused covariance grows by
+    ``drift``^2 (m^2) a step: their evidence adds up less than independent estimates would. And an estimate
+    that disagrees with the fused goal beyond the ``gate`` (squared Mahalanobis distance, chi-square of 2 degrees
+    of freedom) replaces it if it is the surer of the two and is dropped if not: biased far estimates then cannot
+    pull a confident sighting away, nor can the memory keep a confident wrong belief once it sees the goal better.
+    """
+
+    def __init__(self, drift: float = 0.05, gate: float = 13.8, motion: Motion | None = None):
+        self.drift, self.gate = drift, gate
+        super().__init__(motion)
+
+    def reset(self) -> None:
+        super().reset()
+        self.goal: np.ndarray | None = None  # the fused goal position in the odometry frame
+        self.covariance = np.full((2, 2), np.nan)  # its covariance (m^2), NaN before the first estimate
+
+    def spread(self) -> float:
+        """The fused goal's positional uncertainty in metres (the root of its covariance's trace)."""
+        return float(math.sqrt(np.trace(self.covariance))) if self.goal is not None else math.inf
+
+    def _seen(self, bearing: float, distance: float, bearing_error: float, distance_error: float):
+        """The estimate as a point of the odometry frame and its covariance."""
+        x, y, yaw = self.pose
+        angle = yaw + bearing
+        ray = np.array([math.cos(angle), math.sin(angle)])
+        across = np.array([-ray[1], ray[0]])
+        sigma_across = max(distance, distance_error) * math.tan(min(bearing_error, 1.4))
+        covariance = distance_error**2 * np.outer(ray, ray) + sigma_across**2 * np.outer(across, across)
+        return np.array([x, y]) + distance * ray, covariance + 1e-6 * np.eye(2)
+
+    def fuse(self, bearing: float, distance: float, bearing_error: float, distance_error: float) -> tuple[float, float]:
+        """Fuse an estimate (bearing radians CCW from the heading, distance metres) with its expected errors
+        (radians, metres); the fused goal's bearing and distance from the current pose."""
+        seen, noise = self._seen(bearing, distance, bearing_error, distance_error)
+        if self.goal is None:
+            self.goal, self.covariance = seen, noise
+        else:
+            prior = self.covariance + self.drift**2 * np.eye(2)
+            gap = seen - self.goal
+            total = prior + noise
+            if float(gap @ np.linalg.solve(total, gap)) > self.gate:
+                if np.trace(noise) < np.trace(prior):  # the surer of two that disagree wins
+                    self.goal, self.covariance = seen, noise
+                else:
+                    self.covariance = prior
+            else:
+                gain = prior @ np.linalg.inv(total)
+                self.goal = self.goal + gain @ gap
+                self.covariance = (np.eye(2) - gain) @ prior
+        dx, dy = self.goal - self.pose[:2]
+        return wrap_angle(math.atan2(dy, dx) - self.pose[2]), math.hypot(dx, dy)
+
+    def step(
+        self, action: int | None, collided: bool, bearing: float, distance: float, bearing_error: float,
+        distance_error: float,
+    ) -> tuple[float, float]:  # fmt: skip
+        """One step: :meth:`move` by the action taken last (None or negative: none), then :meth:`fuse`."""
+        self.move(taken(action), bool(collided))
+        return self.fuse(float(bearing), float(distance), float(bearing_error), float(distance_error))
 
 
 class Trail(Odometry):

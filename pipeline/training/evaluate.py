@@ -1,12 +1,14 @@
 """``navpipe eval``: play a policy on held-out episodes into an eval dataset; tabulate SR and SPL by difficulty in
 the paper's Table 1 layout with 95% intervals (table.md), and keep one row per episode (results.json).
 
-Two protocols decide what is played:
+Three protocols decide what is played:
 
 - ``standard`` (the default): the env's benchmark (ImageNav: the shipped ``test-v1`` set, 420 episodes, under the
   task's own rules; :mod:`pipeline.envs.imagenav.benchmark`), whatever the checkpoint trained on. Figures measured
   this way are comparable across checkpoints and with the paper's. An env without a fixed test set (IceMaze) plays
   its run's own config on held-out seeds.
+- ``validation``: the standard protocol's rules on its validation set (ImageNav: ``val-v1``, 14 scenes in neither
+  test-v1 nor training), for every choice between runs and checkpoints, so that the test set only reports.
 - ``training``: the checkpoint's own training config (its episodes drawn from the test scenes), an explicit choice
   for following a run on the task it learns.
 """
@@ -25,7 +27,13 @@ from pipeline.metrics import OUTCOMES, episode_row, episode_summary, table1_mark
 from pipeline.store import RolloutDataset
 from pipeline.store.manifest import enclosing_dataset
 
-PROTOCOLS = ("standard", "training")
+PROTOCOLS = ("standard", "validation", "training")
+PROTOCOL_SPLITS = {"standard": "test", "validation": "val", "training": "test"}  # the scenes each plays
+
+
+def protocol_split(protocol: str) -> str:
+    """The split a protocol plays unless told otherwise: the scenes of its episode set (training: the test ones)."""
+    return PROTOCOL_SPLITS[protocol]
 
 
 def protocol_env_config(entry: EnvEntry, protocol: str, run_env_config: dict[str, Any]) -> dict[str, Any]:
@@ -36,6 +44,8 @@ def protocol_env_config(entry: EnvEntry, protocol: str, run_env_config: dict[str
     benchmark = entry.load_benchmark()
     if protocol == "training" or benchmark is None:
         return dict(run_env_config)
+    if protocol == "validation":
+        return benchmark.standard_env_config(run_env_config, benchmark.VALIDATION_SET)
     return benchmark.standard_env_config(run_env_config)
 
 
@@ -44,6 +54,8 @@ def protocol_description(entry: EnvEntry, protocol: str) -> str:
     benchmark = entry.load_benchmark()
     if protocol == "standard" and benchmark is not None:
         return f"standard protocol ({benchmark.DESCRIPTION})"
+    if protocol == "validation" and benchmark is not None:
+        return f"validation protocol ({benchmark.VALIDATION_DESCRIPTION})"
     if benchmark is None:
         return f"{entry.name}'s run config on held-out seeds ({entry.name} has no fixed test set)"
     return "training protocol (the checkpoint's own env config, episodes drawn from the held-out scenes)"

@@ -48,6 +48,7 @@ from pipeline.config import ConfigError, from_dict, read_yaml_mapping, save_conf
 from pipeline.envs.angles import wrap_angle
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import FUSIONS, RelPoseNet
+from pipeline.relpose.confidence import confidence
 from pipeline.relpose.controller import ControllerConfig
 from pipeline.relpose.geometry import relative_pose, shift_to_yaw
 from pipeline.relpose.loss import circular_peak, relpose_loss
@@ -166,7 +167,8 @@ def predict(
     net: RelPoseNet, bank: FrameBank, pairs: list[tuple[np.ndarray, np.ndarray]], chunk: int = 256
 ) -> list[dict[str, np.ndarray]]:
     """Bearing, yaw (radians) and distance (metres) predicted for each list of pairs (a[i], b[i]) of ``bank``
-    frames; each frame is encoded once for all the lists."""
+    frames, with the estimate's confidence (the bearing's resultant length, the distance's spread in metres:
+    :func:`pipeline.relpose.confidence.confidence`); each frame is encoded once for all the lists."""
     net.eval()
     frames, inverse = np.unique(np.concatenate([x for ab in pairs for x in ab]), return_inverse=True)
     prepared = net.prepare(
@@ -179,13 +181,16 @@ def predict(
         ia = torch.from_numpy(inverse[offset : offset + len(a)])
         ib = torch.from_numpy(inverse[offset + len(a) : offset + 2 * len(a)])
         offset += 2 * len(a)
-        out: dict[str, list[np.ndarray]] = {"bearing": [], "yaw": [], "distance": []}
+        out: dict[str, list[np.ndarray]] = {"bearing": [], "yaw": [], "distance": [], "resultant": [], "spread": []}
         for i in range(0, len(a), chunk):
             logits = net.score(prepared.take(ia[i : i + chunk]), prepared.take(ib[i : i + chunk]))
             readout = read_out(net, logits)  # the read-out every policy acts on
             out["bearing"].append(readout.bearing)
             out["yaw"].append(shift_to_yaw(circular_peak(logits.yaw).numpy(), net.columns))
             out["distance"].append(readout.distance)
+            resultant, spread = confidence(readout, net.max_distance)
+            out["resultant"].append(resultant)
+            out["spread"].append(spread)
         results.append({k: np.concatenate(v) for k, v in out.items()})
     return results
 

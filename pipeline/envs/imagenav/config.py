@@ -20,6 +20,10 @@ REWARDS = ("dense", "sparse")  # eq. 2 and eq. 3 (paper section 4.2); the rules 
 # ids in every version, so test-v1 and every evaluation stay comparable; v1 is the paper's 72 + 14, v2 draws
 # training episodes from 2000 procedural apartments (for imitation from stored oracle labels: docs/RESULTS.md).
 SCENE_SPLITS: dict[str, int] = {"v1": 0, "v2": 2000 - 72}
+# The validation scenes: a block of num_test_scenes ids far above every training block a split version adds, so
+# no version's training scenes reach them. Choices between runs are made on them (val-v1), never on test-v1.
+VAL_FIRST_SCENE = 100_000
+SPLITS = ("train", "val", "test")
 
 
 @dataclass(frozen=True)
@@ -35,7 +39,7 @@ class ImageNavConfig:
 
     resolution: int = 64  # pixels per side of each of the 4 square views
     reward: Literal["dense", "sparse"] = "dense"
-    split: Literal["train", "test"] = "train"
+    split: Literal["train", "val", "test"] = "train"
     difficulty: Literal["easy", "medium", "hard", "any"] = "any"
     # Start-distance band in metres replacing the difficulty's (e.g. (1.0, 3.0) to also train on goals nearer
     # than EASY); episodes are labelled with the paper's bin of their distance. None: the difficulty's band.
@@ -102,8 +106,14 @@ class ImageNavConfig:
             raise ConfigError(f"reward={self.reward!r} is not one of {list(REWARDS)}")
         if self.scene_split not in SCENE_SPLITS:
             raise ConfigError(f"scene_split={self.scene_split!r} is not one of {list(SCENE_SPLITS)}")
-        if self.split not in ("train", "test"):
-            raise ConfigError(f"split={self.split!r} is not one of ['train', 'test']")
+        if self.split not in SPLITS:
+            raise ConfigError(f"split={self.split!r} is not one of {list(SPLITS)}")
+        last_training = self.num_train_scenes + self.num_test_scenes + SCENE_SPLITS[self.scene_split]
+        if last_training > VAL_FIRST_SCENE:
+            raise ConfigError(
+                f"num_train_scenes={self.num_train_scenes} and num_test_scenes={self.num_test_scenes} reach the "
+                f"validation scenes (ids from {VAL_FIRST_SCENE}); use fewer scenes"
+            )
         if self.difficulty not in (*DIFFICULTIES, "any"):
             raise ConfigError(f"difficulty={self.difficulty!r} is not one of {[*DIFFICULTIES, 'any']}")
         if self.goal_swap and not self.episode_set:
@@ -118,10 +128,13 @@ class ImageNavConfig:
             object.__setattr__(self, "start_distance", (float(band[0]), float(band[1])))
 
     def scene_ids(self, split: str | None = None) -> tuple[int, ...]:
-        """Train and test scenes are disjoint sets of ids, both derived from ``scene_seed``: test is the block
-        after the first ``num_train_scenes``, and a later split version adds training ids after that block."""
+        """Train, validation and test scenes are disjoint sets of ids, all derived from ``scene_seed``: test is the
+        block after the first ``num_train_scenes``, a later split version adds training ids after that block, and
+        validation is ``num_test_scenes`` ids from :data:`VAL_FIRST_SCENE`, above every training block."""
         split = split or self.split
         test_end = self.num_train_scenes + self.num_test_scenes
+        if split == "val":
+            return tuple(range(VAL_FIRST_SCENE, VAL_FIRST_SCENE + self.num_test_scenes))
         if split == "train":
             extra = range(test_end, test_end + SCENE_SPLITS[self.scene_split])
             return (*range(self.num_train_scenes), *extra)

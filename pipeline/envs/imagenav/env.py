@@ -48,7 +48,7 @@ from pipeline.envs.imagenav.world_grids import WorldGrids
 from pipeline.envs.rendering import MultiCameraRenderer, visual_xml
 
 ROOM_TYPES = rooms.ROOM_TYPES
-BUILTIN_EPISODE_SETS = {"test-v1": "imagenav_test_v1.json.gz"}
+BUILTIN_EPISODE_SETS = {"test-v1": "imagenav_test_v1.json.gz", "val-v1": "imagenav_val_v1.json.gz"}
 SINGLE_ENV_SCENES = 4  # compiled scenes a single env keeps (its episode's, and a swapped goal's)
 
 
