@@ -207,7 +207,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", default="models/imagenav_relpose", help="the network (or an agent over it)")
     parser.add_argument("--fit", required=True, help="dataset of training-scene episodes the error model is fitted on")
-    parser.add_argument("--dataset", required=True, help="the agent's own stored episodes (val-v1 or test-v1)")
+    parser.add_argument("--dataset", help="the agent's own stored episodes (val-v1 or test-v1); none: fit only")
     parser.add_argument("--fit-episodes", type=int, default=150)
     parser.add_argument("--episodes", type=int, default=420)
     parser.add_argument("--model-out", help="write the fitted error model here (JSON)")
@@ -221,6 +221,9 @@ def main() -> None:
     if args.model_out:
         Path(args.model_out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.model_out).write_text(json.dumps(model.to_dict(), indent=1) + "\n")
+    if not args.dataset:
+        print(json.dumps(model.to_dict(), indent=1))
+        return
     played, motion = load(args.dataset, args.episodes)
     own = estimates(net, played, [p.goal for p in played])
     shuffled = estimates(net, played, shuffled_goals(played, args.seed))

@@ -18,7 +18,8 @@ from pipeline.envs.imagenav.actions import MOVE_FORWARD, TURN_LEFT
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
-from pipeline.relpose.agent import FIELDS, context_dim, fields_for, labelled_steps
+from pipeline.relpose.agent import CONFIDENCE_DIM, FIELDS, ConfidentMemory, context_dim, fields_for, labelled_steps
+from pipeline.relpose.confidence import ErrorModel
 from pipeline.relpose.geometry import angle_to_column
 from pipeline.relpose.memory import TRAIL_DIM
 from pipeline.relpose.pairs import VIEWS
@@ -27,6 +28,17 @@ from pipeline.training.relpose_agent import AgentConfig, train_agent
 
 TINY = {"resolution": 16, "difficulty": "easy", "max_steps": 12, "layout": {"min_rooms": 1, "max_rooms": 1}}
 NET = {"image_size": 16, "dim": 16, "width": 8, "hidden": 8, "distance_bins": 8}
+
+
+# A hand-made error model: sharper bearings err less, further estimates more.
+ERRORS = ErrorModel((0.3, 0.6), (1.5,), ((1.2, 1.4), (0.5, 0.7), (0.1, 0.2)), ((1.0, 2.0), (0.5, 1.0), (0.2, 0.5)))
+
+
+def _error_model_file(root) -> str:
+    path = root / "error_model.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(ERRORS.to_dict()))
+    return str(path)
 
 
 def net_dim(agent: RelPoseAgent) -> int:
@@ -46,18 +58,26 @@ def _collect(out, policy: str, episodes: int, seed: int = 0, oracle_mix: float =
     return RolloutDataset.open(out)
 
 
-@pytest.mark.parametrize(("goal", "trail"), [("estimate", False), ("true", False), ("estimate", True)])
-def test_the_inputs_computed_at_stored_steps_are_the_ones_the_agent_acted_on_live(tmp_path, goal, trail):
+@pytest.mark.parametrize(
+    ("goal", "trail", "confident"),
+    [("estimate", False, False), ("true", False, False), ("estimate", True, False), ("estimate", True, True)],
+)
+def test_the_inputs_computed_at_stored_steps_are_the_ones_the_agent_acted_on_live(tmp_path, goal, trail, confident):
     torch.manual_seed(0)
     net = RelPoseNet(**NET)
-    agent = RelPoseAgent(NET, context_dim(net, trail), view_channels=4, hidden=16)
+    memory = ConfidentMemory(ERRORS) if confident else 0.9
+    agent = RelPoseAgent(NET, context_dim(net, trail, confident), view_channels=4, hidden=16,
+                         memory=memory.to_dict() if confident else None)  # fmt: skip
     agent.relpose.load_state_dict(net.state_dict())
     ckpt = save_checkpoint(tmp_path / "agent", 0, agent, config={"memory": 0.9, "goal": goal, "trail": trail})
     # The agent plays (argmax) half its steps, the oracle the others: the memory must follow the executed action.
     ds = _collect(tmp_path / "played", str(ckpt), episodes=3, oracle_mix=0.5)
     episodes = list(ds.episodes(fields=[*fields_for(goal), "policy.log_prob"]))
-    steps = labelled_steps(agent.relpose, episodes, memory=0.9, goal=goal, trail=trail)
-    assert steps.context.shape[1] == context_dim(net, trail)
+    steps = labelled_steps(agent.relpose, episodes, memory=memory, goal=goal, trail=trail)
+    assert steps.context.shape[1] == context_dim(net, trail, confident)
+    if confident:  # the confidence inputs vary along the episodes, so the check below sees them
+        first = context_dim(net)
+        assert np.ptp(steps.context[:, first : first + CONFIDENCE_DIM], axis=0).max() > 0.01
     if trail:  # the trail's features vary along the episodes (else the check below would not see them)
         assert np.ptp(steps.context[:, context_dim(net) :], axis=0).max() > 0.1
     if goal == "true":  # the privileged read-out is one-hot at the stored true bearing's column
@@ -297,17 +317,27 @@ def test_a_damaged_or_misplaced_steps_cache_is_recomputed_and_said(tmp_path, cap
 
 
 # --------------------------------------------------------------------------------------- PPO fine-tuning
-def test_ppo_fine_tuning_from_an_imitation_checkpoint_resumes_exactly(tmp_path, monkeypatch):
+@pytest.mark.parametrize("confident", [False, True])
+def test_ppo_fine_tuning_from_an_imitation_checkpoint_resumes_exactly(tmp_path, monkeypatch, confident):
     """PPO from a cloned agent (init_from): the critic warms up first, the actor then moves, the recomputed
     behaviour log-probs match the stored ones before the update, and a kill mid-collection resumes to the same
-    checkpoints."""
+    checkpoints; with the fixed-rate memory and with the confident one."""
     import pipeline.training.relpose_agent as stage
     from pipeline.cli import main
+    from pipeline.training.relpose_agent import ConfidentMemoryConfig, agent_memory
     from pipeline.training.relpose_agent_ppo import rollout
 
-    imitation = train_agent(_agent_cfg(tmp_path, dagger_iterations=0), tmp_path / "bc", show_progress=False)
+    memory = ConfidentMemoryConfig(_error_model_file(tmp_path) if confident else None)
+    imitation = train_agent(_agent_cfg(tmp_path, dagger_iterations=0, confident_memory=memory), tmp_path / "bc",
+                            show_progress=False)  # fmt: skip
     cfg = _agent_cfg(tmp_path, init_from=str(imitation), dagger_iterations=0, datasets=(), ppo_iterations=2,
-                     ppo_episodes=2, sample_actions=True, critic_warmup=1, reward="dense")  # fmt: skip
+                     ppo_episodes=2, sample_actions=True, critic_warmup=1, reward="dense",
+                     confident_memory=memory)  # fmt: skip
+    if confident:  # an imitation agent of the other memory cannot start it
+        other = dataclasses.replace(cfg, confident_memory=ConfidentMemoryConfig())
+        with pytest.raises(NavpipeError, match="another goal memory"):
+            train_agent(other, tmp_path / "other", show_progress=False)
+        assert not (tmp_path / "other").exists()
     train_agent(cfg, tmp_path / "unkilled", show_progress=False)
     lines = [json.loads(x) for x in (tmp_path / "unkilled" / "logs.jsonl").read_text().splitlines()]
     assert [line["version"] for line in lines] == [0, 1, 2]
@@ -324,7 +354,7 @@ def test_ppo_fine_tuning_from_an_imitation_checkpoint_resumes_exactly(tmp_path, 
     # The learner's inputs at stored steps give the behaviour log-probs the actor stored
     episodes = stage._ppo_episodes(tmp_path / "unkilled", cfg, 1)
     agent, _ = load_agent(tmp_path / "unkilled" / "checkpoints" / "ckpt_000000")
-    r = rollout(labelled_steps(agent.relpose, episodes, 0.9), episodes, "dense", cfg.env_config)
+    r = rollout(labelled_steps(agent.relpose, episodes, agent_memory(cfg)), episodes, "dense", cfg.env_config)
     with torch.no_grad():
         log_probs = torch.log_softmax(agent(r.steps.columns, torch.from_numpy(r.steps.context)), -1)
     np.testing.assert_allclose(log_probs.gather(1, r.actions[:, None])[:, 0], r.old_log_probs, atol=1e-3)

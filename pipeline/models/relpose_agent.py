@@ -61,8 +61,12 @@ class RelPoseAgent(nn.Module):
         hidden: int = 256,
         critic: bool = False,
         tuned_top: bool = False,
+        memory: dict | None = None,
     ):
         super().__init__()
+        # The settings of its confidence-weighted goal memory (pipeline.relpose.agent.ConfidentMemory.to_dict), or
+        # None for the fixed-rate one: what its context vector's inputs were computed by, kept with its weights.
+        self.memory = memory
         self.relpose = RelPoseNet(**relpose).requires_grad_(False).eval()
         self.top = TunedTop(self.relpose.encoder) if tuned_top else None
         dim = int(relpose.get("dim", 64))

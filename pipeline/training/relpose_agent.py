@@ -61,7 +61,18 @@ from pipeline.config import ConfigError, save_config, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
 from pipeline.models.relpose_agent import RelPoseAgent
-from pipeline.relpose.agent import GOALS, LabelledSteps, context_dim, fields_for, labelled_steps, with_trail
+from pipeline.relpose.agent import (
+    GOALS,
+    ConfidentMemory,
+    LabelledSteps,
+    Memory,
+    context_dim,
+    fields_for,
+    labelled_steps,
+    memory_rate,
+    with_trail,
+)
+from pipeline.relpose.confidence import ErrorModel
 from pipeline.relpose.memory import Motion
 from pipeline.store import RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.manifest import is_dataset
@@ -69,6 +80,21 @@ from pipeline.store.readers import read_record
 from pipeline.training.relpose import CPU_TASK
 from pipeline.training.relpose_agent_ppo import RL_FIELDS, ppo_update, rollout
 from pipeline.training.relpose_agent_ssl import column_contrast, column_ssl
+
+
+@dataclass(frozen=True)
+class ConfidentMemoryConfig:
+    """The confidence-weighted goal memory (pipeline/relpose/memory.py:ConfidentGoalMemory) instead of the
+    fixed-rate one: each estimate weighed by the errors that ``error_model`` (a JSON table fitted on held-out pairs
+    of training scenes by experiments/goal_memory_bands.py) expects of it, and the agent reads how sure it is."""
+
+    error_model: str | None = None  # None: the fixed-rate memory (``memory``)
+    drift: float = 0.05  # metres a step the fused goal's uncertainty grows by
+    gate: float = 13.8  # squared Mahalanobis distance past which an estimate replaces the goal or is dropped
+
+    def __post_init__(self) -> None:
+        if self.drift < 0 or self.gate <= 0:
+            raise ConfigError(f"confident_memory.drift={self.drift} must be >= 0 and gate={self.gate} positive")
 
 
 @dataclass(frozen=True)
@@ -83,6 +109,7 @@ class AgentConfig:
     # and read back by later runs: encoding 185k stored steps takes ~13 minutes on 2 cores. None: not kept.
     steps_cache: str | None = "cache/relpose_agent"
     memory: float = 0.9  # the goal memory's rate (GoalMemory), as the controller's
+    confident_memory: ConfidentMemoryConfig = field(default_factory=ConfidentMemoryConfig)
     # Where the agent's goal comes from: "estimate", the frozen network's read-out; "true", the env's true
     # bearing and distance (privileged, like PointNav's GPS and compass: separates estimation from navigation).
     goal: str = "estimate"
@@ -175,6 +202,21 @@ class AgentConfig:
                 raise ConfigError(message)
 
 
+def agent_memory(cfg: AgentConfig) -> Memory:
+    """The goal memory the run's agent reads: a :class:`ConfidentMemory` over the error model the config names,
+    else the fixed rate ``memory``."""
+    settings = cfg.confident_memory
+    if settings.error_model is None:
+        return cfg.memory
+    path = Path(settings.error_model)
+    try:
+        model = ErrorModel.from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise NavpipeError(f"confident_memory.error_model={path} is not an error model ({exc}); write one with "
+                           "experiments/goal_memory_bands.py --model-out") from None  # fmt: skip
+    return ConfidentMemory(model, settings.drift, settings.gate)
+
+
 def load_estimator(path: str | Path) -> tuple[RelPoseNet, dict[str, Any]]:
     """The frozen relative-pose network of a checkpoint, and its constructor arguments."""
     net, ckpt = load_agent(path)
@@ -189,7 +231,7 @@ STEPS_FORMAT = "relpose-agent-steps-v2"  # raise when the inputs' layout (contex
 def dataset_steps(
     net: RelPoseNet,
     root: str | Path,
-    memory: float,
+    memory: Memory,
     max_episodes: int = 0,
     show_progress: bool = False,
     cache: str | Path | None = None,
@@ -209,11 +251,12 @@ def dataset_steps(
     # In seed order: a DAgger iteration a kill interrupted is refilled into other shards, and the passes' order
     # must not depend on how its block was split (one actor writes its seed indices in order).
     shards = sorted(ds.shards(**filters), key=lambda r: (r.seed, r.seed_index_start))
-    motion = Motion.for_memory(ds.manifest.env_config, memory, REPLAYED)
+    motion = Motion.for_memory(ds.manifest.env_config, memory_rate(memory), REPLAYED)
     path, key = None, None
     if cache is not None:
+        kept = memory.to_dict() if isinstance(memory, ConfidentMemory) else memory
         key = {
-            "format": STEPS_FORMAT, "network": _network_digest(net), "memory": memory, "max_episodes": max_episodes,
+            "format": STEPS_FORMAT, "network": _network_digest(net), "memory": kept, "max_episodes": max_episodes,
             "goal": goal, "shards": [(r.shard_id, r.format, dict(r.files)) for r in shards],
             **({"motion": dataclasses.asdict(motion)} if motion != Motion() else {}),  # the default: older keys
         }  # fmt: skip
@@ -344,13 +387,14 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
     from pipeline.actors.envs import env_entry, resolve_env_config
 
     net, relpose_kwargs = load_estimator(cfg.estimator)
+    agent_memory(cfg)  # a named error model that does not load is refused here
     size = int(relpose_kwargs.get("image_size", 64))
     for root in [*cfg.datasets, *([cfg.validation_dataset] if cfg.validation_dataset else [])]:
         ds = RolloutDataset.open(dataset_root(root))
         missing = [f for f in fields_for(cfg.goal) if f not in ds.schema.names]
         if missing:
             raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
-        Motion.for_memory(ds.manifest.env_config, cfg.memory, REPLAYED)
+        Motion.for_memory(ds.manifest.env_config, memory_rate(agent_memory(cfg)), REPLAYED)
         stored = int(ds.manifest.env_config.get("resolution", size))
         if stored != size:
             raise NavpipeError(f"dataset {root} holds {stored} px views but the estimator reads {size} px ones; "
@@ -369,6 +413,11 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
         if bool(init.meta.get("config", {}).get("trail", False)) and not cfg.trail:
             raise NavpipeError(f"init_from={cfg.init_from} was trained with trail=true, which this run's agent "
                                "would not read; set trail=true")  # fmt: skip
+        memory = agent_memory(cfg)
+        kept = memory.to_dict() if isinstance(memory, ConfidentMemory) else None
+        if init.meta["agent_kwargs"].get("memory") != kept:
+            raise NavpipeError(f"init_from={cfg.init_from} reads another goal memory than this run's; set "
+                               "confident_memory as the run that trained it did")  # fmt: skip
         for key in ("view_channels", "hidden"):
             if init.meta["agent_kwargs"].get(key) != getattr(cfg, key):
                 raise NavpipeError(f"init_from={cfg.init_from} has {key}={init.meta['agent_kwargs'].get(key)}; "
@@ -404,15 +453,16 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
             return last
         torch.set_num_threads(cfg.threads)
         keep_freed_blocks()  # encoding chunks of a few hundred panoramas: reuse the blocks, do not remap them
+        memory = agent_memory(cfg)
         oracle = LabelledSteps.join(
-            [dataset_steps(net, root, cfg.memory, cfg.max_episodes, show_progress, cfg.steps_cache, cfg.goal, cfg.trail)
+            [dataset_steps(net, root, memory, cfg.max_episodes, show_progress, cfg.steps_cache, cfg.goal, cfg.trail)
              for root in cfg.datasets]
         ) if cfg.datasets and (cfg.init_from is None or cfg.dagger_iterations) else None  # fmt: skip
         held_out = (
             dataset_steps(
                 net,
                 cfg.validation_dataset,
-                cfg.memory,
+                memory,
                 show_progress=show_progress,
                 cache=cfg.steps_cache,
                 goal=cfg.goal,
@@ -432,8 +482,11 @@ def _start(
     """A new agent, its SSL modules (None without ``ssl.enabled``), optimizer and generator, or those of the
     latest checkpoint; its version (-1: none yet) and the run's wall time so far."""
     torch.manual_seed(cfg.seed)
-    agent = RelPoseAgent(relpose_kwargs, context_dim(net, cfg.trail), cfg.view_channels, cfg.hidden,
-                         critic=cfg.ppo_iterations > 0, tuned_top=cfg.tune_top)  # fmt: skip
+    memory = agent_memory(cfg)
+    confident = isinstance(memory, ConfidentMemory)
+    agent = RelPoseAgent(relpose_kwargs, context_dim(net, cfg.trail, confident), cfg.view_channels, cfg.hidden,
+                         critic=cfg.ppo_iterations > 0, tuned_top=cfg.tune_top,
+                         memory=memory.to_dict() if confident else None)  # fmt: skip
     agent.relpose.load_state_dict(net.state_dict())
     if agent.top is not None:  # the network's own, until the init's (if it has one) or PPO's replace it
         agent.top.start_from(net.encoder)
@@ -563,8 +616,9 @@ def _train(
         played = _play(cfg, run, k, "ppo", show_progress)
         t1 = time.monotonic()
         episodes = _ppo_episodes(run, cfg, k)
-        motion = Motion.for_memory(cfg.env_config, cfg.memory, REPLAYED)
-        steps = labelled_steps(net, episodes, cfg.memory, goal=cfg.goal, motion=motion, trail=cfg.trail)
+        memory = agent_memory(cfg)
+        motion = Motion.for_memory(cfg.env_config, memory_rate(memory), REPLAYED)
+        steps = labelled_steps(net, episodes, memory, goal=cfg.goal, motion=motion, trail=cfg.trail)
         r = rollout(steps, episodes, cfg.reward, cfg.env_config, agent)
         gen = torch.Generator().manual_seed(int(rng.integers(2**62)))
         warmup = k - cfg.dagger_iterations <= cfg.critic_warmup
@@ -589,4 +643,4 @@ def _train(
 
 def _played(net: RelPoseNet, run: Path, cfg: AgentConfig, k: int) -> LabelledSteps:
     """The labelled steps DAgger iteration ``k`` played (checkpoint k-1's episodes), in seed order."""
-    return dataset_steps(net, run / "dagger", cfg.memory, goal=cfg.goal, trail=cfg.trail, policy_version=[k - 1])
+    return dataset_steps(net, run / "dagger", agent_memory(cfg), goal=cfg.goal, trail=cfg.trail, policy_version=[k - 1])
