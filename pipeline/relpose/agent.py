@@ -119,7 +119,8 @@ def previous_slot(net: RelPoseNet) -> int:
 def context_dim(net: RelPoseNet, trail: bool = False, confident: bool = False) -> int:
     """The context vector's length for ``net``'s bins, with the confident memory's and the trail's features after
     it or not."""
-    return previous_slot(net) + (NUM_ACTIONS + 1) + 1 + (CONFIDENCE_DIM if confident else 0) + (TRAIL_DIM if trail else 0)
+    extra = (CONFIDENCE_DIM if confident else 0) + (TRAIL_DIM if trail else 0)
+    return previous_slot(net) + (NUM_ACTIONS + 1) + 1 + extra
 
 
 def context_vector(
