@@ -55,6 +55,8 @@ class Played:
     goal_pose: np.ndarray
     scene: int
     same_room: np.ndarray
+    difficulty: str = ""
+    success: bool = False
 
 
 def load(root: str, max_episodes: int) -> tuple[list[Played], Motion]:
@@ -72,7 +74,8 @@ def load(root: str, max_episodes: int) -> tuple[list[Played], Motion]:
         out.append(Played(
             to_strip(np.stack([ep.data[v] for v in VIEWS], axis=1)), poses, np.concatenate([[-1], acted[:-1]]),
             ep.data["info.collided"].reshape(-1).astype(bool), goal, goal_pose, int(ep.meta["scene_id"]),
-            np.array([apt.room_at(x, y) == goal_room for x, y, _ in poses]),
+            np.array([apt.room_at(x, y) == goal_room for x, y, _ in poses]), str(ep.meta.get("difficulty", "")),
+            bool(ep.meta.get("success", False)),
         ))  # fmt: skip
         if len(out) == max_episodes:
             break
@@ -203,6 +206,35 @@ def memory_table(fused: dict, control: dict, bearing, distance, same_room) -> li
     return lines
 
 
+SIGHTED = 1.0  # metres: the confident memory's fused spread under which the goal counts as sighted
+
+
+def sighting_table(played: list[Played], est: list[dict], model: ErrorModel, motion: Motion) -> list[str]:
+    """By difficulty: how often the confident memory ever holds the goal to within :data:`SIGHTED` metres, how
+    many steps that took, how far the goal then was, and the success rate with and without such a sighting."""
+    rows = {}
+    for p, e in zip(played, est, strict=True):
+        sb, sd = model.errors(e["resultant"], e["distance"])
+        memory, first = ConfidentGoalMemory(motion=motion), None
+        for t in range(len(p.poses)):
+            memory.step(int(p.previous[t]), p.collided[t], e["bearing"][t], e["distance"][t], sb[t], sd[t])
+            if memory.spread() < SIGHTED:
+                first = t
+                break
+        away = float(np.hypot(*(p.goal_pose[:2] - p.poses[first, :2]))) if first is not None else np.nan
+        rows.setdefault(p.difficulty, []).append((first, away, p.success))
+    lines = [f"| difficulty | episodes | sighted (fused spread < {SIGHTED:g} m) | median step of the first | goal "
+             "then (m) | SR when sighted | SR when never sighted |", "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for difficulty, r in sorted(rows.items()):
+        seen = [x for x in r if x[0] is not None]
+        never = [x for x in r if x[0] is None]
+        sr = [f"{np.mean([x[2] for x in g]):.2f} ({len(g)})" if g else "-" for g in (seen, never)]
+        step = f"{np.median([x[0] for x in seen]):.0f}" if seen else "-"
+        away = f"{np.median([x[1] for x in seen]):.1f}" if seen else "-"
+        lines.append(f"| {difficulty} | {len(r)} | {len(seen) / len(r):.2f} | {step} | {away} | {sr[0]} | {sr[1]} |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", default="models/imagenav_relpose", help="the network (or an agent over it)")
@@ -244,6 +276,8 @@ def main() -> None:
     ctl = {k: replay(kind, played, shuffled, m, motion) for k, (kind, m) in kinds.items()}
     print("\nThe goal the agent would act on, by memory:\n")
     print("\n".join(memory_table(fused, ctl, bearing, distance, same_room)))
+    print("\nWhen the goal is first held confidently (the confident memory's fused spread), and what follows:\n")
+    print("\n".join(sighting_table(played, own, model, motion)))
     print(f"\n{time.perf_counter() - started:.0f} s")
 
 
