@@ -30,7 +30,9 @@ def _oracle(out, detail: str) -> list:
                         formats=("mcap",), env_config={**TASK, "geom_detail": detail}, seed=3)  # fmt: skip
     collect(cfg, show_progress=False)
     ds = RolloutDataset.open(out)
-    return sorted(ds.episodes(fields=[*fields_for("estimate"), "observation.state"]), key=lambda e: e.meta["seed_index"])
+    return sorted(
+        ds.episodes(fields=[*fields_for("estimate"), "observation.state"]), key=lambda e: e.meta["seed_index"]
+    )
 
 
 @pytest.mark.parametrize(("given", "used"), [(None, "0"), ("2", "2")])

@@ -10,7 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 WRITTEN = ["exports/imagenav/meta/info.json", "exports/viz/a.rrd", "datasets/demo/manifest.json", "runs/a/logs.jsonl"]
-WRITTEN += ["outputs/report/report.md"]
+WRITTEN += ["outputs/report/report.md", "build/lib/pipeline/__init__.py"]  # pip wheel . leaves build/
 TRACKED = ["datasets/README.md", "datasets/cards/imagenav.md", "README.md"]
 
 

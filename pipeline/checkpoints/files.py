@@ -5,8 +5,8 @@ A checkpoint is a folder ``<run>/checkpoints/ckpt_<version>/`` holding
 - ``model.safetensors``: the agent's weights (safetensors: loading runs no pickled code),
 - ``meta.json``: format, policy version, the agent class and the keyword arguments that rebuild it (encoder name
   included, so probes can load just the encoder), frames seen, the run config, and ``weights_sha256``, the
-  sha256 of ``model.safetensors``, verified on every load as a shard's files are (a checkpoint written before
-  the field existed loads unverified),
+  sha256 of ``model.safetensors``, verified on every load as a shard's files are (a checkpoint without it loads
+  only under ``NAVPIPE_ACCEPT_UNVERIFIED_WEIGHTS=1``, and an evaluation of it says its weights were unverified),
 - ``trainer.pt`` (optional): optimizer and RNG states for ``--resume``, loaded with ``weights_only=True``.
 
 Both are written from the CPU whatever device the learner trained on, so a checkpoint of a GPU run loads on a
@@ -35,10 +35,12 @@ from safetensors import SafetensorError
 from safetensors.torch import load, save
 
 from pipeline.checkpoints.folders import (  # the folder's rules, read without torch
+    ACCEPT_UNVERIFIED,  # noqa: F401  (importable from here too)
     CHECKPOINT_FORMAT,
     WEIGHTS_FILE,
     _damaged,
     _damaged_by,
+    check_weights,
     read_meta,
     resolve_checkpoint,
 )
@@ -156,10 +158,6 @@ def _publish_checkpoint(
     return final
 
 
-# Set to 1 to load a checkpoint whose meta.json records no weights checksum (one written by hand, say).
-ACCEPT_UNVERIFIED = "NAVPIPE_ACCEPT_UNVERIFIED_WEIGHTS"
-
-
 def load_checkpoint(path: str | Path) -> Checkpoint:
     """A checkpoint's meta and weights, the weights verified against the sha256 its meta.json records; one that
     records none is refused unless :data:`ACCEPT_UNVERIFIED` is set, since its weights could be anything."""
@@ -170,14 +168,7 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         data = file.read_bytes()
     except OSError as exc:
         raise _damaged_by(file, exc) from None
-    expected = meta.get("weights_sha256")
-    if expected is None and os.environ.get(ACCEPT_UNVERIFIED) != "1":
-        raise NavpipeError(
-            f"{path / 'meta.json'} records no weights_sha256, so {WEIGHTS_FILE} cannot be verified (navpipe writes one "
-            f"in every checkpoint); to load it anyway, knowing its weights may be altered, set {ACCEPT_UNVERIFIED}=1"
-        )
-    if expected is not None and hashlib.sha256(data).hexdigest() != expected:
-        raise _damaged(file, "its sha256 differs from the weights_sha256 in meta.json: the bytes were altered")
+    check_weights(path, data, meta)  # refuses what it cannot verify, unless ACCEPT_UNVERIFIED is set
     try:
         state_dict = load(data)
     except (SafetensorError, OSError, ValueError, RuntimeError) as exc:

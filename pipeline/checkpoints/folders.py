@@ -5,7 +5,9 @@ refuses bad input before it loads a network; :mod:`.files` reads and writes the 
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -14,6 +16,9 @@ from pipeline.errors import NavpipeError
 
 CHECKPOINT_FORMAT = "navpipe-checkpoint-v1"
 WEIGHTS_FILE = "model.safetensors"
+# Set to 1 to load a checkpoint whose meta.json records no weights checksum (one written by hand, say); every
+# evaluation of it then says its weights were unverified.
+ACCEPT_UNVERIFIED = "NAVPIPE_ACCEPT_UNVERIFIED_WEIGHTS"
 
 
 TMP_CHECKPOINT_PREFIXES = (".tmp-ckpt_", ".latest-")  # what save_checkpoint writes before its renames
@@ -86,3 +91,35 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     if not isinstance(meta.get("agent_kwargs", {}), dict) or not isinstance(meta.get("config", {}), dict):
         raise _damaged(file, "agent_kwargs and config must be JSON objects")
     return meta
+
+
+def check_weights(path: Path, data: bytes, meta: dict[str, Any]) -> bool:
+    """Whether ``data``, the bytes of checkpoint ``path``'s weights, match the sha256 its ``meta`` records: True
+    when they do; False when it records none and :data:`ACCEPT_UNVERIFIED` is set, so that the caller says so.
+    Bytes that differ, or no checksum without that setting, are refused: such weights could be anything."""
+    expected = meta.get("weights_sha256")
+    if expected is None:
+        if os.environ.get(ACCEPT_UNVERIFIED) != "1":
+            raise NavpipeError(
+                f"{path / 'meta.json'} records no weights_sha256, so {WEIGHTS_FILE} cannot be verified (navpipe "
+                f"writes one in every checkpoint); to load it anyway, knowing its weights may be altered, set "
+                f"{ACCEPT_UNVERIFIED}=1"
+            )
+        return False
+    if hashlib.sha256(data).hexdigest() != expected:
+        problem = "its sha256 differs from the weights_sha256 in meta.json: the bytes were altered"
+        raise _damaged(path / WEIGHTS_FILE, problem)
+    return True
+
+
+def weights_record(path: str | Path) -> dict[str, Any]:
+    """What an evaluation records of a checkpoint's weights: their sha256 and whether it matched the one in
+    meta.json (``verified``), read without torch; refused as :func:`check_weights` refuses."""
+    path = resolve_checkpoint(path)
+    meta = read_meta(path)
+    try:
+        data = (path / WEIGHTS_FILE).read_bytes()
+    except OSError as exc:
+        raise _damaged_by(path / WEIGHTS_FILE, exc) from None
+    verified = check_weights(path, data, meta)
+    return {"sha256": hashlib.sha256(data).hexdigest(), "verified": verified}

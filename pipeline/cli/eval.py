@@ -5,7 +5,9 @@ By default it plays the standard protocol: ImageNav's shipped test set test-v1 (
 rules (500 steps, success within 1 m, 3-8 room apartments), whatever the checkpoint trained on.
 protocol=validation plays the same rules on val-v1, 420 episodes in 14 scenes outside test-v1 and training: make
 every choice between runs and checkpoints there, and report on test-v1. protocol=training plays the checkpoint's
-own training config instead (episodes drawn from the held-out scenes).
+own training config instead (episodes drawn from the held-out scenes). --episodes N below a set's size plays a
+stratified subset of it (its difficulty mix, spread over its scenes, drawn by --seed), and the table says so; it
+also says when a checkpoint's weights were unverified (NAVPIPE_ACCEPT_UNVERIFIED_WEIGHTS=1).
 
 Examples:
   navpipe eval --checkpoint models/imagenav_relpose
@@ -41,7 +43,9 @@ class EvalConfig:
     protocol: Literal["standard", "validation", "training"] = "standard"
     # The scenes played, for an env with a split (ImageNav); None: the protocol's (test, or val for validation).
     split: Literal["train", "val", "test"] | None = None
-    episodes: int | None = None  # None: every episode of a fixed episode set (test-v1: 420), else 60
+    # None: every episode of a fixed episode set (test-v1: 420), else 60; fewer than the set holds: a stratified
+    # subset of it (the set's difficulty mix, spread over its scenes), drawn by the seed.
+    episodes: int | None = None
     actors: int = 2  # actor processes playing the episodes
     seed: int = 0  # the same seed plays the same episodes
     out: str | None = None  # output folder; None: runs/eval/<policy>-<protocol>-seed<seed>
@@ -64,7 +68,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", help="the env a named --policy plays (default imagenav); a checkpoint names its own")
     parser.add_argument("--protocol", choices=list(PROTOCOLS), help="default standard")
     parser.add_argument("--split", choices=["train", "val", "test"], help="default: the protocol's (test; val)")
-    parser.add_argument("--episodes", type=int, help="default: the whole test set (test-v1: 420), else 60")
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        help="default: the whole test set (test-v1: 420), else 60; fewer: a stratified subset of it",
+    )
     parser.add_argument("--actors", type=int, help="default 2")
     parser.add_argument("--seed", type=int, help="default 0")
     parser.add_argument("--out", help="output folder (default runs/eval/<policy>-<protocol>-seed<seed>)")

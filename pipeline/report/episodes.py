@@ -65,7 +65,8 @@ def plot_episode_figure6(episode, env_config: dict[str, Any], path: str | Path |
     """Figure 6 layout for one ImageNav episode: the top-down map with the path, start, goal and the places the
     shown observations were taken (numbered) on the left; the goal panorama and the observations on the right."""
     plt = pyplot()
-    cfg = make_config({k: v for k, v in env_config.items() if k != "episode_set"})
+    set_fields = ("episode_set", "goal_swap", "episode_subset")  # the scenes and layout alone: no set to read
+    cfg = make_config({k: v for k, v in env_config.items() if k not in set_fields})
     apartment = load_apartment(cfg.scene_seed, int(episode.meta["scene_id"]), cfg.layout)
     poses = episode_path(episode)
     steps = panorama_steps(len(episode), frames)

@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.actors.collect import CollectConfig, collect
-from pipeline.actors.envs import EnvEntry
+from pipeline.actors.envs import EnvEntry, is_named_policy
+from pipeline.checkpoints.folders import ACCEPT_UNVERIFIED, weights_record  # no torch: read and hashed as bytes
 from pipeline.errors import NavpipeError
 from pipeline.metrics import OUTCOMES, episode_row, episode_summary, table1_markdown
 from pipeline.store import RolloutDataset
@@ -82,6 +83,62 @@ def fixed_episode_count(entry: EnvEntry, env_config: dict[str, Any]) -> int | No
     return benchmark.episode_count(env_config[entry.episode_set_key])
 
 
+def episode_subset(entry: EnvEntry, env_config: dict[str, Any], episodes: int, seed: int) -> list[int] | None:
+    """Which of a fixed episode set's episodes ``episodes`` of them play: None for the whole set (seed index j
+    plays its episode j), else the benchmark's stratified subset for ``seed`` (seed index j plays its j-th entry),
+    since a set ordered scene by scene would give its first N episodes from one scene and difficulty."""
+    available = fixed_episode_count(entry, env_config)
+    if available is None or episodes >= available:
+        return None
+    benchmark = entry.load_benchmark()
+    return list(benchmark.stratified_subset(env_config[entry.episode_set_key], episodes, seed))
+
+
+def subset_env_config(
+    entry: EnvEntry, env_config: dict[str, Any], episodes: int, seed: int
+) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """``env_config`` with the subset ``episodes`` of its fixed set play (:func:`episode_subset`), and the record
+    results.json keeps of it: how many of how many, the seed, the set's indices (None: the whole set, or drawn
+    episodes). A subset the env config names already is refused: ``--episodes`` and ``--seed`` decide it."""
+    benchmark = entry.load_benchmark()
+    field = getattr(benchmark, "SUBSET_FIELD", None)
+    if field is not None and env_config.get(field):
+        raise NavpipeError(f"env_config.{field} is drawn from --episodes and --seed; leave it out")
+    subset = episode_subset(entry, env_config, episodes, seed)
+    if subset is None:
+        return env_config, None
+    record = {"episodes": len(subset), "of": fixed_episode_count(entry, env_config), "seed": seed, "indices": subset}
+    return {**env_config, field: subset}, record
+
+
+def policy_weights(policy: str | Path) -> dict[str, Any] | None:
+    """A checkpoint's weights as results.json records them (sha256, verified); None for a named policy."""
+    return None if is_named_policy(str(policy)) else weights_record(policy)
+
+
+def played_description(entry: EnvEntry, protocol: str, env_config: dict[str, Any], subset: dict | None) -> str:
+    """One line naming what was played: the protocol, the goal-swap control, and a subset of the set."""
+    played = protocol_description(entry, protocol)
+    if swap := env_config.get("goal_swap"):
+        played += f"; goal-swap control: the set's episode i shows episode i+{swap}'s goal"
+    if subset is not None:
+        played += (
+            f"; a stratified subset: {subset['episodes']} of its {subset['of']} episodes (the set's difficulty mix, "
+            f"spread over its scenes), drawn by seed {subset['seed']}"
+        )
+    return played
+
+
+def unverified_line(policy: str | Path, weights: dict[str, Any] | None) -> str:
+    """The table's warning when the weights played were not verified (empty when they were, or no weights)."""
+    if weights is None or weights["verified"]:
+        return ""
+    return (
+        f"UNVERIFIED WEIGHTS: {policy}/meta.json records no weights_sha256, so its weights could not be checked "
+        f"(loaded under {ACCEPT_UNVERIFIED}=1): these figures may not be the checkpoint's\n\n"
+    )
+
+
 def evaluate_policy(
     policy: str | Path,
     out: str | Path,
@@ -97,8 +154,9 @@ def evaluate_policy(
     show_progress: bool = False,
 ) -> dict[str, Any]:
     """Play ``policy`` (a checkpoint folder or a named policy) on ``episodes`` episodes of ``env_config``: every
-    episode of a fixed episode set by default (seed index j plays its episode j), else that many drawn ones. The
-    same seed gives the same episodes. Writes ``out/dataset``, ``out/results.json`` and ``out/table.md``."""
+    episode of a fixed episode set by default (seed index j plays its episode j), a stratified subset of it for
+    fewer, else that many drawn ones. The same seed gives the same episodes. Writes ``out/dataset``,
+    ``out/results.json`` and ``out/table.md``; both say when a checkpoint's weights were unverified."""
     out = Path(out)
     available = fixed_episode_count(entry, env_config)
     if episodes is None:
@@ -109,6 +167,8 @@ def evaluate_policy(
             f"{env_config[entry.episode_set_key]!r}; pass at most {available}"
         )
     check_eval_target(out)
+    weights = policy_weights(policy)
+    env_config, drawn = subset_env_config(entry, env_config, episodes, seed)
     started = time.perf_counter()
     collect(
         CollectConfig(
@@ -136,17 +196,15 @@ def evaluate_policy(
     result = {
         "policy": str(policy),
         "protocol": protocol,
-        "played": protocol_description(entry, protocol)
-        + (
-            f"; goal-swap control: episode j shows episode j+{swap}'s goal"
-            if (swap := env_config.get("goal_swap"))
-            else ""
-        ),
+        "played": played_description(entry, protocol, env_config, drawn),
         "env": entry.name,
         "env_config": env_config,
         "split": split,
         "seed": seed,
         "episodes": len(played),
+        "subset": drawn,
+        # A checkpoint's weights: sha256 and whether it matched meta.json's (False: unverified, played anyway).
+        "weights": weights,
         "wall_s": round(wall, 1),
         "summary": summary,
         "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES},
@@ -154,7 +212,7 @@ def evaluate_policy(
     }
     (out / "results.json").write_text(json.dumps(result, indent=1))
     caption = f"{result['played']}; {len(played)} episodes, seed {seed}; 95% intervals in parentheses\n\n"
-    (out / "table.md").write_text(caption + table1_markdown({label: summary}))
+    (out / "table.md").write_text(unverified_line(policy, weights) + caption + table1_markdown({label: summary}))
     return result
 
 

@@ -34,7 +34,7 @@ class ImageNavConfig:
     # field existed. Resolved configs leave them out at that value, so older datasets stay appendable and their
     # runs resumable (the store hashes the resolved config: pipeline/actors/envs.py resolve_env_config).
     LATER_FIELDS: ClassVar[dict[str, Any]] = {
-        "scene_split": "v1", "renderer": "gl", "geom_detail": "full", "goal_swap": 0,
+        "scene_split": "v1", "renderer": "gl", "geom_detail": "full", "goal_swap": 0, "episode_subset": None,
     }  # fmt: skip
 
     resolution: int = 64  # pixels per side of each of the 4 square views
@@ -60,6 +60,9 @@ class ImageNavConfig:
     # mostly another apartment) while success is still judged at its own goal. A policy that uses its goal image
     # falls to a random policy's SR. 0: every episode shows its own goal.
     goal_swap: int = 0
+    # A subset of an episode set, in play order: seed index j plays the set's episode episode_subset[j] (navpipe
+    # eval --episodes N below the set's size draws a stratified one). None: seed index j plays episode j.
+    episode_subset: tuple[int, ...] | None = None
     success_reward: float = 2.5
     slack_reward: float = -0.01
     layout: LayoutConfig = field(default_factory=LayoutConfig)
@@ -118,6 +121,8 @@ class ImageNavConfig:
             raise ConfigError(f"difficulty={self.difficulty!r} is not one of {[*DIFFICULTIES, 'any']}")
         if self.goal_swap and not self.episode_set:
             raise ConfigError(f"goal_swap={self.goal_swap} swaps goals within an episode set; set episode_set too")
+        if self.episode_subset is not None:
+            self._check_episode_subset()
         if self.start_distance is not None:
             band = tuple(self.start_distance)
             if len(band) != 2 or not 0 <= band[0] < band[1]:
@@ -126,6 +131,18 @@ class ImageNavConfig:
                     " e.g. [1.0, 3.0]; leave it unset to use the difficulty's band"
                 )
             object.__setattr__(self, "start_distance", (float(band[0]), float(band[1])))
+
+    def _check_episode_subset(self) -> None:
+        """A subset names distinct episodes of a set (whether the set holds them, the env checks on reading it)."""
+        subset = tuple(int(i) for i in self.episode_subset)
+        if not self.episode_set:
+            raise ConfigError("episode_subset picks episodes of an episode set; set episode_set too, or leave it out")
+        if not subset or min(subset) < 0 or len(set(subset)) != len(subset):
+            raise ConfigError(
+                "episode_subset must list distinct episode indices of the set, each at least 0 (at least one); "
+                "leave it out to play the whole set"
+            )
+        object.__setattr__(self, "episode_subset", subset)
 
     def scene_ids(self, split: str | None = None) -> tuple[int, ...]:
         """Train, validation and test scenes are disjoint sets of ids, all derived from ``scene_seed``: test is the

@@ -188,7 +188,8 @@ class SceneCache:
 
 
 class EpisodeSource:
-    """The episodes one world plays: a fixed episode set in order, else episodes drawn from the split's scenes.
+    """The episodes one world plays: a fixed episode set in order (or the subset of it ``episode_subset`` names),
+    else episodes drawn from the split's scenes.
 
     The single env holds one; the vector env one per world, all loading scenes from its shared cache, so a world
     seeded like a single env draws the same episodes. ``next`` draws with the generator it is given (the env's
@@ -201,14 +202,28 @@ class EpisodeSource:
         self.config = config
         self.episode_set = episode_set
         self.load_scene = load_scene
-        self.cursor = 0  # the episode set's next index
+        self.cursor = 0  # the next seed index played of the episode set
         self.shown: EpisodeSpec | None = None  # with goal_swap, the episode whose goal the last one shows
+        subset = config.episode_subset
+        if episode_set is not None and subset and max(subset) >= len(episode_set):
+            raise ConfigError(
+                f"episode_subset names episode {max(subset)} but episode_set={config.episode_set!r} holds "
+                f"{len(episode_set)} (0-{len(episode_set) - 1}); pick indices of that set"
+            )
+
+    def set_index(self, index: int) -> int:
+        """The episode set's index that seed index ``index`` plays: its own, or the subset's ``index``-th."""
+        subset = self.config.episode_subset
+        if subset:
+            return subset[index % len(subset)]
+        return index % len(self.episode_set)
 
     def next(self, options: dict, rng: np.random.Generator) -> tuple[EpisodeSpec, GeodesicField | None]:
         """The next episode and its goal's geodesic field where drawing it computed one (None: not yet).
 
-        ``options`` (those of ``reset``) may give the episode (``episode``), pick an index of the episode set
-        (``episode_index``), or fix the scene (``scene_id``) or the ``difficulty`` of a drawn one.
+        ``options`` (those of ``reset``) may give the episode (``episode``), pick a seed index of the episode set
+        (``episode_index``: the set's episode of that index, or of the subset's entry there), or fix the scene
+        (``scene_id``) or the ``difficulty`` of a drawn one.
         """
         if "episode" in options:
             ep = options["episode"]
@@ -216,8 +231,9 @@ class EpisodeSource:
         if self.episode_set is not None:
             index = int(options.get("episode_index", self.cursor))
             self.cursor = index + 1
-            self.shown = self.episode_set[(index + self.config.goal_swap) % len(self.episode_set)]
-            return self.episode_set[index % len(self.episode_set)], None
+            played = self.set_index(index)
+            self.shown = self.episode_set[(played + self.config.goal_swap) % len(self.episode_set)]
+            return self.episode_set[played], None
         self.shown = None
         return self._draw(options, rng)
 
