@@ -158,8 +158,10 @@ def from_dict(cls: type[T], data: dict[str, Any], prefix: str = "") -> T:
     data = _renamed(cls, data, prefix)
     unknown = sorted(set(data) - names)
     if unknown:
+        close = difflib.get_close_matches(unknown[0], sorted(names), n=1, cutoff=0.6)
+        hint = f" (did you mean {prefix}{close[0]}?)" if close else ""
         raise ConfigError(
-            f"unknown config key(s) {[prefix + k for k in unknown]} for {cls.__name__}; "
+            f"unknown config key(s) {[prefix + k for k in unknown]} for {cls.__name__}{hint}; "
             f"valid keys are {sorted(prefix + n for n in names)}"
         )
     kwargs = {k: _coerce(v, hints[k], prefix + k) for k, v in data.items()}
@@ -243,10 +245,30 @@ def route_overrides(items: list[str], cls: type, env_cls: type | None) -> list[s
             out.append(f"env_config.{item}")
         else:
             where = cls.__name__ + (f" nor of {env_cls.__name__}" if embeds and env_cls is not None else "")
-            close = difflib.get_close_matches(head, sorted(own | env), n=1, cutoff=0.6)
-            hint = f" (did you mean {close[0]}?)" if close else ""
+            close = nearest_key(key, [*dotted_fields(cls), *(dotted_fields(env_cls) if embeds and env_cls else [])])
+            hint = f" (did you mean {close}?)" if close else ""
             raise ConfigError(f"override {item!r}: {head} is not a field of {where}{hint}; --help lists the fields")
     return out
+
+
+def dotted_fields(cls: type, prefix: str = "") -> list[str]:
+    """Every field of ``cls`` by its dotted name, nested config dataclasses' fields included (``ppo.gamma``)."""
+    hints, out = typing.get_type_hints(cls), []
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        out += dotted_fields(tp, f"{prefix}{f.name}.") if dataclasses.is_dataclass(tp) else [prefix + f.name]
+    return out
+
+
+def nearest_key(key: str, names: list[str]) -> str | None:
+    """The dotted name nearest ``key``: the closest whole name, else the one whose last part is closest to
+    ``key``'s (``epochz`` is nearest ``probe.epochs``); None when none is near."""
+    close = difflib.get_close_matches(key, names, n=1, cutoff=0.6)
+    if close:
+        return close[0]
+    leaves = {name.rsplit(".", 1)[-1]: name for name in reversed(names)}  # the first of a repeated leaf
+    close = difflib.get_close_matches(key.rsplit(".", 1)[-1], list(leaves), n=1, cutoff=0.6)
+    return leaves[close[0]] if close else None
 
 
 def field_docs(cls: type) -> dict[str, str]:

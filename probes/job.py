@@ -6,6 +6,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from pipeline.checkpoints.run_folder import check_owner, run_lock
 from pipeline.config import ConfigError, save_config
 from probes.config import ProbeJobConfig
 from probes.dataset import (
@@ -17,6 +18,7 @@ from probes.report import ProbeRow, pick_baseline, table_markdown, write_probe_r
 from probes.supervised import supervised_reference
 
 DEFAULT_ENCODER = {"name": "small_cnn", "image_size": 64}  # the CPU default encoder (docs/ARCHITECTURE.md section 5)
+STAGE = "probe"  # the owner its --out folder records (pipeline/checkpoints/run_folder.py)
 
 
 @dataclass(frozen=True)
@@ -138,18 +140,20 @@ def run_probes(
     requests = named(requests)
     if cfg.baseline is not None and not any(cfg.baseline in (r.name, r.kind) for r in requests):
         raise ConfigError(f"baseline={cfg.baseline!r} is not one of the rows {[r.name for r in requests]}")
+    out = Path(cfg.out)
+    check_owner(out, STAGE)  # a folder another stage owns is refused before the probe set is built
     loaded = _load_checkpoints(requests, cfg.encoder)
     _check_sizes(cfg, loaded)
     spec = _built_spec(cfg, loaded)
     data = ensure_probe_dataset(cfg.data, must_match=data_must_match, progress=progress)
-    out = Path(cfg.out)
-    save_config(cfg, out / "config.yaml")
-    start = time.perf_counter()
-    rows = [_probe_row(r, cfg, data, loaded, spec, progress) for r in requests]
-    baseline = pick_baseline(rows, cfg.baseline)
-    extra = {"seconds": time.perf_counter() - start, "dataset": str(data.root)}
-    paths = write_probe_report(out, rows, baseline, data.meta, extra)
-    log_tensorboard(out, rows)
+    with run_lock(out, STAGE):  # the report folder is probe's: its config.yaml is never another run's
+        save_config(cfg, out / "config.yaml")
+        start = time.perf_counter()
+        rows = [_probe_row(r, cfg, data, loaded, spec, progress) for r in requests]
+        baseline = pick_baseline(rows, cfg.baseline)
+        extra = {"seconds": time.perf_counter() - start, "dataset": str(data.root)}
+        paths = write_probe_report(out, rows, baseline, data.meta, extra)
+        log_tensorboard(out, rows)
     return rows, paths, table_markdown(rows, baseline, data.meta)
 
 

@@ -213,3 +213,74 @@ def test_quiet_is_the_one_quiet_flag(command):
     base = ["--env", "synthetic"] if command == "collect" else []
     assert parser.parse_args([command, *base, "--quiet"]).quiet
     assert parser.parse_args([command, *base, "--no-progress"]).quiet  # the older spelling, the same flag
+
+
+# ------------------------------------------------------------------- misleading messages, one line each
+@pytest.mark.parametrize(
+    "tail",
+    [
+        ["--episodes", "3", "max_steps=5", "seed=4"],
+        ["max_steps=5", "seed=4", "--episodes", "3"],
+        ["max_steps=5", "--episodes", "3", "seed=4"],  # overrides on both sides of a flag
+        ["max_steps=5", "--episodes", "3", "--actors", "1", "seed=4"],
+    ],
+)
+def test_overrides_are_taken_before_between_and_after_flags(monkeypatch, tmp_path, tail):
+    import pipeline.training.evaluate as evaluate
+
+    monkeypatch.setattr(evaluate, "evaluate_policy", _record)
+    _, kwargs = _handed(["eval", "--checkpoint", str(ICEMAZE_MODEL), "--out", str(tmp_path / "e"), *tail])
+    assert kwargs["env_config"]["max_steps"] == 5 and kwargs["episodes"] == 3 and kwargs["seed"] == 4
+
+
+def test_a_stage_into_an_older_folder_of_another_stage_names_that_stage(capsys, tmp_path):
+    run = tmp_path / "run"  # an older navpipe's relpose run: its lock, config and logs
+    run.mkdir()
+    (run / "relpose.lock").write_text("")
+    (run / "config.yaml").write_text("fusion: correlation\n")
+    (run / "logs.jsonl").write_text('{"step": 0}\n')
+    for argv in (["relpose-agent", "--run", str(run)], ["relpose-agent", "--resume", str(run)]):
+        err = _one_error(capsys, argv)
+        assert "holds a navpipe relpose run" in err and f"navpipe relpose --resume {run}" in err, err
+        assert "relpose-agent run" not in err and "unknown config key" not in err, err
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "logs.jsonl", "relpose.lock"]
+
+
+def test_a_missing_checkpoint_is_said_not_to_exist_with_the_nearest_path(capsys):
+    err = _one_error(capsys, ["eval", "--checkpoint", str(ROOT / "models" / "imagenv")])
+    assert f"{ROOT / 'models' / 'imagenv'} does not exist (did you mean {ROOT / 'models' / 'imagenav'}?)" in err
+    assert "not a navpipe checkpoint" not in err
+
+
+def test_a_misspelled_command_gets_the_nearest_one_in_one_line(capsys):
+    assert main(["trian", "--run", "x"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "navpipe: error: unknown command 'trian' (did you mean train?); navpipe --help lists the commands"
+    ]
+
+
+@pytest.mark.parametrize(
+    "argv,says",
+    [
+        (["train", "ppo.learnig_rate=3e-4"], "(did you mean ppo.learning_rate?)"),
+        (["train", "env_config.layout.max_roms=3"], "(did you mean env_config.layout.max_rooms?)"),
+        (["probe", "epochz=2"], "(did you mean probe.epochs?)"),
+        (["probe", "probe.epochz=2"], "(did you mean probe.epochs?)"),
+    ],
+)
+def test_a_misspelled_nested_key_gets_the_nearest_field(capsys, tmp_path, argv, says):
+    err = _one_error(capsys, [*argv, "--run" if argv[0] == "train" else "--out", str(tmp_path / "r")])
+    assert says in err and argv[1].split("=")[0] in err, err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(
+    "argv,says",
+    [
+        (["eval", "--checkpoint", str(ICEMAZE_MODEL), "--e", "3"], "'--e' is the start of several flags (--env or "
+         "--episodes)"),
+        (["relpose", "--r=runs/x"], "'--r' is the start of several flags (--run or --resume)"),
+    ],
+)  # fmt: skip
+def test_a_prefix_of_two_flags_is_one_line_naming_both(capsys, argv, says):
+    assert says in _one_error(capsys, argv)

@@ -312,7 +312,7 @@ def test_cli_clear_errors(tmp_path, small_cfg, small_set, capsys):
     cases = [
         ([*base, "--checkpoint", str(tmp_path / "blind")], "has no visual encoder"),
         ([*base, "--checkpoint", str(tmp_path / "cnn"), "--encoder", "resnet18_half"], "encoder is 'small_cnn'"),
-        ([*base, "--checkpoint", str(tmp_path / "nothing")], "not a navpipe checkpoint"),
+        ([*base, "--checkpoint", str(tmp_path / "nothing")], "nothing does not exist"),
         (base, "nothing to probe"),
         ([*base, "--random-init", "--baseline", "imagenet"], "baseline='imagenet' is not one of the rows"),
         ([*base, "--random-init", "data.train_images=7"], "stored 600, asked 7"),

@@ -178,7 +178,7 @@ def test_the_ranks_die_with_a_killed_launcher_and_the_run_resumes(tmp_path):
     stop within seconds (an orphaned rank 0 would hold the run lock to the end), and `--resume` then finishes."""
     root = tmp_path / "run"
     proc = _train("--run-dir", str(root), *TINY, "iterations=6", ranks=2)
-    _wait_for(root / "train.lock", proc)  # rank 0 holds the run, so both ranks have joined
+    _wait_for(root / "checkpoints" / "ckpt_000000", proc)  # rank 0 holds the run: both ranks have joined
     ranks = _children(proc.pid)
     assert sorted(env["RANK"] for env in ranks.values()) == ["0", "1"]
     proc.kill()

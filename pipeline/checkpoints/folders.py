@@ -46,9 +46,24 @@ def latest_checkpoint(run_dir: str | Path) -> Path | None:
     return pointer.parent / pointer.read_text().strip()
 
 
+def nearest_sibling(path: Path) -> str:
+    """`` (did you mean P?)`` for the existing path beside a missing one whose name is nearest, else empty."""
+    import difflib
+
+    parent = path.parent
+    names = sorted(p.name for p in parent.iterdir()) if parent.is_dir() else []
+    close = difflib.get_close_matches(path.name, names, n=1, cutoff=0.6)
+    return f" (did you mean {parent / close[0]}?)" if close else ""
+
+
 def resolve_checkpoint(path: str | Path) -> Path:
     """Accept a checkpoint folder, a run folder (its latest checkpoint) or a ``model.safetensors`` file."""
     path = Path(path)
+    if not path.exists():
+        raise NavpipeError(
+            f"{path} does not exist{nearest_sibling(path)}; pass a checkpoint folder "
+            "(runs/<name>/checkpoints/ckpt_<version>, models/<name>) or a run folder"
+        )
     if path.is_file() and path.name == "model.safetensors":
         path = path.parent
     if (path / "checkpoints" / "latest").is_file():

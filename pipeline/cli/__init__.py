@@ -14,10 +14,11 @@ import argparse
 import errno
 import importlib
 import os
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 # One line per subcommand, in the order `navpipe --help` lists them.
 COMMANDS = (
@@ -37,11 +38,12 @@ COMMANDS = (
 
 
 OVERRIDE_RULE = """\
-Overrides: trailing key=value arguments set fields of this command's config, dotted for nested ones
-(iterations=20 ppo.learning_rate=3e-4); values are YAML (formats=[mcap] layout={max_rooms: 5}). Where the config
-holds an env config, its fields are env_config.<field> (env_config.resolution=32), and a key that is not a field
-of the command's config but of the env's may drop the prefix (resolution=32). Overrides apply over the --config
-file and the command's flags. A command without a config (validate, export, report, demo) refuses them."""
+Overrides: trailing key=value arguments (before, between or after the flags) set fields of this command's config,
+dotted for nested ones (iterations=20 ppo.learning_rate=3e-4); values are YAML (formats=[mcap]
+layout={max_rooms: 5}). Where the config holds an env config, its fields are env_config.<field>
+(env_config.resolution=32), and a key that is not a field of the command's config but of the env's may drop the
+prefix (resolution=32). Overrides apply over the --config file and the command's flags. A command without a config
+(validate, export, report, demo) refuses them."""
 
 NO_OVERRIDES = "Overrides: none. This command has no config, so it refuses trailing key=value arguments."
 
@@ -142,8 +144,51 @@ def looks_like_override(arg: str) -> bool:
     return "=" in arg and key.replace(".", "").replace("_", "").isalnum() and not Path(arg).exists()
 
 
+class UsageError(Exception):
+    """A command line argparse refuses: the parser's prog and argparse's message, for :func:`usage_line`."""
+
+    def __init__(self, prog: str, message: str) -> None:
+        super().__init__(message)
+        self.prog, self.message = prog, message
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse's parser, whose refusals reach :func:`main` as a :class:`UsageError` (one line there) instead of
+    its usage text and an exit; its subcommands' parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(self.prog, message)
+
+
+def usage_line(exc: UsageError) -> str:
+    """One line for what argparse refused, naming what was given and what it could be."""
+    ambiguous = re.fullmatch(r"ambiguous option: (\S+?)(=.*)? could match (.+)", exc.message)
+    if ambiguous:
+        given, matches = ambiguous.group(1), ambiguous.group(3).split(", ")
+        could = ", ".join(matches[:-1]) + f" or {matches[-1]}"
+        return f"{exc.prog}: error: {given!r} is the start of several flags ({could}); spell out the one you mean"
+    return f"{exc.prog}: error: {exc.message}; {exc.prog} --help lists the arguments"
+
+
+def unknown_command(parser: argparse.ArgumentParser, argv: list[str]) -> str | None:
+    """One line for a first argument that is no command, with the nearest one; None when it is one (or absent)."""
+    import difflib
+
+    command = next((a for a in argv if not a.startswith("-")), None)
+    names = list(_subcommands(parser).choices)
+    if command is None or command in names:
+        return None
+    close = difflib.get_close_matches(command, names, n=1, cutoff=0.6)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    return f"navpipe: error: unknown command {command!r}{hint}; navpipe --help lists the commands"
+
+
+def _subcommands(parser: argparse.ArgumentParser) -> argparse._SubParsersAction:
+    return next(a for a in parser._subparsers._group_actions if isinstance(a, argparse._SubParsersAction))
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="navpipe",
         description="Data-centric pipeline for visual navigation: collect -> train -> probe -> report.",
         epilog=OVERRIDE_RULE + " `navpipe COMMAND --help` lists a command's config fields.",
@@ -189,7 +234,7 @@ def refuse_unknown_flags(parser: argparse.ArgumentParser, command: str, unknown:
     """One line naming the subcommand, the first unknown flag and its nearest known one; exit 2 as argparse."""
     import difflib
 
-    sub = next(a for a in parser._subparsers._group_actions if isinstance(a, argparse._SubParsersAction))
+    sub = _subcommands(parser)
     known = {o.lstrip("-"): o for action in sub.choices[command]._actions for o in action.option_strings}
     close = difflib.get_close_matches(unknown[0].split("=", 1)[0].lstrip("-"), list(known), n=1, cutoff=0.6)
     hint = f" (did you mean {known[close[0]]}?)" if close else ""
@@ -207,9 +252,23 @@ def main(argv: list[str] | None = None) -> int:
     from pipeline.errors import NavpipeError
 
     parser = build_parser()
-    args, unknown = parser.parse_known_args(argv)
-    if unknown:
-        return refuse_unknown_flags(parser, args.command, unknown)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if (line := unknown_command(parser, argv)) is not None:
+        print(line, file=sys.stderr)
+        return 2
+    try:
+        args, unknown = parser.parse_known_args(argv)
+    except UsageError as exc:
+        print(usage_line(exc), file=sys.stderr)
+        return 2
+    flags = [arg for arg in unknown if arg.startswith("-")]
+    if flags:
+        return refuse_unknown_flags(parser, args.command, flags)
+    if unknown:  # argparse gives a command's trailing list only the items before its first flag: the rest too
+        trailing = getattr(args, "overrides", None)
+        if trailing is None:
+            return refuse_unknown_flags(parser, args.command, unknown)
+        trailing.extend(unknown)
     try:
         return int(args._run(args) or 0)
     except NavpipeError as exc:

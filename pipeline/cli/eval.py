@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from pipeline.config import ConfigError
-from pipeline.training.evaluate import PROTOCOLS, protocol_split  # no torch: a bad flag is refused in a moment
+from pipeline.training.evaluate import PROTOCOLS, check_eval_target, protocol_split  # no torch: bad flags are quick
 
 NAME = "eval"
 HELP = "evaluate a checkpoint: SR and SPL by difficulty on held-out episodes (the standard protocol by default)"
@@ -151,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_eval_config(args, entry.name)
     env_config = played_env_config(entry, cfg, run_env_config)
     out = Path(cfg.out or default_out(str(policy), cfg))
+    check_eval_target(out)  # before the weights are read: an --out of another stage is refused in a moment
     if args.checkpoint is not None:
         from pipeline.checkpoints.files import load_checkpoint
 

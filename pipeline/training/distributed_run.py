@@ -24,8 +24,7 @@ from pathlib import Path
 import torch
 
 from pipeline.actors.ray_actors import ray_cluster
-from pipeline.checkpoints.folders import remove_checkpoint_temps
-from pipeline.checkpoints.run_folder import run_lock
+from pipeline.checkpoints.run_folder import held_run
 from pipeline.config import ConfigError, from_dict, read_yaml_mapping, to_dict
 from pipeline.store import RolloutDataset
 from pipeline.store.manifest import is_dataset
@@ -67,8 +66,7 @@ class DistributedRun(Run):
         with contextlib.ExitStack() as held:
 
             def lock() -> None:
-                held.enter_context(run_lock(self.root))
-                remove_checkpoint_temps(self.root)
+                held.enter_context(held_run(self.root, "train"))
 
             self.ranks.on_main(lock)
             return self._train(show_progress and self.ranks.main)

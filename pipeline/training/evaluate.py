@@ -22,12 +22,14 @@ from typing import Any
 
 from pipeline.actors.collect import CollectConfig, collect
 from pipeline.actors.envs import EnvEntry, is_named_policy
-from pipeline.checkpoints.folders import ACCEPT_UNVERIFIED, weights_record  # no torch: read and hashed as bytes
+from pipeline.checkpoints.folders import ACCEPT_UNVERIFIED, WEIGHTS_FILE, weights_record  # no torch: read as bytes
+from pipeline.checkpoints.run_folder import LOG_FILE, check_owner, run_lock
 from pipeline.errors import NavpipeError
 from pipeline.metrics import OUTCOMES, episode_row, episode_summary, table1_markdown
 from pipeline.store import RolloutDataset
-from pipeline.store.manifest import enclosing_dataset
+from pipeline.store.manifest import enclosing_dataset, is_dataset
 
+STAGE = "eval"  # the owner its --out folder records (pipeline/checkpoints/run_folder.py)
 PROTOCOLS = ("standard", "validation", "training")
 PROTOCOL_SPLITS = {"standard": "test", "validation": "val", "training": "test"}  # the scenes each plays
 
@@ -62,16 +64,56 @@ def protocol_description(entry: EnvEntry, protocol: str) -> str:
     return "training protocol (the checkpoint's own env config, episodes drawn from the held-out scenes)"
 
 
-def check_eval_target(out: Path) -> None:
-    """Refuse, before anything is played, an output folder that holds an evaluation or lies in a dataset (whose
-    folders the store owns)."""
-    if (out / "dataset").exists() or (out / "results.json").exists():
-        raise NavpipeError(f"{out} already holds an evaluation; pass another --out")
+def held_kind(out: Path) -> str | None:
+    """What ``out`` holds that another stage wrote, in words (None: nothing eval may not write beside): a
+    dataset, a checkpoint or model folder, a run's checkpoints, a run folder or report, a LeRobot dataset."""
+    if is_dataset(out):
+        return "a dataset (manifest.json), whose folders the store owns"
+    if (out / WEIGHTS_FILE).exists() or (out / "meta.json").exists():
+        return f"a checkpoint (meta.json, {WEIGHTS_FILE}), a run's or a shipped model's, kept as written"
+    if (out / "latest").is_file() or any(out.glob("ckpt_*")):
+        return "a run's checkpoints (latest, ckpt_*)"
+    if any((out / name).exists() for name in ("config.yaml", LOG_FILE, "checkpoints")):
+        return f"a run folder or report (config.yaml, {LOG_FILE} or checkpoints/)"
+    if (out / "meta" / "info.json").is_file():
+        return "a LeRobot dataset (meta/info.json), such as a navpipe export"
+    return None
+
+
+def enclosing_kind(out: Path) -> tuple[Path, str] | None:
+    """The folder ``out`` lies in that a stage keeps as it wrote it (a dataset, a checkpoint, a run's checkpoints,
+    a LeRobot dataset), and what it is; a run folder is not one: train writes its evaluations in it."""
     inside = enclosing_dataset(out)
     if inside is not None:
+        return inside, "the dataset"
+    for folder in Path(out).resolve().parents:
+        if (folder / WEIGHTS_FILE).exists() and (folder / "meta.json").exists():
+            return folder, "the checkpoint"
+        if (folder / "latest").is_file() and any(folder.glob("ckpt_*")):
+            return folder, "the run checkpoints folder"
+        if (folder / "meta" / "info.json").is_file():
+            return folder, "the LeRobot dataset"
+    return None
+
+
+def check_eval_target(out: Path) -> None:
+    """Refuse, before anything is played, an output folder that holds an evaluation or anything another stage
+    wrote (a dataset, a run folder, a checkpoint, an export, a model folder), or lies in a folder a stage keeps as
+    written (a dataset, whose folders the store owns, or a checkpoint); reads only."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise NavpipeError(f"--out {out} is a file; pass a folder for the evaluation")
+    check_owner(out, STAGE)
+    what = held_kind(out)
+    if what is not None:
+        raise NavpipeError(f"--out {out} holds {what}; pass another --out (eval writes only into a folder of its own)")
+    if (out / "dataset").exists() or (out / "results.json").exists():
+        raise NavpipeError(f"{out} already holds an evaluation; pass another --out")
+    inside = enclosing_kind(out)
+    if inside is not None:
         raise NavpipeError(
-            f"--out {out} lies inside the dataset {inside}, whose folders the store owns; pass --out "
-            "outside any dataset (e.g. runs/eval-<name>)"
+            f"--out {out} lies inside {inside[1]} {inside[0]}, which is kept as written; pass --out outside it "
+            "(e.g. runs/eval-<name>)"
         )
 
 
@@ -169,51 +211,53 @@ def evaluate_policy(
     check_eval_target(out)
     weights = policy_weights(policy)
     env_config, drawn = subset_env_config(entry, env_config, episodes, seed)
-    started = time.perf_counter()
-    collect(
-        CollectConfig(
-            env=entry.name,
-            policy=str(policy),
-            episodes=episodes,
-            actors=max(1, min(actors, episodes)),
-            envs_per_actor=1,
-            formats=("mcap",),
-            out=str(out / "dataset"),
-            split=split,
-            seed=seed,
-            first_index=0,
-            episodes_per_shard=max(1, episodes),
-            env_config=dict(env_config),
-        ),
-        show_progress=show_progress,
-    )
-    wall = time.perf_counter() - started
-    read = ["action", "info.collided", "info.geodesic_distance"] if entry.has_split else ["action"]
-    played = sorted(RolloutDataset.open(out / "dataset").episodes(fields=read), key=lambda e: e.meta["seed_index"])
-    summary = episode_summary(played)
-    rows = [episode_row(ep) for ep in played]
-    label = name or str(policy)
-    result = {
-        "policy": str(policy),
-        "protocol": protocol,
-        "played": played_description(entry, protocol, env_config, drawn),
-        "env": entry.name,
-        "env_config": env_config,
-        "split": split,
-        "seed": seed,
-        "episodes": len(played),
-        "subset": drawn,
-        # A checkpoint's weights: sha256 and whether it matched meta.json's (False: unverified, played anyway).
-        "weights": weights,
-        "wall_s": round(wall, 1),
-        "summary": summary,
-        "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES},
-        "per_episode": rows,
-    }
-    (out / "results.json").write_text(json.dumps(result, indent=1))
-    caption = f"{result['played']}; {len(played)} episodes, seed {seed}; 95% intervals in parentheses\n\n"
-    (out / "table.md").write_text(unverified_line(policy, weights) + caption + table1_markdown({label: summary}))
-    return result
+    with run_lock(out, STAGE):  # one evaluation per folder; one that fails before playing leaves no folder
+        check_eval_target(out)  # again, now that no one else can write
+        started = time.perf_counter()
+        collect(
+            CollectConfig(
+                env=entry.name,
+                policy=str(policy),
+                episodes=episodes,
+                actors=max(1, min(actors, episodes)),
+                envs_per_actor=1,
+                formats=("mcap",),
+                out=str(out / "dataset"),
+                split=split,
+                seed=seed,
+                first_index=0,
+                episodes_per_shard=max(1, episodes),
+                env_config=dict(env_config),
+            ),
+            show_progress=show_progress,
+        )
+        wall = time.perf_counter() - started
+        read = ["action", "info.collided", "info.geodesic_distance"] if entry.has_split else ["action"]
+        played = sorted(RolloutDataset.open(out / "dataset").episodes(fields=read), key=lambda e: e.meta["seed_index"])
+        summary = episode_summary(played)
+        rows = [episode_row(ep) for ep in played]
+        label = name or str(policy)
+        result = {
+            "policy": str(policy),
+            "protocol": protocol,
+            "played": played_description(entry, protocol, env_config, drawn),
+            "env": entry.name,
+            "env_config": env_config,
+            "split": split,
+            "seed": seed,
+            "episodes": len(played),
+            "subset": drawn,
+            # A checkpoint's weights: sha256 and whether it matched meta.json's (False: unverified, played anyway).
+            "weights": weights,
+            "wall_s": round(wall, 1),
+            "summary": summary,
+            "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in OUTCOMES},
+            "per_episode": rows,
+        }
+        (out / "results.json").write_text(json.dumps(result, indent=1))
+        caption = f"{result['played']}; {len(played)} episodes, seed {seed}; 95% intervals in parentheses\n\n"
+        (out / "table.md").write_text(unverified_line(policy, weights) + caption + table1_markdown({label: summary}))
+        return result
 
 
 def evaluate_checkpoint(

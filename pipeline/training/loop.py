@@ -13,8 +13,9 @@ A run folder holds ``config.yaml``, ``dataset/`` (the run's rollout store), ``ch
 Killed anywhere, ``navpipe train --resume RUN`` restarts from the latest checkpoint: committed shards of the
 current version are kept and the missing ones refilled, an evaluation the kill interrupted is redone, and
 nothing is played or learned twice (imitation reads the labelled shards recorded in ``imitation_shards.json``
-when the run started, whatever was added to their datasets since). One trainer at a time holds ``train.lock``;
-under it, a start clears the temporaries of killed checkpoint writes.
+when the run started, whatever was added to their datasets since). The run folder is train's alone: one trainer at
+a time holds its ``run.lock`` (pipeline/checkpoints/run_folder.py), and under it a start clears the temporaries of
+killed checkpoint writes.
 """
 
 from __future__ import annotations
@@ -48,7 +49,15 @@ from pipeline.algos.tasks import IMAGENAV_VIEWS
 from pipeline.algos.trainer import Learner
 from pipeline.checkpoints.files import checkpoint_dir, load_agent, load_trainer_state, save_checkpoint
 from pipeline.checkpoints.folders import latest_checkpoint
-from pipeline.checkpoints.run_folder import append_log, held_run, tensorboard, unlogged_record
+from pipeline.checkpoints.run_folder import (
+    append_log,
+    check_new_run,
+    check_owner,
+    held_run,
+    run_lock,
+    tensorboard,
+    unlogged_record,
+)
 from pipeline.config import from_dict, read_yaml_mapping, save_config, to_dict
 from pipeline.errors import NavpipeError
 from pipeline.metrics import episode_summary
@@ -58,6 +67,16 @@ from pipeline.training.agents import build_agent, check_init_agent
 from pipeline.training.background import BackgroundCollection
 from pipeline.training.config import TrainConfig
 from pipeline.training.evaluate import evaluate_checkpoint
+
+STAGE = "train"
+
+
+def check_new_train_run(root: Path) -> None:
+    """Refuse a new run in a folder another stage owns or that holds a train run: its checkpoints, or the config
+    a start wrote before its first checkpoint (a second start would rewrite the first's record)."""
+    check_new_run(root, STAGE)
+    if (root / "config.yaml").exists():
+        raise NavpipeError(f"{root} already holds a run; continue it with --resume {root} or pick a new --run")
 
 
 class Run:
@@ -80,22 +99,21 @@ class Run:
 
     @classmethod
     def create(cls, root: str | Path, cfg: TrainConfig) -> Run:
-        """A new run folder; every input is checked first, so bad input leaves nothing that blocks a rerun."""
+        """A new run folder; every input is checked first, so bad input leaves nothing that blocks a rerun. The
+        folder is claimed for train under its lock before its config is written."""
         root = Path(root)
-        if (root / "checkpoints" / "latest").exists():
-            raise NavpipeError(f"{root} already holds a run; continue it with --resume {root} or pick a new --run")
+        check_new_train_run(root)
         run = cls(root, cfg)
         run.label_datasets(run.initial_agent())
-        try:
-            root.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise NavpipeError(f"cannot create run folder {root}: {exc.strerror}; pick a writable --run") from None
-        save_config(cfg, root / "config.yaml")
+        with run_lock(root, STAGE):
+            check_new_train_run(root)  # again, now that no one else can write
+            save_config(cfg, root / "config.yaml")
         return run
 
     @classmethod
     def resume(cls, root: str | Path) -> Run:
         root = Path(root)
+        check_owner(root, STAGE)
         if not (root / "config.yaml").is_file():
             raise NavpipeError(f"{root} is not a training run (no config.yaml); start one with navpipe train")
         cfg = from_dict(TrainConfig, read_yaml_mapping(root / "config.yaml"))
@@ -291,7 +309,7 @@ class Run:
 
     def train(self, show_progress: bool = True) -> Path:
         """Run (or go on with) the iterations up to ``cfg.iterations``; returns the latest checkpoint."""
-        with held_run(self.root, "train"):
+        with held_run(self.root, STAGE):
             return self._train(show_progress)
 
     def _train(self, show_progress: bool) -> Path:

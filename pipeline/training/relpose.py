@@ -315,8 +315,7 @@ def train_relpose(cfg: RelPoseConfig, run: Path, show_progress: bool = True, res
     run = Path(run)
     (check_resumable if resume else check_new_run)(run, STAGE)
     check_inputs(cfg)
-    run.mkdir(parents=True, exist_ok=True)
-    with held_run(run, STAGE):
+    with held_run(run, STAGE):  # makes the folder, and takes it back if nothing is written
         (check_resumable if resume else check_new_run)(run, STAGE)  # again, now that no one else can write
         last = latest_checkpoint(run)
         if last is not None and finished(cfg, read_meta(last)):

@@ -8,10 +8,10 @@ episodes with checkpoint k-1, the oracle acting instead with probability ``dagge
 (``<run>/dagger``, with the oracle's action stored at every step); the agent then takes ``dagger_epochs`` passes over
 everything so far, the oracle's episodes and the run's own in seed order, and is checkpoint k.
 
-The run folder keeps train's promises (pipeline/checkpoints/run_folder.py): ``relpose-agent.lock``, every input
-checked before anything is written, each checkpoint written before its log line, and ``--resume`` going on from the
-latest checkpoint exactly (its optimizer and generators in ``trainer.pt``; a DAgger iteration a kill interrupted
-plays only the seed indices no shard holds).
+The run folder keeps train's promises (pipeline/checkpoints/run_folder.py): one owner under ``run.lock``, every
+input checked before anything is written, each checkpoint written before its log line, and ``--resume`` going on
+from the latest checkpoint exactly (its optimizer and generators in ``trainer.pt``; a DAgger iteration a kill
+interrupted plays only the seed indices no shard holds).
 
 The network is frozen (:mod:`pipeline.relpose.agent` says why), so every stored step's inputs are computed once,
 and a pass over 185k steps takes seconds: the cost is the encoding and the DAgger episodes. ``logs.jsonl``
@@ -262,6 +262,9 @@ def dataset_steps(
         }  # fmt: skip
         digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
         path = Path(cache) / f"{Path(root).name}-{digest}.safetensors"
+        if path.is_dir():  # said before the steps are encoded, not after
+            raise NavpipeError(f"the steps cache {path} is a folder; remove it, or pass another steps_cache "
+                               "(null: keep none)")  # fmt: skip
         cached = _load_steps(path, key) if path.exists() else None
         if cached is not None:
             return with_trail(net, cached, motion) if trail else cached
@@ -308,8 +311,14 @@ def _save_steps(steps: LabelledSteps, path: Path, key: dict[str, Any]) -> None:
                "labels": torch.from_numpy(steps.labels), "episode": torch.from_numpy(steps.episode)}  # fmt: skip
     tensors = {k: v.contiguous() for k, v in tensors.items()}
     metadata = {"key": json.dumps(key, sort_keys=True), "sha256": _tensor_digest(tensors)}
-    save_file(tensors, tmp, metadata=metadata)
-    os.replace(tmp, path)
+    try:
+        save_file(tensors, tmp, metadata=metadata)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise NavpipeError(f"cannot write the steps cache {path} ({exc.strerror or exc}); remove what stands "
+                           "there, or pass another steps_cache (null: keep none)") from None  # fmt: skip
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _load_steps(path: Path, key: dict[str, Any]) -> LabelledSteps | None:
@@ -388,12 +397,16 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
 
     net, relpose_kwargs = load_estimator(cfg.estimator)
     agent_memory(cfg)  # a named error model that does not load is refused here
+    check_steps_cache(cfg.steps_cache)
     size = int(relpose_kwargs.get("image_size", 64))
     for root in [*cfg.datasets, *([cfg.validation_dataset] if cfg.validation_dataset else [])]:
         ds = RolloutDataset.open(dataset_root(root))
         missing = [f for f in fields_for(cfg.goal) if f not in ds.schema.names]
         if missing:
             raise NavpipeError(f"dataset {root} stores no {missing}: the agent learns from ImageNav episodes")
+        read = root == cfg.validation_dataset or cfg.init_from is None or cfg.dagger_iterations
+        if read and not sum(record.episodes for record in ds.shards()):
+            raise NavpipeError(f"dataset {root} holds no episodes for the agent to learn from; collect some first")
         Motion.for_memory(ds.manifest.env_config, memory_rate(agent_memory(cfg)), REPLAYED)
         stored = int(ds.manifest.env_config.get("resolution", size))
         if stored != size:
@@ -430,6 +443,19 @@ def check_inputs(cfg: AgentConfig) -> tuple[RelPoseNet, dict[str, Any]]:
     return net, relpose_kwargs
 
 
+def check_steps_cache(cache: str | None) -> None:
+    """Refuse a ``steps_cache`` that cannot be a folder (it, or a folder above it, is a file) before the run
+    folder is made, instead of after the steps are encoded."""
+    if cache is None:
+        return
+    for path in (Path(cache), *Path(cache).parents):
+        if path.exists():
+            if not path.is_dir():
+                raise NavpipeError(f"steps_cache={cache}: {path} is a file, not a folder; pass a folder for the "
+                                   "cached steps (or steps_cache=null to keep none)")  # fmt: skip
+            return
+
+
 def load_run_config(run: Path) -> AgentConfig:
     """The config a run was started with (``--resume`` goes on with it)."""
     from pipeline.config import from_dict, read_yaml_mapping
@@ -444,8 +470,7 @@ def train_agent(cfg: AgentConfig, run: Path, show_progress: bool = True, resume:
     run = Path(run)
     (check_resumable if resume else check_new_run)(run, STAGE)
     net, relpose_kwargs = check_inputs(cfg)
-    run.mkdir(parents=True, exist_ok=True)
-    with held_run(run, STAGE):
+    with held_run(run, STAGE):  # makes the folder, and takes it back if nothing is written
         (check_resumable if resume else check_new_run)(run, STAGE)  # again, now that no one else can write
         last = latest_checkpoint(run)
         if last is not None and read_meta(last).get("version") == cfg.dagger_iterations + cfg.ppo_iterations:
