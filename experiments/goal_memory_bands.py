@@ -83,19 +83,22 @@ def load(root: str, max_episodes: int) -> tuple[list[Played], Motion]:
 
 
 @torch.no_grad()
-def estimates(net: RelPoseNet, played: list[Played], goals: list[np.ndarray]) -> list[dict[str, np.ndarray]]:
-    """Each episode's read-out of every frame against ``goals[k]`` (its own goal, or a shuffled one): bearing,
-    distance, resultant length and distance spread, (T,) each."""
-    out = []
-    for p, goal in zip(played, goals, strict=True):
+def estimates(net: RelPoseNet, played: list[Played], *goals: list[np.ndarray]) -> list[list[dict[str, np.ndarray]]]:
+    """For each list of ``goals`` (each episode's own goal, or a shuffled one), each episode's read-out of every
+    frame against ``goals[k]``: bearing, distance, resultant length and distance spread, (T,) each. Every frame is
+    encoded once for all the lists."""
+    out: list[list[dict[str, np.ndarray]]] = [[] for _ in goals]
+    for k, p in enumerate(played):
         features = torch.cat([net.encode(torch.from_numpy(p.strips[i : i + FRAMES_AT_ONCE]))
                               for i in range(0, len(p.strips), FRAMES_AT_ONCE)])  # fmt: skip
-        prepared = net.prepare(torch.cat([features, net.encode(torch.from_numpy(goal[None]))]))
         n = len(features)
-        readout = read_out(net, net.score(prepared.take(torch.arange(n)), prepared.take(torch.full((n,), n))))
-        resultant, spread = confidence(readout, net.max_distance)
-        out.append({"bearing": readout.bearing, "distance": readout.distance, "resultant": resultant,
-                    "spread": spread})  # fmt: skip
+        current = net.prepare(features)
+        for results, goal_list in zip(out, goals, strict=True):
+            goal = net.prepare(net.encode(torch.from_numpy(goal_list[k][None])))
+            readout = read_out(net, net.score(current, goal.take(torch.zeros(n, dtype=torch.long))))
+            resultant, spread = confidence(readout, net.max_distance)
+            results.append({"bearing": readout.bearing, "distance": readout.distance, "resultant": resultant,
+                            "spread": spread})  # fmt: skip
     return out
 
 
@@ -137,7 +140,7 @@ def replay(kind: str, played: list[Played], est: list[dict], model: ErrorModel, 
 
 def fit(net: RelPoseNet, root: str, max_episodes: int) -> tuple[ErrorModel, int]:
     played, _ = load(root, max_episodes)
-    est = estimates(net, played, [p.goal for p in played])
+    (est,) = estimates(net, played, [p.goal for p in played])
     bearing, distance, _ = truth(played)
     joined = {k: np.concatenate([e[k] for e in est]) for k in est[0]}
     err_b = np.radians(degrees(joined["bearing"] - bearing))
@@ -257,8 +260,7 @@ def main() -> None:
         print(json.dumps(model.to_dict(), indent=1))
         return
     played, motion = load(args.dataset, args.episodes)
-    own = estimates(net, played, [p.goal for p in played])
-    shuffled = estimates(net, played, shuffled_goals(played, args.seed))
+    own, shuffled = estimates(net, played, [p.goal for p in played], shuffled_goals(played, args.seed))
     bearing, distance, same_room = truth(played)
     joined = {k: np.concatenate([e[k] for e in own]) for k in own[0]}
     control = {k: np.concatenate([e[k] for e in shuffled]) for k in shuffled[0]}
