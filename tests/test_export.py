@@ -72,14 +72,15 @@ def load_offline(out: Path, repo_id: str, keys: list[str], tmp_path: Path) -> di
         import json, sys
         import numpy as np
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
-        ds = LeRobotDataset({repo_id!r}, root={str(out)!r}, video_backend="pyav")
+        ds = LeRobotDataset({repo_id!r}, root={str(out)!r}, video_backend="pyav", depth_output_unit="m")
         frames = [ds[i] for i in range(len(ds))]
         for key in {keys!r}:
             np.save(key + ".npy", np.stack([f[key].numpy() for f in frames]))
         assert not any(m.startswith("pipeline") for m in sys.modules)
         features = {{k: {{"dtype": v["dtype"], "names": v["names"]}} for k, v in ds.features.items()}}
         print(json.dumps({{"repo_id": ds.repo_id, "episodes": ds.num_episodes, "frames": len(ds),
-                          "features": features, "video_keys": ds.meta.video_keys}}))
+                          "features": features, "video_keys": ds.meta.video_keys,
+                          "depth_keys": ds.meta.depth_keys}}))
     """
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1"}
     result = subprocess.run(
@@ -110,7 +111,11 @@ def test_a_dataset_of_several_shards_exports_and_loads_in_lerobot(tmp_path, data
     assert (loaded["episodes"], loaded["frames"]) == (3, dataset.counts()["frames"])
     rgb = (loaded["arrays"][camera].transpose(0, 2, 3, 1) * 255).round().astype(np.uint8)
     assert np.array_equal(rgb, stored(dataset, camera))  # PNG: lossless
-    assert np.array_equal(loaded["arrays"][array], stored(dataset, array))
+    assert np.array_equal(
+        loaded["arrays"][array].reshape(-1, *stored(dataset, array).shape[1:]), stored(dataset, array)
+    )
+    # lerobot-dataset-viz draws a depth key as a depth image: IceMaze's depth is one, in metres, lossless
+    assert loaded["depth_keys"] == (["observation.depth"] if env == "icemaze" else [])
     assert np.array_equal(loaded["arrays"]["action"].reshape(len(rgb), -1), stored(dataset, "action"))
 
 
@@ -145,6 +150,46 @@ def test_shards_written_before_names_export_with_newer_ones(tmp_path, monkeypatc
     info = json.loads((out / "meta" / "info.json").read_text())
     assert info["total_episodes"] == 3 and info["features"]["observation.state"]["names"] == ["x", "y", "yaw"]
     assert all(not p.is_symlink() for p in out.rglob("*"))  # the views' links stayed in the scratch folder
+
+
+def earlier_depth_encoding(monkeypatch) -> None:
+    """Make the writer store depth fields as LeRobot shards did before they were depth-map images."""
+    from pipeline.store.schema import Schema
+
+    current = Schema.lerobot_features
+
+    def earlier(self, video=False):
+        features = current(self, video)
+        return {**features, **{k: {**v, "names": None} for k, v in self.lerobot_earlier_features().items()}}
+
+    monkeypatch.setattr(Schema, "lerobot_features", earlier)
+
+
+def test_shards_with_depth_as_arrays_read_validate_and_export_with_newer_ones(tmp_path, monkeypatch):
+    """IceMaze's LeRobot shards stored depth as float arrays before it became lerobot's depth-map image; a dataset
+    holding both reads the same depth from either, validates, and exports as depth images."""
+    from pipeline.store import validate_dataset
+
+    root = tmp_path / "ds"
+    with monkeypatch.context() as patch:
+        earlier_depth_encoding(patch)
+        collect(root, "icemaze", episodes=1)
+    ds = collect(root, "icemaze", episodes=1, first_index=1)
+    kinds = [
+        json.loads((ds.shard_path(r) / "meta" / "info.json").read_text())["features"]["observation.depth"]["dtype"]
+        for r in ds.shards(format="lerobot")
+    ]
+    assert kinds == ["float32", "image"]
+    for a, b in zip(ds.episodes(format="lerobot"), ds.episodes(format="mcap"), strict=True):
+        assert a.data["observation.depth"].dtype == np.float32
+        assert np.array_equal(a.data["observation.depth"], b.data["observation.depth"])
+    report = validate_dataset(root)
+    assert report.ok, report.render()
+    out = export_lerobot(root, tmp_path / "export")
+    loaded = load_offline(out, "local/ds", ["observation.depth"], tmp_path)
+    assert loaded["depth_keys"] == ["observation.depth"] and loaded["episodes"] == 2
+    depth = stored(ds, "observation.depth")
+    assert np.array_equal(loaded["arrays"]["observation.depth"].reshape(depth.shape), depth)
 
 
 def test_video_export_loads_in_lerobot_with_video_features(tmp_path, dataset):

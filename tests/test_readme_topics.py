@@ -1,7 +1,8 @@
 """The README's table of MCAP topics is what a collect writes, for both envs (topic names and schema names).
 
 A tiny collect of each real env writes MCAP shards; their channels, read with the plain ``mcap`` reader, must
-be exactly the README's rows marked for that env (``name_0..3`` stands for ``name_0`` ... ``name_3``).
+be exactly the README's rows marked for that env (``name_0..3`` stands for ``name_0`` ... ``name_3``, and
+``name_0..3/camera_info`` for ``name_0/camera_info`` ... ``name_3/camera_info``).
 """
 
 from __future__ import annotations
@@ -36,8 +37,9 @@ def readme_topics(env: str) -> dict[str, str]:
         if not match or match.group(COLUMNS[env] + 1).strip() != "yes":
             continue
         topic, schema = match.group(1), match.group(2)
-        views = re.fullmatch(r"(.*_)(\d+)\.\.(\d+)", topic)
-        names = [f"{views[1]}{i}" for i in range(int(views[2]), int(views[3]) + 1)] if views else [topic]
+        views = re.fullmatch(r"(.*_)(\d+)\.\.(\d+)(/.*)?", topic)
+        span = range(int(views[2]), int(views[3]) + 1) if views else ()
+        names = [f"{views[1]}{i}{views[4] or ''}" for i in span] if views else [topic]
         topics.update(dict.fromkeys(names, schema))
     return topics
 

@@ -119,7 +119,7 @@ class RolloutDataset:
 
     def new_shard(self, fmt: str, info: ShardInfo) -> PendingShard:
         """Start writing a shard; it becomes visible only when its ``commit()`` returns."""
-        return PendingShard(self.root, fmt, self.schema, info)
+        return PendingShard(self.root, fmt, self.schema, info, self.manifest.env_config)
 
     # ------------------------------------------------------------ selecting
 

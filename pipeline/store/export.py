@@ -69,7 +69,7 @@ def _check_video_size(ds: RolloutDataset) -> None:
 
 
 def _convert(ds: RolloutDataset, record: ShardRecord, out: Path) -> Path:
-    """Rewrite one committed MCAP shard as a LeRobot shard at ``out`` through our writer."""
+    """Rewrite one committed shard as a LeRobot shard at ``out`` through our writer."""
     writer = LeRobotShardWriter(out, ds.schema, repo_id=f"{LOCAL_OWNER}/{record.shard_id}")
     for episode in read_record(ds.root, record, ds.schema, verify=False):
         writer.add_episode(episode)
@@ -99,14 +99,25 @@ def _with_names(path: Path, features: dict, view: Path) -> Path:
     return view
 
 
+def _encoded_as_now(path: Path, features: dict) -> bool:
+    """Whether a stored LeRobot shard holds every field in the dtype and shape our writer gives it now; one
+    written before depth fields were depth-map images holds float arrays, and lerobot merges only equal
+    features."""
+    stored = json.loads((path / "meta" / "info.json").read_text())["features"]
+    return all(
+        key in stored and (stored[key]["dtype"], list(stored[key]["shape"])) == (spec["dtype"], list(spec["shape"]))
+        for key, spec in features.items()
+    )
+
+
 def _lerobot_sources(ds: RolloutDataset, records: list[ShardRecord], scratch: Path) -> list[tuple[ShardRecord, Path]]:
-    """A LeRobot folder per shard id: the stored one (or a view naming its dimensions), or one converted from
-    the MCAP shard."""
+    """A LeRobot folder per shard id: the stored one (or a view naming its dimensions), or one our writer makes
+    from the MCAP shard or from a LeRobot shard written in an earlier encoding."""
     features = ds.schema.lerobot_features()
     sources = []
     for record in records:
         path = verified_shard(ds.root, record)
-        if record.format != "lerobot":
+        if record.format != "lerobot" or not _encoded_as_now(path, features):
             path = _convert(ds, record, scratch / "converted" / f"{record.shard_id}.lerobot")
         else:
             path = _with_names(path, features, scratch / "views" / f"{record.shard_id}.lerobot")
@@ -115,10 +126,10 @@ def _lerobot_sources(ds: RolloutDataset, records: list[ShardRecord], scratch: Pa
 
 
 def _has_arrays_2d(ds: RolloutDataset) -> bool:
-    """Whether a non-image field is 2-D or more (IceMaze's depth and occupancy). ``datasets`` reads such a
+    """Whether a field stored as an array is 2-D or more (IceMaze's occupancy). ``datasets`` reads such a
     column into pandas as its ``PandasArrayExtensionDtype``, which declares ``_metadata`` a string, not a
     tuple, so lerobot's ``pd.concat`` of two shards' frames raises ``AttributeError: ... no attribute 'v'``."""
-    return any(len(f.shape) >= 2 for f in ds.schema.features if f.kind != "image")
+    return any(len(f.shape) >= 2 for f in ds.schema.features if f.kind not in ("image", "depth"))
 
 
 def _aggregates(ds: RolloutDataset, video: bool) -> bool:

@@ -2,7 +2,8 @@
 
 ``create`` -> ``save_episode`` per episode -> ``finalize`` (which writes the parquet footers), so the shard is
 exactly what any lerobot user loads with ``LeRobotDataset(repo_id, root=...)``. Images are lossless PNG image
-features. Two deliberate departures from the ``add_frame`` loop, both through ``save_episode(episode_data=...)``,
+features; a depth field (IceMaze's) is lerobot's depth-map image feature, a float32 TIFF per frame in metres,
+also lossless. Two deliberate departures from the ``add_frame`` loop, both through ``save_episode(episode_data=...)``,
 lerobot's documented way to hand over a pre-built episode:
 
 - We encode the PNGs ourselves (OpenCV, zlib level 1, once per frame and view) instead of ``add_frame``'s
@@ -94,6 +95,15 @@ def write_png(path: Path, rgb: np.ndarray) -> str:
     return str(path)
 
 
+def write_depth_tiff(path: Path, depth: np.ndarray) -> str:
+    """A float32 depth map as lerobot writes its own (``image_writer.write_image``: PIL, uncompressed TIFF), so
+    lerobot's statistics and loader take it as a depth map; lossless, and the same bytes for the same values."""
+    from PIL import Image
+
+    Image.fromarray(np.ascontiguousarray(depth, dtype=np.float32)).save(path, format="TIFF", compression="raw")
+    return str(path)
+
+
 class LeRobotShardWriter:
     """Writes complete episodes into a LeRobot v3 dataset at ``root`` (a temporary shard folder)."""
 
@@ -109,10 +119,13 @@ class LeRobotShardWriter:
 
         self.root = Path(root)
         self.schema = schema
+        features = schema.lerobot_features(video=video)
+        # A depth field goes as TIFF files where its feature is lerobot's depth-map image, else as an array.
+        self._depth_images = [f for f in schema.of_kind("depth") if features[f.name]["dtype"] == "image"]
         self._dataset = LeRobotDataset.create(
             repo_id=repo_id,
             fps=schema.fps,
-            features=schema.lerobot_features(video=video),
+            features=features,
             root=self.root,
             robot_type=schema.env_id,
             use_videos=video,
@@ -127,9 +140,15 @@ class LeRobotShardWriter:
         self.frames = 0
 
     def _image_paths(self, episode: Episode, index: int) -> dict[str, list[str]]:
-        """Encode every image field to PNG files; a constant field is encoded once and shared by all frames."""
+        """Encode every image field to PNG files, every depth field to TIFF files (lerobot tells a depth map by
+        its ``.tiff`` name); a constant image field is encoded once and shared by all frames."""
         steps = len(episode)
         paths: dict[str, list[str]] = {}
+        for feature in self._depth_images:
+            folder = self._frame_folder(feature.name, index)
+            folder.mkdir(parents=True, exist_ok=True)
+            frames = episode.data[feature.name]
+            paths[feature.name] = [write_depth_tiff(folder / f"frame_{t:06d}.tiff", frames[t]) for t in range(steps)]
         for feature in self.schema.of_kind("image"):
             folder = self._frame_folder(feature.name, index)
             folder.mkdir(parents=True, exist_ok=True)
@@ -146,8 +165,9 @@ class LeRobotShardWriter:
         return paths
 
     def _frame_folder(self, key: str, index: int) -> Path:
-        """Where an episode's PNGs of one field go: lerobot's own frame folder when it encodes them to video."""
-        if self.video:
+        """Where an episode's image files of one field go: lerobot's own frame folder for a camera it encodes to
+        video."""
+        if self.video and self.schema[key].kind == "image":
             from lerobot.datasets.utils import DEFAULT_IMAGE_PATH
 
             return (self.root / DEFAULT_IMAGE_PATH.format(image_key=key, episode_index=index, frame_index=0)).parent
@@ -168,7 +188,7 @@ class LeRobotShardWriter:
         }
         buffer.update(self._image_paths(episode, index))
         for feature in self.schema.features:
-            if feature.kind != "image":
+            if feature.name not in buffer:
                 buffer[feature.name] = np.ascontiguousarray(episode.data[feature.name])
         with batched_image_embedding():
             # One camera at a time: lerobot's parallel encoding forks a process per camera, too many for 2 cores.

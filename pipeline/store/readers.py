@@ -73,6 +73,26 @@ def _images(column: pa.ChunkedArray, feature: Feature, start: int, stop: int) ->
     return out
 
 
+def decode_depth_tiff(data: bytes) -> np.ndarray:
+    """The float32 depth map of one of a LeRobot shard's TIFF depth images (metres)."""
+    depth = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if depth is None or depth.dtype != np.float32:
+        raise StoreError("a stored depth image does not decode; the shard is damaged (run `navpipe validate`)")
+    return depth
+
+
+def _depth(column: pa.ChunkedArray, feature: Feature, start: int, stop: int) -> np.ndarray:
+    """A depth field's rows: TIFF depth images (lerobot's depth-map feature), or the float arrays of a shard
+    written before depth was stored as images."""
+    if not pa.types.is_struct(column.type):
+        return _column_to_numpy(column.slice(start, stop - start), feature)
+    blobs = column.combine_chunks().field("bytes")
+    out = np.empty((stop - start, *feature.shape), np.float32)
+    for t in range(start, stop):
+        out[t - start] = decode_depth_tiff(blobs[t].as_py()).reshape(feature.shape)
+    return out
+
+
 def _lerobot_episode_meta(root: Path) -> dict[int, dict[str, Any]]:
     path = root / EPISODES_JSONL
     if not path.is_file():
@@ -123,6 +143,8 @@ def read_lerobot_shard(root: Path, schema: Schema, fields: Collection[str] | Non
                     column = table.column(f.name)
                     if f.kind == "image":
                         part[f.name] = _images(column, f, start, stop)
+                    elif f.kind == "depth":
+                        part[f.name] = _depth(column, f, start, stop)
                     else:
                         part[f.name] = _column_to_numpy(column.slice(start, stop - start), f)
                 if pending_index is not None and index != pending_index:

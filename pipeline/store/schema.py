@@ -19,6 +19,42 @@ from pipeline.envs import ICEMAZE_ID, IMAGENAV_ID, IMAGENAV_V0_ID
 from pipeline.envs.imagenav.actions import ACTION_NAMES
 from pipeline.errors import NavpipeError
 
+# The unit of a depth field: what the envs give (metres), and what a LeRobot shard's depth images record.
+DEPTH_UNIT = "m"
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Where the camera behind one image observation sits, for viewers (Foxglove's 3-D panel) alone: no reader
+    uses it. Positions are in the frame of the stored planar pose (``base_link``: x ahead, z up, on the floor),
+    or of the episode's goal pose for a goal image; the field of view is MuJoCo's ``fovy`` (vertical; pixels
+    are square). tests/test_store_viewers.py holds ImageNav-v1's and IceMaze's mounts to their MuJoCo cameras
+    (v0 can no longer be made)."""
+
+    obs: str  # observation key: "rgb", "goal", "depth"
+    fov_degrees: float
+    height: float  # metres above the floor
+    height_key: str | None = None  # env config key that sets ``height`` when the config has it (eye_height)
+    ahead: float = 0.0  # metres ahead of base_link
+    pitch_degrees: float = 0.0  # tilt below the horizon
+    view_degrees: float = 90.0  # a panorama's view k looks k * this counter-clockwise from the heading
+    at_goal: bool = False  # taken at the episode's goal pose (metadata ``goal_pose``), not the agent's
+
+
+# ImageNav's panorama: 4 cameras at the eye height (config eye_height, 1.25 m by default) looking 0, 90, 180 and
+# 270 degrees counter-clockwise from the heading, each 90 degrees wide in v1 (envs/imagenav/apartment.py,
+# VIEW_FOV_DEGREES) and MuJoCo's default 45 in v0; the goal panorama is the same rig at the goal pose.
+IMAGENAV_CAMERAS = tuple(
+    CameraMount(obs, 90.0, 1.25, height_key="eye_height", at_goal=obs == "goal") for obs in ("rgb", "goal")
+)
+IMAGENAV_V0_CAMERAS = tuple(dataclasses.replace(mount, fov_degrees=45.0) for mount in IMAGENAV_CAMERAS)
+# IceMaze's front RGB-D camera (envs/icemaze/robot.py): on a bracket 0.05 m ahead of the trunk's front (0.188 m)
+# and 0.04 m above its centre, which stands 0.27-0.28 m above the floor as the robot trots, tilted 10 degrees
+# down; 42 degrees (RGB) and 58 degrees (depth) of vertical field of view.
+ICEMAZE_CAMERAS = tuple(
+    CameraMount(obs, fov, 0.32, ahead=0.2381, pitch_degrees=10.0) for obs, fov in (("rgb", 42.0), ("depth", 58.0))
+)
+
 
 @dataclass(frozen=True)
 class EnvLayout:
@@ -36,6 +72,8 @@ class EnvLayout:
     # LeRobot's per-dimension ``names`` of ``action`` and ``observation.state`` (viewers label plots with them)
     action_names: tuple[str, ...] = ()
     state_names: tuple[str, ...] = ("x", "y", "yaw")  # info["pose"] of both envs: metres, metres, radians
+    cameras: tuple[CameraMount, ...] = ()  # where each image observation was taken, for MCAP viewers
+    step_seconds_key: str | None = None  # env config key of one step's simulated seconds (else 1 / fps)
 
 
 IMAGENAV_LAYOUT = EnvLayout(
@@ -65,6 +103,7 @@ IMAGENAV_LAYOUT = EnvLayout(
     outcome_info=("success", "spl", "path_length", "geodesic_distance"),
     constant_obs=("goal",),
     difficulty_key="difficulty",
+    cameras=IMAGENAV_CAMERAS,
     # One dimension, the discrete action's id; its name lists what each id means.
     action_names=("discrete action: " + ", ".join(f"{i} {n}" for i, n in enumerate(ACTION_NAMES)),),
 )
@@ -77,12 +116,15 @@ ICEMAZE_LAYOUT = EnvLayout(
     episode_info=("icy_hallway", "episode_seed"),
     outcome_info=("distance_to_goal", "fell", "termination"),
     action_names=("vx", "vy", "yaw_rate"),  # the velocity command in the robot frame (envs/icemaze/env.py)
+    cameras=ICEMAZE_CAMERAS,
+    step_seconds_key="control_dt",
 )
 
 # The package's envs; an env defined elsewhere adds its own with register_layout.
 LAYOUTS = {
     IMAGENAV_ID: IMAGENAV_LAYOUT,
-    IMAGENAV_V0_ID: dataclasses.replace(IMAGENAV_LAYOUT, env_id=IMAGENAV_V0_ID),  # read-only: v0 datasets
+    # read-only: v0 datasets
+    IMAGENAV_V0_ID: dataclasses.replace(IMAGENAV_LAYOUT, env_id=IMAGENAV_V0_ID, cameras=IMAGENAV_V0_CAMERAS),
     ICEMAZE_ID: ICEMAZE_LAYOUT,
 }
 
@@ -112,7 +154,8 @@ class Feature:
     """One stored per-step field.
 
     ``kind`` picks the on-disk encoding: ``image`` (HxWx3 uint8: PNG in LeRobot, foxglove.RawImage in MCAP),
-    ``depth`` (HxW float: RawImage 32FC1 in MCAP), ``grid`` (2-D map: foxglove.Grid in MCAP) or ``array``
+    ``depth`` (HxW float32 metres: lerobot's depth-map image, a TIFF, in LeRobot; RawImage 32FC1 in MCAP),
+    ``grid`` (2-D map: foxglove.Grid in MCAP) or ``array``
     (everything else, in the step message). ``source`` says where the actor takes the value from:
     ``obs:<key>[:<view>]``, ``info:<key>``, or one of ``action``, ``reward``, ``done``, ``terminated``,
     ``truncated``, ``log_prob``, ``value``, ``version``.
@@ -183,15 +226,29 @@ class Schema:
 
     def lerobot_features(self, video: bool = False) -> dict[str, dict[str, Any]]:
         """The ``features`` argument of ``LeRobotDataset.create``: images as PNG image features (lossless), or
-        with ``video`` as lerobot's video features (its own default codec, lossy, for sharing)."""
+        with ``video`` as lerobot's video features (its own default codec, lossy, for sharing). A depth field is
+        lerobot's depth-map image either way: one float32 TIFF per frame in metres (lossless), which lerobot loads
+        as ``(1, H, W)`` in its depth unit and ``lerobot-dataset-viz`` draws as a depth image."""
         out: dict[str, dict[str, Any]] = {}
         for f in self.features:
             if f.kind == "image":
                 dtype = "video" if video else "image"
                 out[f.name] = {"dtype": dtype, "shape": list(f.shape), "names": ["height", "width", "channels"]}
+            elif f.kind == "depth":
+                out[f.name] = {
+                    "dtype": "image",
+                    "shape": [*f.shape, 1],
+                    "names": ["height", "width", "channels"],
+                    "info": {"is_depth_map": True, "depth_unit": DEPTH_UNIT},
+                }
             else:
                 out[f.name] = {"dtype": f.dtype, "shape": list(f.shape), "names": self.dimension_names(f.name)}
         return out
+
+    def lerobot_earlier_features(self) -> dict[str, dict[str, Any]]:
+        """How LeRobot shards written before depth fields were depth-map images stored them: float32 arrays of
+        the field's shape. The reader and validate take either form; export rewrites such shards."""
+        return {f.name: {"dtype": f.dtype, "shape": list(f.shape)} for f in self.of_kind("depth")}
 
     def dimension_names(self, name: str) -> list[str] | None:
         """LeRobot's per-dimension ``names`` of a field: the layout's for ``action`` and ``observation.state``

@@ -14,7 +14,7 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 from pipeline.store.episode import Episode
 from pipeline.store.lerobot_writer import LeRobotShardWriter
@@ -77,7 +77,9 @@ def _fsync_tree(path: Path) -> None:
 class PendingShard:
     """A shard being written under a temporary name in ``root/shards``."""
 
-    def __init__(self, root: Path, fmt: str, schema: Schema, info: ShardInfo) -> None:
+    def __init__(
+        self, root: Path, fmt: str, schema: Schema, info: ShardInfo, env_config: dict[str, Any] | None = None
+    ) -> None:
         if fmt not in FORMATS:
             raise StoreError(f"unknown format {fmt!r}; known formats: {', '.join(FORMATS)}")
         if not is_plain_name(info.shard_id):
@@ -93,7 +95,7 @@ class PendingShard:
             self.writer: ShardWriter = LeRobotShardWriter(self.tmp, schema, repo_id=f"navpipe/{info.shard_id}")
         else:
             shard_info = {"shard_id": info.shard_id, "env_id": info.env_id, "split": info.split}
-            self.writer = McapShardWriter(self.tmp, schema, shard_info)
+            self.writer = McapShardWriter(self.tmp, schema, shard_info, env_config)  # the config places the cameras
 
         self._seed_indices: list[int] = []
 

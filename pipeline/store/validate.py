@@ -79,14 +79,19 @@ def _check_files(root: Path, record: ShardRecord) -> list[str]:
     return problems
 
 
+def _same_feature(got: dict | None, spec: dict | None) -> bool:
+    """Whether a LeRobot shard's feature has the dtype and shape of ``spec``."""
+    return got is not None and spec is not None and (got["dtype"], list(got["shape"])) == (spec["dtype"], spec["shape"])
+
+
 def _check_schema(root: Path, record: ShardRecord, schema: Schema) -> list[str]:
     path = root / record.path
     if record.format == "lerobot":
         info = json.loads((path / "meta" / "info.json").read_text())
-        expected = schema.lerobot_features()
-        for name, spec in expected.items():
+        earlier = schema.lerobot_earlier_features()
+        for name, spec in schema.lerobot_features().items():
             got = info["features"].get(name)
-            if got is None or got["dtype"] != spec["dtype"] or list(got["shape"]) != list(spec["shape"]):
+            if not any(_same_feature(got, form) for form in (spec, earlier.get(name))):
                 return [f"shard {record.path}: feature {name} is {got}, the dataset schema says {spec}"]
         return []
     with open(path, "rb") as f:
