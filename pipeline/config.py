@@ -47,10 +47,15 @@ def parse_yaml(text: str, where: str) -> Any:
 
 
 def read_yaml_mapping(path: str | Path) -> dict[str, Any]:
-    """A YAML config file's top-level mapping (an empty file is an empty mapping), or a ConfigError saying why not."""
-    path = Path(path)
+    """A YAML config file's top-level mapping (an empty file is an empty mapping), or a ConfigError saying why not.
+    A relative path that does not exist may name a shipped config (``train/demo``, ``configs/train/demo.yaml``)."""
+    from pipeline.shipped import local_or_shipped, shipped_hint
+
+    path = local_or_shipped(path, "configs")
     if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist; pass a YAML file from configs/")
+        raise ConfigError(
+            f"config file {path} does not exist; pass a YAML file or a shipped config ({shipped_hint('configs')})"
+        )
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:

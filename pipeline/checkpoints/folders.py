@@ -57,12 +57,15 @@ def nearest_sibling(path: Path) -> str:
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
-    """Accept a checkpoint folder, a run folder (its latest checkpoint) or a ``model.safetensors`` file."""
-    path = Path(path)
+    """Accept a checkpoint folder, a run folder (its latest checkpoint) or a ``model.safetensors`` file; a relative
+    path that does not exist may name a shipped model (``imagenav``, ``models/imagenav``), so any cwd works."""
+    from pipeline.shipped import local_or_shipped, shipped_hint
+
+    path = local_or_shipped(path, "models")
     if not path.exists():
         raise NavpipeError(
             f"{path} does not exist{nearest_sibling(path)}; pass a checkpoint folder "
-            "(runs/<name>/checkpoints/ckpt_<version>, models/<name>) or a run folder"
+            f"(runs/<name>/checkpoints/ckpt_<version>, models/<name>) or a run folder ({shipped_hint('models')})"
         )
     if path.is_file() and path.name == "model.safetensors":
         path = path.parent

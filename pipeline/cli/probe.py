@@ -66,12 +66,11 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 
 def _asks_for_data_settings(args: argparse.Namespace) -> bool:
     """Whether the user set how the probe set is built (then an existing set must match those settings)."""
-    import yaml
+    from pipeline.config import read_yaml_mapping
 
     from_file = False
     if args.config:
-        with open(args.config) as f:
-            loaded = yaml.safe_load(f) or {}
+        loaded = read_yaml_mapping(args.config)
         from_file = isinstance(loaded, dict) and bool(set(loaded.get("data") or {}) - {"name", "root"})
     keys = [item.split("=", 1)[0].strip() for item in args.overrides]
     return from_file or any(k.startswith("data.") and k not in ("data.name", "data.root") for k in keys)

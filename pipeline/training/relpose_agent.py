@@ -74,6 +74,7 @@ from pipeline.relpose.agent import (
 )
 from pipeline.relpose.confidence import ErrorModel
 from pipeline.relpose.memory import Motion
+from pipeline.shipped import local_or_shipped
 from pipeline.store import RolloutDataset, covered_seed_indices, dataset_root
 from pipeline.store.manifest import is_dataset
 from pipeline.store.readers import read_record
@@ -208,7 +209,7 @@ def agent_memory(cfg: AgentConfig) -> Memory:
     settings = cfg.confident_memory
     if settings.error_model is None:
         return cfg.memory
-    path = Path(settings.error_model)
+    path = local_or_shipped(settings.error_model, "models")  # the shipped network's model from any folder
     try:
         model = ErrorModel.from_dict(json.loads(path.read_text()))
     except (OSError, ValueError, KeyError, TypeError) as exc:
