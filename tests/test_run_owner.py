@@ -14,12 +14,14 @@ import pytest
 import torch
 
 from pipeline.actors.collect import CollectConfig, collect
+from pipeline.actors.envs import env_entry
 from pipeline.checkpoints.files import save_checkpoint
 from pipeline.checkpoints.run_folder import run_lock
 from pipeline.cli import main
 from pipeline.config import load_config
 from pipeline.errors import NavpipeError
 from pipeline.models.relpose import RelPoseNet
+from pipeline.training.evaluate import evaluate_policy
 from pipeline.training.loop import Run, TrainConfig
 from pipeline.training.relpose import RelPoseConfig, train_relpose
 from pipeline.training.relpose_agent import AgentConfig, train_agent
@@ -64,6 +66,9 @@ def _stages(data: dict[str, str]) -> dict:
         "relpose": lambda run: train_relpose(_relpose_cfg(data), run, show_progress=False),
         "relpose-agent": lambda run: train_agent(_agent_cfg(data), run, show_progress=False),
         "train": lambda run: Run.create(run, load_config(TrainConfig, overrides=ICE)).train(show_progress=False),
+        "eval": lambda run: evaluate_policy(
+            "random", run, entry=env_entry("imagenav"), env_config=TINY, episodes=2, protocol="training", actors=1
+        ),  # fmt: skip
     }
 
 
@@ -94,7 +99,11 @@ def _at_once(stages: dict, names: tuple[str, str], run: Path) -> dict[str, BaseE
     return outcome
 
 
-@pytest.mark.parametrize("names", [("relpose", "relpose-agent"), ("train", "relpose"), ("train", "relpose-agent")])
+@pytest.mark.parametrize(
+    "names",
+    [("relpose", "relpose-agent"), ("train", "relpose"), ("train", "relpose-agent"), ("eval", "relpose"),
+     ("eval", "relpose-agent"), ("eval", "train")],
+)  # fmt: skip
 def test_two_stages_started_into_one_new_folder_at_once_one_runs_and_the_other_writes_nothing(data, tmp_path, names):
     stages = _stages(data)
     outcome = _at_once(stages, names, tmp_path / "run")
@@ -110,7 +119,8 @@ def test_two_stages_started_into_one_new_folder_at_once_one_runs_and_the_other_w
     assert json.loads((tmp_path / "run" / "owner.json").read_text()) == {"stage": winner}
     stages[winner](tmp_path / "alone")  # the folder holds what the winner writes alone, nothing of the loser
     assert _tree(tmp_path / "run") == _tree(tmp_path / "alone")
-    assert (tmp_path / "run" / "config.yaml").read_text() == (tmp_path / "alone" / "config.yaml").read_text()
+    if (tmp_path / "alone" / "config.yaml").exists():  # a training stage's (an evaluation writes none)
+        assert (tmp_path / "run" / "config.yaml").read_text() == (tmp_path / "alone" / "config.yaml").read_text()
 
 
 def test_another_stage_into_an_owned_folder_is_refused_naming_the_owner_and_its_live_pid(data, tmp_path, capsys):
