@@ -253,17 +253,12 @@ def test_flipped_bytes_in_a_copy_of_a_shipped_model_are_refused(tmp_path, model)
     assert "\n" not in str(info.value)
 
 
-def test_a_checkpoint_without_a_recorded_sha256_is_refused_unless_accepted_knowingly(tmp_path, monkeypatch, capsys):
+def test_a_checkpoint_without_a_recorded_sha256_is_refused_unless_accepted_knowingly(
+    tmp_path, monkeypatch, capsys, unverifiable_weights
+):
     from pipeline.checkpoints.files import ACCEPT_UNVERIFIED
 
-    copy = tmp_path / "icemaze"
-    shutil.copytree(ROOT / "models" / "icemaze", copy)
-    meta = json.loads((copy / "meta.json").read_text())
-    meta.pop("weights_sha256")
-    (copy / "meta.json").write_text(json.dumps(meta))
-    data = bytearray((copy / "model.safetensors").read_bytes())
-    data[-100] ^= 0xFF  # garbled weights: nothing can tell without the checksum
-    (copy / "model.safetensors").write_bytes(bytes(data))
+    copy = unverifiable_weights  # garbled weights: nothing can tell without the checksum
     argv = ["eval", "--checkpoint", str(copy), "--episodes", "1", "--actors", "1", "--out", str(tmp_path / "e")]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()

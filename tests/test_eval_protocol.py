@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 from collections import Counter
 from pathlib import Path
 
@@ -264,24 +263,19 @@ def test_a_12_episode_eval_names_its_stratified_subset_in_results_and_table(tmp_
     assert result["weights"] is None and "UNVERIFIED" not in caption  # a named policy has no weights
 
 
-def test_an_eval_of_unverified_weights_says_so_in_results_and_table(tmp_path, monkeypatch, capsys):
+def test_an_eval_of_unverified_weights_says_so_in_results_and_table(
+    tmp_path, monkeypatch, capsys, unverifiable_weights
+):
     from pipeline.checkpoints.files import ACCEPT_UNVERIFIED
 
-    copy = tmp_path / "icemaze"
-    shutil.copytree(ROOT / "models" / "icemaze", copy)
-    meta = json.loads((copy / "meta.json").read_text())
-    meta.pop("weights_sha256")
-    (copy / "meta.json").write_text(json.dumps(meta))
-    data = bytearray((copy / "model.safetensors").read_bytes())
-    data[-100] ^= 0xFF  # garbled weights: nothing can tell without the checksum
-    (copy / "model.safetensors").write_bytes(bytes(data))
+    copy = unverifiable_weights  # garbled weights: nothing can tell without the checksum
     monkeypatch.setenv(ACCEPT_UNVERIFIED, "1")
     out = tmp_path / "e"
     argv = ["eval", "--checkpoint", str(copy), "--episodes", "1", "--actors", "1", "--out", str(out), "--quiet"]
     assert main(argv) == 0
     result = json.loads((out / "results.json").read_text())
     assert result["weights"]["verified"] is False
-    assert result["weights"]["sha256"] == hashlib.sha256(bytes(data)).hexdigest()
+    assert result["weights"]["sha256"] == hashlib.sha256((copy / "model.safetensors").read_bytes()).hexdigest()
     first = (out / "table.md").read_text().splitlines()[0]
     assert "UNVERIFIED WEIGHTS" in first and ACCEPT_UNVERIFIED in first
     assert "UNVERIFIED WEIGHTS" in capsys.readouterr().out
